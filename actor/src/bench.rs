@@ -1,0 +1,86 @@
+//! Environment throughput: env steps per second of a task in Rust
+//! ([`env_steps`]) and of the same task in Python Gymnasium on the same
+//! machine ([`python_env_steps`], which runs `actor/py/bench_env.py` under
+//! the project venv). Not a test; `cargo run --release -p actor --example
+//! bench_env` prints both side by side.
+//!
+//! Both sides step one environment with uniform random actions drawn in
+//! advance (a pool of 4096, cycled, so action sampling is not measured) and
+//! reset with the next seed whenever an episode ends; resets are counted in
+//! the time but not as steps.
+
+use std::time::{Duration, Instant};
+
+use crate::env::{EnvError, EnvOptions};
+use crate::python::{self, PythonError};
+use crate::rng::Rng;
+
+/// Steps taken in a measured time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchResult {
+    pub task: String,
+    pub steps: u64,
+    pub episodes: u64,
+    pub seconds: f64,
+}
+
+impl BenchResult {
+    pub fn steps_per_s(&self) -> f64 {
+        self.steps as f64 / self.seconds
+    }
+}
+
+const ACTION_POOL: usize = 4096;
+
+/// Steps `task` for about `seconds` in this process and reports the rate.
+pub fn env_steps(task: &str, seconds: f64) -> Result<BenchResult, EnvError> {
+    let mut env = crate::make_env(task, &EnvOptions::default())?;
+    let spec = env.spec().clone();
+    let mut rng = Rng::seed_from(12345);
+    let actions: Vec<Vec<f32>> = (0..ACTION_POOL)
+        .map(|_| (0..spec.action_dim).map(|i| rng.uniform(spec.action_low[i] as f64, spec.action_high[i] as f64) as f32).collect())
+        .collect();
+    let budget = Duration::from_secs_f64(seconds);
+    let start = Instant::now();
+    let (mut steps, mut episodes, mut seed) = (0u64, 0u64, 0u64);
+    env.reset(seed)?;
+    loop {
+        for _ in 0..256 {
+            let step = env.step(&actions[steps as usize % ACTION_POOL])?;
+            steps += 1;
+            if step.done() {
+                episodes += 1;
+                seed += 1;
+                env.reset(seed)?;
+            }
+        }
+        if start.elapsed() >= budget {
+            break;
+        }
+    }
+    Ok(BenchResult { task: task.into(), steps, episodes, seconds: start.elapsed().as_secs_f64() })
+}
+
+/// Why the Python side of the benchmark gave no number.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    #[error(transparent)]
+    Python(#[from] PythonError),
+    #[error("bench_env.py printed '{0}', expected 'steps episodes seconds'")]
+    Output(String),
+}
+
+/// Steps the Gymnasium counterpart of `task` for about `seconds` in the
+/// venv's Python (see `actor/py/bench_env.py`) and reports the rate.
+pub fn python_env_steps(task: &str, seconds: f64) -> Result<BenchResult, BenchError> {
+    let out = python::run_script("bench_env.py", &["--task", task, "--seconds", &seconds.to_string()])?;
+    let line = out.lines().last().unwrap_or("").trim().to_string();
+    let fields: Vec<&str> = line.split_whitespace().collect();
+    match fields[..] {
+        [s, e, t] => match (s.parse(), e.parse(), t.parse()) {
+            (Ok(steps), Ok(episodes), Ok(seconds)) => Ok(BenchResult { task: task.into(), steps, episodes, seconds }),
+            _ => Err(BenchError::Output(line)),
+        },
+        _ => Err(BenchError::Output(line)),
+    }
+}

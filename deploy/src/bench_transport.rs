@@ -1,0 +1,483 @@
+//! `tcl bench transport`: iceoryx2 transitions/s and latency for 1, 2 and 4
+//! actor processes, side by side with a Unix-domain-socket + bincode
+//! baseline in the same run; and a params snapshot fanned out to many
+//! subscriber processes. Workers are this binary, re-executed.
+
+use anyhow::{bail, Context, Result};
+use proto::probe;
+use proto::transport::{Sizing, Transport};
+use proto::wire::{self, monotonic_ns};
+use serde::{Deserialize, Serialize};
+use std::io::{BufRead, BufReader, BufWriter, Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args)]
+pub struct TransportBench {
+    /// Transitions each actor process sends per throughput round.
+    #[arg(long, default_value_t = 200_000)]
+    transitions: u64,
+    /// Actor process counts to measure.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+    actors: Vec<usize>,
+    /// Observation floats per transition (pen-touch: 51).
+    #[arg(long, default_value_t = 51)]
+    obs: usize,
+    /// Action floats per transition (pen-touch: 24).
+    #[arg(long, default_value_t = 24)]
+    act: usize,
+    /// Transitions of the paced latency round (one every 100 us).
+    #[arg(long, default_value_t = 5_000)]
+    latency_transitions: u64,
+    /// Params subscriber processes.
+    #[arg(long, default_value_t = 16)]
+    subscribers: usize,
+    /// Params snapshot size in MiB.
+    #[arg(long, default_value_t = 4.0)]
+    params_mib: f64,
+    /// Snapshots published in the fan-out round.
+    #[arg(long, default_value_t = 30)]
+    snapshots: u64,
+}
+
+#[derive(clap::Args)]
+pub struct Worker {
+    #[arg(long)]
+    role: String,
+    #[arg(long)]
+    run: String,
+    #[arg(long, default_value_t = 0)]
+    actor: u32,
+    #[arg(long, default_value_t = 0)]
+    count: u64,
+    #[arg(long, default_value_t = 0)]
+    obs: usize,
+    #[arg(long, default_value_t = 0)]
+    act: usize,
+    #[arg(long, default_value_t = 0)]
+    paced_us: u64,
+    #[arg(long)]
+    socket: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    len: usize,
+    #[arg(long, default_value_t = 4)]
+    max_actors: usize,
+    #[arg(long, default_value_t = 16)]
+    subscribers: usize,
+    /// Params subscriber: do not copy the snapshot out (pure delivery).
+    #[arg(long)]
+    no_copy: bool,
+    /// Socket baseline: buffer 64 KiB of messages per write instead of one write per transition.
+    #[arg(long)]
+    batched: bool,
+}
+
+const LAYOUT: u64 = 0x7c1_7c1;
+
+fn sizing(max_actors: usize, subscribers: usize) -> Sizing {
+    Sizing {
+        max_publishers: max_actors + 1,
+        max_param_subscribers: subscribers + 1,
+        max_nodes: max_actors + subscribers + 8,
+        transition_buffer: 4096,
+        stall_timeout: Duration::from_secs(5),
+    }
+}
+
+/// The baseline's message: what a socket-based system would serialise.
+#[derive(Serialize, Deserialize)]
+struct UdsTransition {
+    actor: u32,
+    env: u32,
+    episode: u64,
+    step: u64,
+    policy_version: u64,
+    stamp_ns: u64,
+    flags: u32,
+    reward: f32,
+    obs: Vec<f32>,
+    action: Vec<f32>,
+}
+
+fn pace(paced_us: u64) {
+    if paced_us > 0 {
+        let until = Instant::now() + Duration::from_micros(paced_us);
+        while Instant::now() < until {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+fn wait_for_go() -> Result<()> {
+    println!("ready");
+    std::io::stdout().flush()?;
+    let mut line = String::new();
+    std::io::stdin().read_line(&mut line)?;
+    Ok(())
+}
+
+impl Worker {
+    pub fn run(self) -> Result<()> {
+        match self.role.as_str() {
+            "iox-send" => self.iox_send(),
+            "uds-send" => self.uds_send(),
+            "params-recv" => self.params_recv(),
+            r => bail!("unknown worker role `{r}`"),
+        }
+    }
+
+    fn iox_send(&self) -> Result<()> {
+        let t = Transport::open(&self.run, &format!("bench-actor-{}", self.actor), sizing(self.max_actors, self.subscribers))?;
+        let tx = t.transition_sender(self.actor, self.obs + self.act)?;
+        wait_for_go()?;
+        let every = if self.paced_us > 0 { 1 } else { 64 };
+        let paced = self.paced_us;
+        probe::send_pattern(&tx, self.actor, (self.obs, self.act), 0..self.count, every, |_| pace(paced))?;
+        Ok(())
+    }
+
+    fn uds_send(&self) -> Result<()> {
+        let path = self.socket.as_ref().context("--socket")?;
+        let stream = UnixStream::connect(path).with_context(|| format!("connect {}", path.display()))?;
+        let mut w = BufWriter::with_capacity(1 << 16, stream);
+        wait_for_go()?;
+        let cfg = bincode::config::standard();
+        let (mut obs, mut act) = (vec![0.0; self.obs], vec![0.0; self.act]);
+        for seq in 0..self.count {
+            probe::fill_pattern(self.actor, seq, &mut obs, &mut act);
+            let h = probe::pattern_header(seq, probe::PATTERN_EPISODE_LEN);
+            let msg = UdsTransition {
+                actor: self.actor,
+                env: 0,
+                episode: h.episode,
+                step: h.step,
+                policy_version: seq,
+                stamp_ns: monotonic_ns(),
+                flags: h.flags,
+                reward: h.reward,
+                obs: obs.clone(),
+                action: act.clone(),
+            };
+            let bytes = bincode::serde::encode_to_vec(&msg, cfg)?;
+            w.write_all(&(bytes.len() as u32).to_le_bytes())?;
+            w.write_all(&bytes)?;
+            if !self.batched {
+                w.flush()?;
+            }
+            pace(self.paced_us);
+        }
+        w.flush()?;
+        Ok(())
+    }
+
+    fn params_recv(&self) -> Result<()> {
+        let t = Transport::open(&self.run, &format!("bench-sub-{}", self.actor), sizing(self.max_actors, self.subscribers))?;
+        let mut sub = t.params_subscriber(self.len, LAYOUT)?;
+        let mut buf = vec![0.0f32; self.len];
+        wait_for_go()?;
+        while sub.version() < self.count {
+            sub.wait(Duration::from_millis(200))?;
+            let adopted = sub.poll_with(|_, p| {
+                let delivered = monotonic_ns();
+                if !self.no_copy {
+                    buf.copy_from_slice(p);
+                }
+                (delivered, monotonic_ns())
+            })?;
+            if let Some((h, (delivered, copied))) = adopted {
+                println!("got {} {delivered} {copied}", h.version);
+                std::io::stdout().flush()?;
+            }
+        }
+        Ok(())
+    }
+}
+
+struct Workers {
+    children: Vec<Child>,
+    stdins: Vec<ChildStdin>,
+    lines: mpsc::Receiver<(usize, String)>,
+}
+
+impl Workers {
+    fn spawn(args: impl Fn(usize) -> Vec<String>, n: usize) -> Result<Workers> {
+        let exe = std::env::current_exe()?;
+        let (tx, lines) = mpsc::channel();
+        let mut children = Vec::new();
+        let mut stdins = Vec::new();
+        for i in 0..n {
+            let mut child = Command::new(&exe)
+                .args(["bench", "transport-worker"])
+                .args(args(i))
+                .stdin(Stdio::piped())
+                .stdout(Stdio::piped())
+                .spawn()
+                .context("spawn benchmark worker")?;
+            stdins.push(child.stdin.take().unwrap());
+            let out = child.stdout.take().unwrap();
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(out).lines().map_while(Result::ok) {
+                    if tx.send((i, line)).is_err() {
+                        break;
+                    }
+                }
+            });
+            children.push(child);
+        }
+        let w = Workers { children, stdins, lines };
+        for _ in 0..n {
+            let (i, l) = w.lines.recv_timeout(Duration::from_secs(60)).context("worker did not get ready")?;
+            if l != "ready" {
+                bail!("worker {i} said `{l}` instead of ready");
+            }
+        }
+        Ok(w)
+    }
+
+    fn go(&mut self) -> Result<()> {
+        for s in &mut self.stdins {
+            s.write_all(b"go\n")?;
+            s.flush()?;
+        }
+        Ok(())
+    }
+
+    fn finish(mut self) -> Result<()> {
+        for c in &mut self.children {
+            let st = c.wait()?;
+            if !st.success() {
+                bail!("benchmark worker failed: {st}");
+            }
+        }
+        Ok(())
+    }
+}
+
+fn percentile(sorted: &[u64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i] as f64
+}
+
+/// One measured round.
+struct Round {
+    rate: f64,
+    p50_us: f64,
+    p99_us: f64,
+}
+
+impl Round {
+    fn from(total: u64, elapsed: Duration, mut lat: Vec<u64>) -> Round {
+        lat.sort_unstable();
+        Round {
+            rate: total as f64 / elapsed.as_secs_f64(),
+            p50_us: percentile(&lat, 0.5) / 1e3,
+            p99_us: percentile(&lat, 0.99) / 1e3,
+        }
+    }
+}
+
+impl TransportBench {
+    fn worker_args(&self, role: &str, run: &str, i: usize, count: u64, paced_us: u64) -> Vec<String> {
+        let max_actors = self.actors.iter().copied().max().unwrap_or(1);
+        vec![
+            format!("--role={role}"),
+            format!("--run={run}"),
+            format!("--actor={i}"),
+            format!("--count={count}"),
+            format!("--obs={}", self.obs),
+            format!("--act={}", self.act),
+            format!("--paced-us={paced_us}"),
+            format!("--max-actors={max_actors}"),
+            format!("--subscribers={}", self.subscribers),
+        ]
+    }
+
+    fn iox_round(&self, actors: usize, count: u64, paced_us: u64) -> Result<Round> {
+        let run = format!("bench-{}-{}", std::process::id(), monotonic_ns() % 1_000_000_000);
+        let max_actors = self.actors.iter().copied().max().unwrap_or(1);
+        let t = Transport::open(&run, "bench-replay", sizing(max_actors, self.subscribers))?;
+        let rx = t.transition_receiver((self.obs as u32, self.act as u32))?;
+        let mut w = Workers::spawn(|i| self.worker_args("iox-send", &run, i, count, paced_us), actors)?;
+        let total = count * actors as u64;
+        let mut got = 0u64;
+        let mut bad = 0u64;
+        let mut rejected = 0u64;
+        let mut lat = Vec::with_capacity(total as usize);
+        let mut next = vec![0u64; actors];
+        let start = Instant::now();
+        w.go()?;
+        while got < total {
+            let n = rx.drain(
+                4096,
+                |f| {
+                    let now = monotonic_ns();
+                    lat.push(now.saturating_sub(f.header.stamp_ns));
+                    let a = f.header.actor as usize;
+                    if probe::pattern_seq(&f) != next[a] {
+                        bad += 1;
+                    }
+                    next[a] = probe::pattern_seq(&f) + 1;
+                },
+                |_| rejected += 1,
+            )?;
+            got += n as u64;
+            if n == 0 {
+                rx.wait(Duration::from_millis(5))?;
+            }
+            if start.elapsed() > Duration::from_secs(300) {
+                bail!("iceoryx2 round timed out with {got}/{total} transitions");
+            }
+        }
+        let elapsed = start.elapsed();
+        w.finish()?;
+        if bad + rejected > 0 {
+            bail!("{bad} transitions arrived out of order, {rejected} invalid");
+        }
+        Ok(Round::from(total, elapsed, lat))
+    }
+
+    fn uds_round(&self, actors: usize, count: u64, paced_us: u64, batched: bool) -> Result<Round> {
+        let dir = std::env::temp_dir().join(format!("tcl-bench-{}-{}", std::process::id(), monotonic_ns()));
+        std::fs::create_dir_all(&dir)?;
+        let path = dir.join("s");
+        let listener = UnixListener::bind(&path)?;
+        let run = "uds".to_string();
+        let mut w = Workers::spawn(
+            |i| {
+                let mut a = self.worker_args("uds-send", &run, i, count, paced_us);
+                a.push(format!("--socket={}", path.display()));
+                if batched {
+                    a.push("--batched".into());
+                }
+                a
+            },
+            actors,
+        )?;
+        let mut readers = Vec::new();
+        for _ in 0..actors {
+            let (stream, _) = listener.accept()?;
+            readers.push(std::thread::spawn(move || -> Result<Vec<u64>> {
+                let mut r = BufReader::with_capacity(1 << 16, stream);
+                let cfg = bincode::config::standard();
+                let mut lat = Vec::with_capacity(count as usize);
+                let mut buf = Vec::new();
+                for seq in 0..count {
+                    let mut len = [0u8; 4];
+                    r.read_exact(&mut len)?;
+                    buf.resize(u32::from_le_bytes(len) as usize, 0);
+                    r.read_exact(&mut buf)?;
+                    let (m, _): (UdsTransition, usize) = bincode::serde::decode_from_slice(&buf, cfg)?;
+                    if m.policy_version != seq || wire::first_non_finite(&m.obs).is_some() || wire::first_non_finite(&m.action).is_some() {
+                        bail!("socket baseline: bad transition {seq}");
+                    }
+                    lat.push(monotonic_ns().saturating_sub(m.stamp_ns));
+                }
+                Ok(lat)
+            }));
+        }
+        let start = Instant::now();
+        w.go()?;
+        let mut lat = Vec::new();
+        for r in readers {
+            lat.extend(r.join().map_err(|_| anyhow::anyhow!("reader panicked"))??);
+        }
+        let elapsed = start.elapsed();
+        w.finish()?;
+        let _ = std::fs::remove_dir_all(&dir);
+        Ok(Round::from(count * actors as u64, elapsed, lat))
+    }
+
+    /// Per snapshot: ms from publish start until the last subscriber (a)
+    /// holds it in shared memory, (b) has copied it out.
+    fn params_round(&self, copy: bool) -> Result<(Vec<f64>, Vec<f64>)> {
+        let run = format!("bench-p-{}-{}", std::process::id(), monotonic_ns() % 1_000_000_000);
+        let len = (self.params_mib * 1024.0 * 1024.0 / 4.0) as usize;
+        let max_actors = self.actors.iter().copied().max().unwrap_or(1);
+        let t = Transport::open(&run, "bench-learner", sizing(max_actors, self.subscribers))?;
+        let publisher = t.params_publisher(len, LAYOUT)?;
+        let mut w = Workers::spawn(
+            |i| {
+                let mut a = self.worker_args("params-recv", &run, i, self.snapshots, 0);
+                a.push(format!("--len={len}"));
+                if !copy {
+                    a.push("--no-copy".into());
+                }
+                a
+            },
+            self.subscribers,
+        )?;
+        w.go()?;
+        let params: Vec<f32> = (0..len).map(|i| (i % 1000) as f32).collect();
+        let (mut delivered, mut copied) = (Vec::new(), Vec::new());
+        for v in 1..=self.snapshots {
+            std::thread::sleep(Duration::from_millis(20));
+            let t0 = monotonic_ns();
+            publisher.publish(v, v, &params)?;
+            let (mut last_d, mut last_c) = (t0, t0);
+            let mut seen = 0;
+            while seen < self.subscribers {
+                let (i, l) = w.lines.recv_timeout(Duration::from_secs(10)).context("subscriber silent")?;
+                let parts: Vec<&str> = l.split_whitespace().collect();
+                match parts.as_slice() {
+                    ["got", ver, d, c] if ver.parse::<u64>()? == v => {
+                        last_d = last_d.max(d.parse()?);
+                        last_c = last_c.max(c.parse()?);
+                        seen += 1;
+                    }
+                    _ => bail!("subscriber {i}: unexpected `{l}` for v{v}"),
+                }
+            }
+            delivered.push((last_d - t0) as f64 / 1e6);
+            copied.push((last_c - t0) as f64 / 1e6);
+        }
+        w.finish()?;
+        Ok((delivered, copied))
+    }
+
+    pub fn run(self) -> Result<()> {
+        println!("# tcl bench transport: obs {} + action {} f32 per transition", self.obs, self.act);
+        println!();
+        println!("Saturated rounds: each actor process sends {} transitions as fast as it can.", self.transitions);
+        println!("Socket baselines: one write per transition (each delivered when sent, as with iceoryx2), and 64 KiB batched writes.");
+        println!();
+        println!("| actors | iceoryx2 /s | socket /s | ratio | socket batched /s | ratio | iceoryx2 p50 / p99 us | socket p50 / p99 us |");
+        println!("|---|---|---|---|---|---|---|---|");
+        for &a in &self.actors {
+            let iox = self.iox_round(a, self.transitions, 0)?;
+            let uds = self.uds_round(a, self.transitions, 0, false)?;
+            let bat = self.uds_round(a, self.transitions, 0, true)?;
+            println!(
+                "| {a} | {:.0} | {:.0} | {:.1}x | {:.0} | {:.1}x | {:.1} / {:.1} | {:.1} / {:.1} |",
+                iox.rate, uds.rate, iox.rate / uds.rate, bat.rate, iox.rate / bat.rate,
+                iox.p50_us, iox.p99_us, uds.p50_us, uds.p99_us
+            );
+        }
+        let iox = self.iox_round(1, self.latency_transitions, 100)?;
+        let uds = self.uds_round(1, self.latency_transitions, 100, false)?;
+        println!();
+        println!(
+            "Paced latency (1 actor, one transition every 100 us, receiver sleeping on an event): iceoryx2 p50 {:.1} us, p99 {:.1} us; socket+bincode p50 {:.1} us, p99 {:.1} us",
+            iox.p50_us, iox.p99_us, uds.p50_us, uds.p99_us
+        );
+        let (d, _) = self.params_round(false)?;
+        let (_, c) = self.params_round(true)?;
+        println!();
+        println!(
+            "Params fan-out: {:.1} MiB snapshot to {} subscriber processes over {} snapshots, ms from publish start until the last subscriber:",
+            self.params_mib, self.subscribers, d.len()
+        );
+        for (what, mut t) in [("holds it (subscribers only take it, zero copy)", d), ("has copied it out (every subscriber copies 4 MiB)", c)] {
+            t.sort_by(|a, b| a.total_cmp(b));
+            let q = |p: f64| t[((t.len() - 1) as f64 * p).round() as usize];
+            println!("- {what}: median {:.2}, p90 {:.2}, max {:.2}", q(0.5), q(0.9), q(1.0));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,33 @@
+//! `tcl config`: validate a config or print it resolved, with docs.
+
+use anyhow::Result;
+use clap::Subcommand;
+use proto::Config;
+use std::path::PathBuf;
+
+#[derive(Subcommand)]
+pub enum ConfigCmd {
+    /// Check FILE: unknown keys, types and ranges; names the key on error.
+    Check { file: PathBuf },
+    /// Print FILE (or the defaults) resolved, every key with its doc and allowed values.
+    Show { file: Option<PathBuf> },
+}
+
+impl ConfigCmd {
+    pub fn run(self) -> Result<()> {
+        match self {
+            ConfigCmd::Check { file } => {
+                Config::from_file(&file)?;
+                println!("{}: ok", file.display());
+            }
+            ConfigCmd::Show { file } => {
+                let cfg = match file {
+                    Some(f) => Config::from_file(&f)?,
+                    None => Config::default(),
+                };
+                print!("{}", cfg.to_documented_toml());
+            }
+        }
+        Ok(())
+    }
+}

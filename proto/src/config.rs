@@ -1,0 +1,457 @@
+//! The TOML config schema: every hyperparameter and deployment setting, each
+//! with its default, a one-line doc and its allowed values. Unknown keys are
+//! errors; `Config::validate` names the key, the value and the allowed range.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// What went wrong with a config, and where.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("config {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("config key `{key}` = {value}: allowed {allowed}")]
+    Invalid { key: String, value: String, allowed: String },
+}
+
+/// The values a key may take.
+#[derive(Debug, Clone, Copy)]
+pub enum Rule {
+    /// A number in the closed interval (floats must also be finite).
+    Range(f64, f64),
+    /// One of these strings.
+    OneOf(&'static [&'static str]),
+    /// A run or file name: 1..=64 of `[A-Za-z0-9_.-]`, or empty where noted.
+    Name,
+    /// Any value of the key's type.
+    Any,
+}
+
+impl fmt::Display for Rule {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Rule::Range(lo, hi) => write!(f, "[{lo}, {hi}]"),
+            Rule::OneOf(v) => write!(f, "one of {}", v.join(" | ")),
+            Rule::Name => write!(f, "empty or 1-64 chars of [A-Za-z0-9_.-]"),
+            Rule::Any => write!(f, "any"),
+        }
+    }
+}
+
+/// A config value that a [`Rule`] can check.
+pub trait Checked: fmt::Debug {
+    fn satisfies(&self, rule: &Rule) -> bool;
+}
+
+macro_rules! checked_number {
+    ($($t:ty),*) => {$(
+        impl Checked for $t {
+            fn satisfies(&self, rule: &Rule) -> bool {
+                let v = *self as f64;
+                match rule {
+                    Rule::Range(lo, hi) => v.is_finite() && v >= *lo && v <= *hi,
+                    Rule::Any => v.is_finite(),
+                    _ => false,
+                }
+            }
+        }
+    )*};
+}
+checked_number!(usize, u64, u32, u16, f64, f32);
+
+impl Checked for bool {
+    fn satisfies(&self, rule: &Rule) -> bool {
+        matches!(rule, Rule::Any)
+    }
+}
+
+impl Checked for String {
+    fn satisfies(&self, rule: &Rule) -> bool {
+        match rule {
+            Rule::OneOf(v) => v.contains(&self.as_str()),
+            Rule::Name => is_name(self) || self.is_empty(),
+            Rule::Any => true,
+            Rule::Range(..) => false,
+        }
+    }
+}
+
+/// True for 1..=64 characters of `[A-Za-z0-9_.-]`.
+pub fn is_name(s: &str) -> bool {
+    (1..=64).contains(&s.len())
+        && s.bytes().all(|b| b.is_ascii_alphanumeric() || b"_.-".contains(&b))
+}
+
+/// One key of a section, for `tcl config show` and docs.
+#[derive(Debug, Clone)]
+pub struct FieldInfo {
+    pub key: &'static str,
+    pub doc: &'static str,
+    pub allowed: String,
+    pub value: String,
+}
+
+fn check<T: Checked>(section: &str, key: &str, value: &T, rule: Rule) -> Result<(), ConfigError> {
+    if value.satisfies(&rule) {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid {
+            key: format!("{section}.{key}"),
+            value: format!("{value:?}"),
+            allowed: rule.to_string(),
+        })
+    }
+}
+
+fn toml_literal<T: Serialize>(v: &T) -> String {
+    toml::Value::try_from(v).map(|v| v.to_string()).unwrap_or_else(|e| format!("<{e}>"))
+}
+
+/// Defines a config section: the struct, its defaults, per-key docs and rules.
+macro_rules! section {
+    (
+        $(#[doc = $sdoc:literal])*
+        $name:ident = $key:literal {
+            $( #[doc = $doc:literal] $field:ident : $ty:ty = $default:expr, $rule:expr; )*
+        }
+    ) => {
+        $(#[doc = $sdoc])*
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields, default)]
+        pub struct $name {
+            $( #[doc = $doc] pub $field: $ty, )*
+        }
+
+        impl Default for $name {
+            fn default() -> Self {
+                Self { $( $field: $default.into(), )* }
+            }
+        }
+
+        impl $name {
+            /// The section's name in the TOML file.
+            pub const KEY: &'static str = $key;
+
+            /// Every key with its doc, allowed values and current value.
+            pub fn fields(&self) -> Vec<FieldInfo> {
+                vec![$(FieldInfo {
+                    key: stringify!($field),
+                    doc: $doc.trim(),
+                    allowed: $rule.to_string(),
+                    value: toml_literal(&self.$field),
+                }),*]
+            }
+
+            /// Checks every key against its rule.
+            pub fn validate(&self) -> Result<(), ConfigError> {
+                $( check($key, stringify!($field), &self.$field, $rule)?; )*
+                Ok(())
+            }
+        }
+    };
+}
+
+const TASKS: &[&str] = &[
+    "pendulum",
+    "pendulum-p",
+    "lunar-lander",
+    "lunar-lander-p",
+    "pen",
+    "pen-touch",
+    "quadruped-walk",
+    "quadruped-walk-pixels",
+];
+
+section! {
+    /// Identity of a run.
+    Run = "run" {
+        /// Name of the run; the run directory is `<runs_dir>/<name>-<timestamp>`.
+        name: String = "pendulum-p-td3-tcl", Rule::Name;
+        /// Shared-memory namespace `tcl/<run_id>/`; empty = derived from name and start time.
+        run_id: String = "", Rule::Name;
+        /// Master seed; each process and env derives its own from it.
+        seed: u64 = 0u64, Rule::Range(0.0, 4294967295.0);
+        /// Directory under which run directories are created (relative to the working dir).
+        runs_dir: String = "runs", Rule::Any;
+    }
+}
+
+section! {
+    /// The task and how many copies of it are stepped.
+    Env = "env" {
+        /// Task name (`tcl env list`).
+        task: String = "pendulum-p", Rule::OneOf(TASKS);
+        /// Number of actor processes.
+        actors: usize = 2usize, Rule::Range(1.0, 256.0);
+        /// Environment instances per actor process (batched inference).
+        envs_per_actor: usize = 1usize, Rule::Range(1.0, 1024.0);
+    }
+}
+
+section! {
+    /// Acting: exploration and evaluation.
+    Actor = "actor" {
+        /// Env steps (all actors together) of uniform random actions before the policy acts.
+        start_steps: u64 = 1000u64, Rule::Range(0.0, 1e9);
+        /// Std of the Gaussian exploration noise, as a fraction of the action half-range.
+        expl_noise: f64 = 0.1, Rule::Range(0.0, 10.0);
+        /// Total env steps of the run (all actors together); 0 = until stopped.
+        total_env_steps: u64 = 15000u64, Rule::Range(0.0, 1e12);
+        /// Run deterministic evaluation episodes every this many env steps; 0 = never.
+        eval_every: u64 = 1000u64, Rule::Range(0.0, 1e12);
+        /// Episodes per evaluation.
+        eval_episodes: usize = 5usize, Rule::Range(1.0, 10000.0);
+        /// Torch threads for inference in each actor.
+        threads: usize = 1usize, Rule::Range(1.0, 256.0);
+    }
+}
+
+section! {
+    /// The sequence replay server (Algorithm 2's store).
+    Replay = "replay" {
+        /// Capacity in transitions (FIFO eviction).
+        capacity: usize = 1_000_000usize, Rule::Range(64.0, 1e9);
+        /// Transitions stored before the learner may sample.
+        min_size: usize = 1000usize, Rule::Range(1.0, 1e9);
+        /// Target sampled transitions per inserted transition (Reverb SampleToInsertRatio); 0 = no limit.
+        samples_per_insert: f64 = 0.0, Rule::Range(0.0, 1e6);
+        /// Allowed deviation from samples_per_insert, in sampled transitions.
+        spi_tolerance: f64 = 100_000.0, Rule::Range(0.0, 1e12);
+        /// Burn-in steps before each window (R2D2-style, not trained on).
+        burn_in: usize = 0usize, Rule::Range(0.0, 4096.0);
+        /// Batches prefetched for the learner.
+        prefetch: usize = 4usize, Rule::Range(1.0, 64.0);
+        /// Seconds between buffer checkpoints; 0 = never.
+        checkpoint_every_s: f64 = 60.0, Rule::Range(0.0, 1e7);
+    }
+}
+
+section! {
+    /// The learner: TD3+TCL (Algorithms 1-2, equations (1)-(7)) and baselines.
+    Learner = "learner" {
+        /// Algorithm: td3-tcl (ours), td3-lstm, td3 (fc, frame stack), and the offline variants.
+        algo: String = "td3-tcl", Rule::OneOf(&["td3-tcl", "td3-lstm", "td3", "td3-bc-tcl", "td3-bc-lstm", "td3-bc"]);
+        /// Device for updates.
+        device: String = "cpu", Rule::OneOf(&["cpu", "cuda"]);
+        /// Torch intra-op threads.
+        threads: usize = 2usize, Rule::Range(1.0, 256.0);
+        /// Mini-batch size N (windows per batch).
+        batch_size: usize = 64usize, Rule::Range(1.0, 65536.0);
+        /// L1: steps of backpropagation through time.
+        l1: usize = 8usize, Rule::Range(1.0, 4096.0);
+        /// L2: steps of future prediction (positives k_{t+l}, l in 1..L2).
+        l2: usize = 8usize, Rule::Range(1.0, 4096.0);
+        /// Discount factor gamma of (1).
+        gamma: f64 = 0.99, Rule::Range(0.0, 1.0);
+        /// EMA rate tau of the target critic and actor.
+        tau: f64 = 0.005, Rule::Range(0.0, 1.0);
+        /// EMA rate of the target encoders f', g', h' of (6).
+        encoder_tau: f64 = 0.005, Rule::Range(0.0, 1.0);
+        /// Adam learning rate of the critics (and, through them, f and h).
+        critic_lr: f64 = 3e-4, Rule::Range(0.0, 1.0);
+        /// Adam learning rate of the actor.
+        actor_lr: f64 = 3e-4, Rule::Range(0.0, 1.0);
+        /// Adam learning rate of the encoders under L_TCL (7).
+        encoder_lr: f64 = 3e-4, Rule::Range(0.0, 1.0);
+        /// alpha of (7): weight of the regulariser L_R.
+        alpha: f64 = 1.0, Rule::Range(0.0, 1e3);
+        /// Actor (3) and target updates every this many critic updates.
+        policy_delay: usize = 2usize, Rule::Range(1.0, 1000.0);
+        /// sigma of the target-policy smoothing noise in (2), fraction of the action half-range.
+        target_noise: f64 = 0.2, Rule::Range(0.0, 10.0);
+        /// c: clip of the target-policy smoothing noise in (2).
+        target_noise_clip: f64 = 0.5, Rule::Range(0.0, 10.0);
+        /// TD3+BC weight of the Q term (offline algorithms only).
+        bc_alpha: f64 = 2.5, Rule::Range(0.0, 1e3);
+        /// Width of the hidden layers of f, g, actor and critics.
+        hidden: usize = 256usize, Rule::Range(1.0, 65536.0);
+        /// Size of z = f(o).
+        z_dim: usize = 64usize, Rule::Range(1.0, 65536.0);
+        /// LSTM hidden size of h.
+        lstm_hidden: usize = 128usize, Rule::Range(1.0, 65536.0);
+        /// d_q: size of the query q = h(z, a).
+        d_q: usize = 64usize, Rule::Range(1.0, 65536.0);
+        /// d_k: size of the key k = g(o, r).
+        d_k: usize = 64usize, Rule::Range(1.0, 65536.0);
+        /// Updates per inserted env step (0 = as fast as the replay allows).
+        updates_per_step: f64 = 1.0, Rule::Range(0.0, 1e4);
+        /// Publish a parameter snapshot every this many updates.
+        snapshot_every: usize = 50usize, Rule::Range(1.0, 1e9);
+        /// Which copy of the acting networks is published: the EMA target or the online one.
+        snapshot_source: String = "ema", Rule::OneOf(&["ema", "online"]);
+        /// Checkpoint the learner every this many updates; 0 = only at shutdown.
+        checkpoint_every: usize = 5000usize, Rule::Range(0.0, 1e12);
+    }
+}
+
+section! {
+    /// iceoryx2 services (sizes are minimums every process agrees on).
+    Transport = "transport" {
+        /// Transitions buffered per actor in the replay's subscriber before backpressure.
+        transition_buffer: usize = 1024usize, Rule::Range(1.0, 1048576.0);
+        /// Extra publishers beyond the actors (hardware actors, tools, benchmarks).
+        spare_publishers: usize = 4usize, Rule::Range(0.0, 1024.0);
+        /// Extra params subscribers beyond the actors (evaluators, tools).
+        spare_subscribers: usize = 4usize, Rule::Range(0.0, 1024.0);
+        /// Milliseconds a transition send waits on a full replay buffer before it reports a stall.
+        stall_timeout_ms: u64 = 2000u64, Rule::Range(1.0, 3.6e6);
+    }
+}
+
+section! {
+    /// Prometheus endpoints on 127.0.0.1.
+    Metrics = "metrics" {
+        /// Serve /metrics from every process.
+        enabled: bool = true, Rule::Any;
+        /// Port of the launcher; replay, learner and actor i use base_port + 1, + 2, + 3 + i.
+        base_port: u16 = 9400u16, Rule::Range(1024.0, 65000.0);
+    }
+}
+
+/// A whole run's config.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub run: Run,
+    pub env: Env,
+    pub actor: Actor,
+    pub replay: Replay,
+    pub learner: Learner,
+    pub transport: Transport,
+    pub metrics: Metrics,
+}
+
+impl Config {
+    /// Reads, parses and validates a TOML file.
+    pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Read { path: path.to_owned(), source })?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Parses and validates TOML text; `origin` names it in errors.
+    pub fn from_toml(text: &str, origin: &Path) -> Result<Config, ConfigError> {
+        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every key, then the relations between keys.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.run.validate()?;
+        self.env.validate()?;
+        self.actor.validate()?;
+        self.replay.validate()?;
+        self.learner.validate()?;
+        self.transport.validate()?;
+        self.metrics.validate()?;
+        let window = self.learner.l1 + self.learner.l2 + self.replay.burn_in;
+        if self.replay.min_size < window {
+            return Err(ConfigError::Invalid {
+                key: "replay.min_size".into(),
+                value: self.replay.min_size.to_string(),
+                allowed: format!(
+                    ">= learner.l1 + learner.l2 + replay.burn_in = {window} (one window must fit)"
+                ),
+            });
+        }
+        if self.replay.min_size > self.replay.capacity {
+            return Err(ConfigError::Invalid {
+                key: "replay.min_size".into(),
+                value: self.replay.min_size.to_string(),
+                allowed: format!("<= replay.capacity = {}", self.replay.capacity),
+            });
+        }
+        Ok(())
+    }
+
+    /// Every section's fields, in file order.
+    pub fn sections(&self) -> Vec<(&'static str, Vec<FieldInfo>)> {
+        vec![
+            (Run::KEY, self.run.fields()),
+            (Env::KEY, self.env.fields()),
+            (Actor::KEY, self.actor.fields()),
+            (Replay::KEY, self.replay.fields()),
+            (Learner::KEY, self.learner.fields()),
+            (Transport::KEY, self.transport.fields()),
+            (Metrics::KEY, self.metrics.fields()),
+        ]
+    }
+
+    /// The resolved config as TOML, each key preceded by its doc and allowed values.
+    pub fn to_documented_toml(&self) -> String {
+        let mut out = String::new();
+        for (section, fields) in self.sections() {
+            out.push_str(&format!("[{section}]\n"));
+            for f in fields {
+                out.push_str(&format!("# {} (allowed: {})\n{} = {}\n", f.doc, f.allowed, f.key, f.value));
+            }
+            out.push('\n');
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(s: &str) -> Result<Config, ConfigError> {
+        Config::from_toml(s, Path::new("test.toml"))
+    }
+
+    #[test]
+    fn defaults_are_valid_and_round_trip_through_show() {
+        let c = Config::default();
+        c.validate().unwrap();
+        let shown = c.to_documented_toml();
+        assert_eq!(parse(&shown).unwrap(), c);
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let e = parse("[learner]\nbatch_sise = 3\n").unwrap_err().to_string();
+        assert!(e.contains("batch_sise"), "{e}");
+        assert!(e.contains("test.toml"), "{e}");
+        let e = parse("[lerner]\n").unwrap_err().to_string();
+        assert!(e.contains("lerner"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_names_key_value_and_range() {
+        let e = parse("[learner]\ngamma = 1.5\n").unwrap_err().to_string();
+        assert!(e.contains("learner.gamma") && e.contains("1.5") && e.contains("[0, 1]"), "{e}");
+        let e = parse("[learner]\ndevice = \"tpu\"\n").unwrap_err().to_string();
+        assert!(e.contains("learner.device") && e.contains("cpu | cuda"), "{e}");
+        let e = parse("[env]\ntask = \"cartpole\"\n").unwrap_err().to_string();
+        assert!(e.contains("env.task") && e.contains("pendulum-p"), "{e}");
+        let e = parse("[run]\nname = \"a b\"\n").unwrap_err().to_string();
+        assert!(e.contains("run.name"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_a_parse_error_naming_the_key() {
+        let e = parse("[env]\nactors = \"two\"\n").unwrap_err().to_string();
+        assert!(e.contains("actors"), "{e}");
+    }
+
+    #[test]
+    fn cross_field_rules_hold() {
+        let e = parse("[replay]\nmin_size = 4\n").unwrap_err().to_string();
+        assert!(e.contains("replay.min_size") && e.contains("16"), "{e}");
+        let e = parse("[replay]\ncapacity = 100\nmin_size = 200\n").unwrap_err().to_string();
+        assert!(e.contains("replay.capacity"), "{e}");
+    }
+
+    #[test]
+    fn nan_is_rejected() {
+        let e = parse("[learner]\ntau = nan\n").unwrap_err().to_string();
+        assert!(e.contains("learner.tau"), "{e}");
+    }
+}

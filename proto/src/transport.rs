@@ -1,0 +1,557 @@
+//! The iceoryx2 transport: a small typed API over the run's shared-memory
+//! services. Every service name starts with `tcl/<run-id>/`.
+//!
+//! - `transitions`: actors -> replay, many publishers to one subscriber,
+//!   no overflow (a full buffer makes the sender wait, then report a stall:
+//!   nothing is dropped or overwritten silently).
+//! - `transitions.ready`: event; senders notify after a burst so the replay
+//!   sleeps instead of polling.
+//! - `params`: learner -> actors, history 1 so a late actor gets the newest
+//!   snapshot at once; overwrite allowed (only the newest matters).
+//!
+//! Ports are `!Send`: each process opens its own [`Transport`] on the thread
+//! that uses it.
+
+use crate::config::Config;
+use crate::wire::{self, FrameError, FrameShape, ParamsHeader, TransitionHeader};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::port::BackpressureAction;
+use iceoryx2::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+type EventService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+type PubSub<H> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [f32], H>;
+
+/// What failed in the transport, with the service it concerns.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    #[error("run id `{0}` is not 1-64 chars of [A-Za-z0-9_.-]")]
+    RunId(String),
+    #[error("cannot create iceoryx2 node `{name}`: {msg}")]
+    Node { name: String, msg: String },
+    #[error("cannot open service `{service}`: {msg} (do all processes of the run use the same config?)")]
+    Service { service: String, msg: String },
+    #[error("cannot create a port on `{service}`: {msg} (too many processes for the config's sizes?)")]
+    Port { service: String, msg: String },
+    #[error("send on `{service}` failed: {msg}")]
+    Send { service: String, msg: String },
+    #[error("replay stalled: `{service}` buffer full for {waited_ms} ms; the transition was not delivered")]
+    Stalled { service: String, waited_ms: u64 },
+    #[error("receive on `{service}` failed: {msg}")]
+    Receive { service: String, msg: String },
+    #[error("wait on `{service}` failed: {msg}")]
+    Wait { service: String, msg: String },
+    #[error("snapshot v{version} not published: param[{index}] is not finite ({value})")]
+    NonFiniteParams { version: u64, index: usize, value: f32 },
+    #[error("transition has obs {obs} + action {act} floats, sender was sized for {max}")]
+    TooLarge { obs: usize, act: usize, max: usize },
+}
+
+/// Why a parameter snapshot was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsError {
+    #[error("snapshot v{version} is for another network (layout hash {got:#x}, this actor's network has {want:#x}); learner and actor configs differ")]
+    LayoutMismatch { version: u64, got: u64, want: u64 },
+    #[error("snapshot v{version} has {got} floats, the network has {want}")]
+    Length { version: u64, got: usize, want: usize },
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+}
+
+/// Service sizes, derived from the config so every process agrees.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sizing {
+    pub max_publishers: usize,
+    pub max_param_subscribers: usize,
+    pub max_nodes: usize,
+    pub transition_buffer: usize,
+    pub stall_timeout: Duration,
+}
+
+impl Sizing {
+    pub fn from_config(cfg: &Config) -> Sizing {
+        let t = &cfg.transport;
+        let max_publishers = cfg.env.actors + t.spare_publishers;
+        let max_param_subscribers = cfg.env.actors + t.spare_subscribers;
+        Sizing {
+            max_publishers,
+            max_param_subscribers,
+            // actors, their spares, replay, learner, launcher, tools
+            max_nodes: max_publishers + max_param_subscribers + 8,
+            transition_buffer: t.transition_buffer,
+            stall_timeout: Duration::from_millis(t.stall_timeout_ms),
+        }
+    }
+}
+
+/// `tcl/<run-id>/<what>`.
+pub fn service_name(run_id: &str, what: &str) -> String {
+    format!("tcl/{run_id}/{what}")
+}
+
+/// One iceoryx2 node per process, bound to a run.
+pub struct Transport {
+    node: Node<ipc::Service>,
+    run_id: String,
+    sizing: Sizing,
+}
+
+fn err_string<E: std::fmt::Debug>(e: E) -> String {
+    format!("{e:?}")
+}
+
+impl Transport {
+    /// Creates this process's node (`role` names it, e.g. `actor-3`) and
+    /// removes the resources of dead nodes left by crashed processes.
+    pub fn open(run_id: &str, role: &str, sizing: Sizing) -> Result<Transport, TransportError> {
+        if !crate::config::is_name(run_id) {
+            return Err(TransportError::RunId(run_id.to_owned()));
+        }
+        iceoryx2::prelude::set_log_level(LogLevel::Error);
+        let name = format!("tcl/{run_id}/{role}");
+        let node_name: NodeName = name
+            .as_str()
+            .try_into()
+            .map_err(|e| TransportError::Node { name: name.clone(), msg: err_string(e) })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| TransportError::Node { name: name.clone(), msg: err_string(e) })?;
+        let t = Transport { node, run_id: run_id.to_owned(), sizing };
+        t.cleanup_dead_nodes();
+        Ok(t)
+    }
+
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    pub fn sizing(&self) -> &Sizing {
+        &self.sizing
+    }
+
+    /// Removes what dead processes left in shared memory; returns how many
+    /// dead nodes were cleaned.
+    pub fn cleanup_dead_nodes(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+
+    fn service_name(&self, what: &str) -> Result<(String, ServiceName), TransportError> {
+        let s = service_name(&self.run_id, what);
+        let n: ServiceName = s
+            .as_str()
+            .try_into()
+            .map_err(|e| TransportError::Service { service: s.clone(), msg: err_string(e) })?;
+        Ok((s, n))
+    }
+
+    fn transitions_service(&self) -> Result<(String, PubSub<TransitionHeader>), TransportError> {
+        let (s, n) = self.service_name("transitions")?;
+        let svc = self
+            .node
+            .service_builder(&n)
+            .publish_subscribe::<[f32]>()
+            .user_header::<TransitionHeader>()
+            .enable_safe_overflow(false)
+            .subscriber_max_buffer_size(self.sizing.transition_buffer)
+            .subscriber_max_borrowed_samples(4)
+            .history_size(0)
+            .max_publishers(self.sizing.max_publishers)
+            .max_subscribers(2)
+            .max_nodes(self.sizing.max_nodes)
+            .open_or_create()
+            .map_err(|e| TransportError::Service { service: s.clone(), msg: err_string(e) })?;
+        Ok((s, svc))
+    }
+
+    fn event(&self, what: &str, notifiers: usize, listeners: usize) -> Result<(String, EventService), TransportError> {
+        let (s, n) = self.service_name(what)?;
+        let svc = self
+            .node
+            .service_builder(&n)
+            .event()
+            .max_notifiers(notifiers)
+            .max_listeners(listeners)
+            .max_nodes(self.sizing.max_nodes)
+            .open_or_create()
+            .map_err(|e| TransportError::Service { service: s.clone(), msg: err_string(e) })?;
+        Ok((s, svc))
+    }
+
+    fn transitions_ready(&self) -> Result<(String, EventService), TransportError> {
+        self.event("transitions.ready", self.sizing.max_publishers + 2, 2)
+    }
+
+    fn params_ready(&self) -> Result<(String, EventService), TransportError> {
+        self.event("params.ready", 2, self.sizing.max_param_subscribers)
+    }
+
+    fn params_service(&self) -> Result<(String, PubSub<ParamsHeader>), TransportError> {
+        let (s, n) = self.service_name("params")?;
+        let svc = self
+            .node
+            .service_builder(&n)
+            .publish_subscribe::<[f32]>()
+            .user_header::<ParamsHeader>()
+            .enable_safe_overflow(true)
+            .history_size(1)
+            .subscriber_max_buffer_size(1)
+            .subscriber_max_borrowed_samples(1)
+            .max_publishers(2)
+            .max_subscribers(self.sizing.max_param_subscribers)
+            .max_nodes(self.sizing.max_nodes)
+            .open_or_create()
+            .map_err(|e| TransportError::Service { service: s.clone(), msg: err_string(e) })?;
+        Ok((s, svc))
+    }
+
+    /// A sender of transitions for `actor`, for payloads of up to
+    /// `max_floats` (obs + action).
+    pub fn transition_sender(&self, actor: u32, max_floats: usize) -> Result<TransitionSender, TransportError> {
+        let (service, svc) = self.transitions_service()?;
+        let stalls = Arc::new(AtomicU64::new(0));
+        let timeout = self.sizing.stall_timeout;
+        let counter = stalls.clone();
+        let publisher = svc
+            .publisher_builder()
+            .initial_max_slice_len(max_floats)
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(2)
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(move |info: &iceoryx2::port::BackpressureInfo| {
+                if info.retries == 0 {
+                    counter.fetch_add(1, Ordering::Relaxed);
+                }
+                if info.elapsed_time < timeout {
+                    BackpressureAction::Retry
+                } else {
+                    BackpressureAction::DiscardDataAndFail
+                }
+            })
+            .create()
+            .map_err(|e| TransportError::Port { service: service.clone(), msg: err_string(e) })?;
+        let (ev_name, ev) = self.transitions_ready()?;
+        let notifier = ev
+            .notifier_builder()
+            .create()
+            .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        Ok(TransitionSender {
+            publisher,
+            notifier,
+            service,
+            run: wire::run_hash(&self.run_id),
+            actor,
+            max_floats,
+            stalls,
+            _svc: svc,
+        })
+    }
+
+    /// The replay's receiver; frames not matching `shape` are rejected.
+    pub fn transition_receiver(&self, shape_dims: (u32, u32)) -> Result<TransitionReceiver, TransportError> {
+        let (service, svc) = self.transitions_service()?;
+        let subscriber = svc
+            .subscriber_builder()
+            .buffer_size(self.sizing.transition_buffer)
+            .create()
+            .map_err(|e| TransportError::Port { service: service.clone(), msg: err_string(e) })?;
+        let (ev_name, ev) = self.transitions_ready()?;
+        let listener = ev
+            .listener_builder()
+            .create()
+            .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        Ok(TransitionReceiver {
+            subscriber,
+            listener,
+            service,
+            shape: FrameShape { run: wire::run_hash(&self.run_id), obs_dim: shape_dims.0, act_dim: shape_dims.1 },
+            _svc: svc,
+        })
+    }
+
+    /// The learner's snapshot publisher for a network of `len` floats.
+    pub fn params_publisher(&self, len: usize, layout_hash: u64) -> Result<ParamsPublisher, TransportError> {
+        let (service, svc) = self.params_service()?;
+        let publisher = svc
+            .publisher_builder()
+            .initial_max_slice_len(len)
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| TransportError::Port { service: service.clone(), msg: err_string(e) })?;
+        let (ev_name, ev) = self.params_ready()?;
+        let notifier = ev
+            .notifier_builder()
+            .create()
+            .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        Ok(ParamsPublisher { publisher, notifier, service, len, layout_hash, _svc: svc })
+    }
+
+    /// An actor's snapshot subscriber for a network of `len` floats.
+    pub fn params_subscriber(&self, len: usize, layout_hash: u64) -> Result<ParamsSubscriber, TransportError> {
+        let (service, svc) = self.params_service()?;
+        let subscriber = svc
+            .subscriber_builder()
+            .buffer_size(1)
+            .history_request(1)
+            .create()
+            .map_err(|e| TransportError::Port { service: service.clone(), msg: err_string(e) })?;
+        let (ev_name, ev) = self.params_ready()?;
+        let listener = ev
+            .listener_builder()
+            .create()
+            .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        Ok(ParamsSubscriber { subscriber, listener, service, len, layout_hash, version: 0, _svc: svc })
+    }
+}
+
+/// An actor's end of `transitions`.
+pub struct TransitionSender {
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [f32], TransitionHeader>,
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    service: String,
+    run: u64,
+    actor: u32,
+    max_floats: usize,
+    stalls: Arc<AtomicU64>,
+    _svc: PubSub<TransitionHeader>,
+}
+
+impl TransitionSender {
+    /// Writes one transition in place and sends it. `header`'s run, actor,
+    /// dims and stamp are filled here. Waits while the replay's buffer is
+    /// full; after the stall timeout returns [`TransportError::Stalled`] and
+    /// the caller still owns the data (nothing was delivered).
+    pub fn send(&self, mut header: TransitionHeader, obs: &[f32], action: &[f32]) -> Result<(), TransportError> {
+        let n = obs.len() + action.len();
+        if n > self.max_floats {
+            return Err(TransportError::TooLarge { obs: obs.len(), act: action.len(), max: self.max_floats });
+        }
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(n)
+            .map_err(|e| TransportError::Send { service: self.service.clone(), msg: err_string(e) })?;
+        header.run = self.run;
+        header.actor = self.actor;
+        header.obs_dim = obs.len() as u32;
+        header.act_dim = action.len() as u32;
+        header.stamp_ns = wire::monotonic_ns();
+        *sample.user_header_mut() = header;
+        let buf = sample.payload_mut();
+        for (d, s) in buf.iter_mut().zip(obs.iter().chain(action)) {
+            d.write(*s);
+        }
+        // SAFETY: all n floats were written just above.
+        let sample = unsafe { sample.assume_init() };
+        let start = std::time::Instant::now();
+        match sample.send() {
+            Ok(_) => Ok(()),
+            Err(iceoryx2::port::SendError::UnableToDeliver) => Err(TransportError::Stalled {
+                service: self.service.clone(),
+                waited_ms: start.elapsed().as_millis() as u64,
+            }),
+            Err(e) => Err(TransportError::Send { service: self.service.clone(), msg: err_string(e) }),
+        }
+    }
+
+    /// Wakes the replay; call once after a burst of sends.
+    pub fn notify(&self) -> Result<(), TransportError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| TransportError::Send { service: format!("{}.ready", self.service), msg: err_string(e) })
+    }
+
+    /// How many sends found the replay's buffer full and had to wait.
+    pub fn stalls(&self) -> u64 {
+        self.stalls.load(Ordering::Relaxed)
+    }
+}
+
+/// A frame that passed the checks.
+#[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    pub header: &'a TransitionHeader,
+    pub obs: &'a [f32],
+    pub action: &'a [f32],
+}
+
+/// The replay's end of `transitions`.
+pub struct TransitionReceiver {
+    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, [f32], TransitionHeader>,
+    listener: iceoryx2::port::listener::Listener<ipc::Service>,
+    service: String,
+    shape: FrameShape,
+    _svc: PubSub<TransitionHeader>,
+}
+
+impl TransitionReceiver {
+    /// Receives up to `max` frames: each valid one goes to `accept`, each
+    /// invalid one to `reject` (it never reaches `accept`). Returns how many
+    /// frames were taken from shared memory.
+    pub fn drain(
+        &self,
+        max: usize,
+        mut accept: impl FnMut(Frame<'_>),
+        mut reject: impl FnMut(FrameError),
+    ) -> Result<usize, TransportError> {
+        let mut n = 0;
+        while n < max {
+            let sample = self
+                .subscriber
+                .receive()
+                .map_err(|e| TransportError::Receive { service: self.service.clone(), msg: err_string(e) })?;
+            let Some(sample) = sample else { break };
+            n += 1;
+            let h = sample.user_header();
+            let p = sample.payload();
+            match wire::check_transition(h, p, &self.shape) {
+                Ok(()) => {
+                    let (obs, action) = p.split_at(h.obs_dim as usize);
+                    accept(Frame { header: h, obs, action });
+                }
+                Err(e) => reject(e),
+            }
+        }
+        Ok(n)
+    }
+
+    /// Sleeps until a sender notifies or `timeout` passes. Returns the
+    /// number of notifications seen.
+    pub fn wait(&self, timeout: Duration) -> Result<u64, TransportError> {
+        self.listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(|e| TransportError::Wait { service: format!("{}.ready", self.service), msg: err_string(e) })
+    }
+
+    /// The shape every accepted frame has.
+    pub fn shape(&self) -> FrameShape {
+        self.shape
+    }
+}
+
+/// The learner's end of `params`.
+pub struct ParamsPublisher {
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [f32], ParamsHeader>,
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    service: String,
+    len: usize,
+    layout_hash: u64,
+    _svc: PubSub<ParamsHeader>,
+}
+
+impl ParamsPublisher {
+    /// Publishes a snapshot; `fill` writes the `len` floats in place. A
+    /// snapshot holding NaN/Inf is refused here, so actors never see one
+    /// (they check layout and length only, keeping adoption cheap).
+    pub fn publish_with(&self, version: u64, updates: u64, fill: impl FnOnce(&mut [f32])) -> Result<(), TransportError> {
+        let mut sample = self
+            .publisher
+            .loan_slice(self.len)
+            .map_err(|e| TransportError::Send { service: self.service.clone(), msg: err_string(e) })?;
+        *sample.user_header_mut() = ParamsHeader {
+            version,
+            layout_hash: self.layout_hash,
+            len: self.len as u64,
+            updates,
+            stamp_ns: wire::monotonic_ns(),
+        };
+        fill(sample.payload_mut());
+        if let Some((index, value)) = wire::first_non_finite(sample.payload()) {
+            return Err(TransportError::NonFiniteParams { version, index, value });
+        }
+        sample
+            .send()
+            .map_err(|e| TransportError::Send { service: self.service.clone(), msg: err_string(e) })?;
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| TransportError::Send { service: format!("{}.ready", self.service), msg: err_string(e) })
+    }
+
+    /// Publishes a snapshot copied from `params`.
+    pub fn publish(&self, version: u64, updates: u64, params: &[f32]) -> Result<(), TransportError> {
+        assert_eq!(params.len(), self.len, "snapshot length must match the publisher's network");
+        self.publish_with(version, updates, |dst| dst.copy_from_slice(params))
+    }
+
+    /// Delivers the newest snapshot to subscribers that joined since the
+    /// last send; call it while idle so late actors are served at once.
+    pub fn maintain(&self) -> Result<(), TransportError> {
+        self.publisher
+            .update_connections()
+            .map_err(|e| TransportError::Send { service: self.service.clone(), msg: err_string(e) })
+    }
+}
+
+/// An actor's end of `params`.
+pub struct ParamsSubscriber {
+    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, [f32], ParamsHeader>,
+    listener: iceoryx2::port::listener::Listener<ipc::Service>,
+    service: String,
+    len: usize,
+    layout_hash: u64,
+    version: u64,
+    _svc: PubSub<ParamsHeader>,
+}
+
+impl ParamsSubscriber {
+    /// Hands the newest snapshot newer than the last adopted one to `adopt`
+    /// in place (zero copy), returning its header and `adopt`'s result;
+    /// `None` when there is none. A snapshot for another network or of the
+    /// wrong length is refused and `adopt` is not called (non-finite ones
+    /// never get published: see [`ParamsPublisher::publish_with`]).
+    pub fn poll_with<R>(
+        &mut self,
+        mut adopt: impl FnMut(&ParamsHeader, &[f32]) -> R,
+    ) -> Result<Option<(ParamsHeader, R)>, ParamsError> {
+        let mut adopted = None;
+        loop {
+            let sample = self
+                .subscriber
+                .receive()
+                .map_err(|e| TransportError::Receive { service: self.service.clone(), msg: err_string(e) })?;
+            let Some(sample) = sample else { break };
+            let h = *sample.user_header();
+            if h.version <= self.version {
+                continue;
+            }
+            if h.layout_hash != self.layout_hash {
+                return Err(ParamsError::LayoutMismatch { version: h.version, got: h.layout_hash, want: self.layout_hash });
+            }
+            let p = sample.payload();
+            if p.len() != self.len || h.len as usize != self.len {
+                return Err(ParamsError::Length { version: h.version, got: p.len(), want: self.len });
+            }
+            let r = adopt(&h, p);
+            self.version = h.version;
+            adopted = Some((h, r));
+        }
+        Ok(adopted)
+    }
+
+    /// Copies the newest new snapshot into `dst` (see [`Self::poll_with`]);
+    /// on refusal `dst` is left as it was.
+    pub fn poll(&mut self, dst: &mut [f32]) -> Result<Option<ParamsHeader>, ParamsError> {
+        if dst.len() != self.len {
+            return Err(ParamsError::Length { version: 0, got: dst.len(), want: self.len });
+        }
+        Ok(self.poll_with(|_, p| dst.copy_from_slice(p))?.map(|(h, ())| h))
+    }
+
+    /// Sleeps until the learner announces a snapshot or `timeout` passes
+    /// (for actors that must not act before they hold a policy).
+    pub fn wait(&self, timeout: Duration) -> Result<u64, TransportError> {
+        self.listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(|e| TransportError::Wait { service: format!("{}.ready", self.service), msg: err_string(e) })
+    }
+
+    /// Version of the last adopted snapshot (0 = none yet).
+    pub fn version(&self) -> u64 {
+        self.version
+    }
+}
