@@ -136,6 +136,7 @@ impl Worker {
         let every = if self.paced_us > 0 { 1 } else { 64 };
         let paced = self.paced_us;
         probe::send_pattern(&tx, self.actor, (self.obs, self.act), 0..self.count, every, |_| pace(paced))?;
+        tx.close(Duration::from_secs(60))?;
         Ok(())
     }
 

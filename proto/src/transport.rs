@@ -23,6 +23,7 @@ use std::time::Duration;
 
 type EventService = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
 type PubSub<H> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [f32], H>;
+type AckService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u64], u64>;
 
 /// What failed in the transport, with the service it concerns.
 #[derive(Debug, thiserror::Error)]
@@ -45,6 +46,10 @@ pub enum TransportError {
     Wait { service: String, msg: String },
     #[error("snapshot v{version} not published: param[{index}] is not finite ({value})")]
     NonFiniteParams { version: u64, index: usize, value: f32 },
+    #[error("actor id {actor} out of range: the config allows ids below {max} (env.actors + transport.spare_publishers)")]
+    ActorId { actor: u32, max: usize },
+    #[error("replay acknowledged {acked} of {sent} transitions of this actor within the timeout")]
+    Unacknowledged { sent: u64, acked: u64 },
     #[error("transition has obs {obs} + action {act} floats, sender was sized for {max}")]
     TooLarge { obs: usize, act: usize, max: usize },
 }
@@ -103,8 +108,10 @@ fn err_string<E: std::fmt::Debug>(e: E) -> String {
 }
 
 impl Transport {
-    /// Creates this process's node (`role` names it, e.g. `actor-3`) and
-    /// removes the resources of dead nodes left by crashed processes.
+    /// Creates this process's node (`role` names it, e.g. `actor-3`).
+    /// Dead nodes are not cleaned here: the replay must first drain what a
+    /// crashed actor delivered, then call [`Self::cleanup_dead_nodes`]; the
+    /// launcher cleans once before a run starts.
     pub fn open(run_id: &str, role: &str, sizing: Sizing) -> Result<Transport, TransportError> {
         if !crate::config::is_name(run_id) {
             return Err(TransportError::RunId(run_id.to_owned()));
@@ -120,9 +127,7 @@ impl Transport {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| TransportError::Node { name: name.clone(), msg: err_string(e) })?;
-        let t = Transport { node, run_id: run_id.to_owned(), sizing };
-        t.cleanup_dead_nodes();
-        Ok(t)
+        Ok(Transport { node, run_id: run_id.to_owned(), sizing })
     }
 
     pub fn run_id(&self) -> &str {
@@ -137,6 +142,18 @@ impl Transport {
     /// dead nodes were cleaned.
     pub fn cleanup_dead_nodes(&self) -> u64 {
         self.node.try_cleanup_dead_nodes().cleanups
+    }
+
+    /// Nodes of this machine whose process died without cleaning up.
+    pub fn dead_nodes(&self) -> usize {
+        let mut n = 0;
+        let _ = Node::<ipc::Service>::list(self.node.config(), |state| {
+            if let NodeState::Dead(_) = state {
+                n += 1;
+            }
+            CallbackProgression::Continue
+        });
+        n
     }
 
     fn service_name(&self, what: &str) -> Result<(String, ServiceName), TransportError> {
@@ -181,6 +198,27 @@ impl Transport {
         Ok((s, svc))
     }
 
+    /// `transitions.acks`: the replay's per-actor receipts, `[sender, frames]`
+    /// for each actor id below `max_publishers`; history 1.
+    fn acks_service(&self) -> Result<(String, AckService), TransportError> {
+        let (s, n) = self.service_name("transitions.acks")?;
+        let svc = self
+            .node
+            .service_builder(&n)
+            .publish_subscribe::<[u64]>()
+            .user_header::<u64>()
+            .enable_safe_overflow(true)
+            .history_size(1)
+            .subscriber_max_buffer_size(1)
+            .subscriber_max_borrowed_samples(1)
+            .max_publishers(2)
+            .max_subscribers(self.sizing.max_publishers + 2)
+            .max_nodes(self.sizing.max_nodes)
+            .open_or_create()
+            .map_err(|e| TransportError::Service { service: s.clone(), msg: err_string(e) })?;
+        Ok((s, svc))
+    }
+
     fn transitions_ready(&self) -> Result<(String, EventService), TransportError> {
         self.event("transitions.ready", self.sizing.max_publishers + 2, 2)
     }
@@ -211,6 +249,9 @@ impl Transport {
     /// A sender of transitions for `actor`, for payloads of up to
     /// `max_floats` (obs + action).
     pub fn transition_sender(&self, actor: u32, max_floats: usize) -> Result<TransitionSender, TransportError> {
+        if actor as usize >= self.sizing.max_publishers {
+            return Err(TransportError::ActorId { actor, max: self.sizing.max_publishers });
+        }
         let (service, svc) = self.transitions_service()?;
         let stalls = Arc::new(AtomicU64::new(0));
         let timeout = self.sizing.stall_timeout;
@@ -238,15 +279,27 @@ impl Transport {
             .notifier_builder()
             .create()
             .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        let (ack_name, ack_svc) = self.acks_service()?;
+        let acks = ack_svc
+            .subscriber_builder()
+            .buffer_size(1)
+            .history_request(1)
+            .create()
+            .map_err(|e| TransportError::Port { service: ack_name, msg: err_string(e) })?;
         Ok(TransitionSender {
             publisher,
             notifier,
+            acks,
             service,
             run: wire::run_hash(&self.run_id),
             actor,
+            sender: random_u64(),
+            sent: std::cell::Cell::new(0),
             max_floats,
+            stall_timeout: timeout,
             stalls,
             _svc: svc,
+            _ack_svc: ack_svc,
         })
     }
 
@@ -263,12 +316,28 @@ impl Transport {
             .listener_builder()
             .create()
             .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        let (ack_name, ack_svc) = self.acks_service()?;
+        let acks = ack_svc
+            .publisher_builder()
+            .initial_max_slice_len(2 * self.sizing.max_publishers)
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| TransportError::Port { service: ack_name, msg: err_string(e) })?;
         Ok(TransitionReceiver {
             subscriber,
             listener,
+            acks,
+            receipts: std::cell::RefCell::new(Receipts {
+                per_actor: vec![(0, 0); self.sizing.max_publishers],
+                gaps: 0,
+                dirty: false,
+                published: std::time::Instant::now(),
+            }),
             service,
             shape: FrameShape { run: wire::run_hash(&self.run_id), obs_dim: shape_dims.0, act_dim: shape_dims.1 },
             _svc: svc,
+            _ack_svc: ack_svc,
         })
     }
 
@@ -312,48 +381,140 @@ impl Transport {
 pub struct TransitionSender {
     publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [f32], TransitionHeader>,
     notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    acks: iceoryx2::port::subscriber::Subscriber<ipc::Service, [u64], u64>,
     service: String,
     run: u64,
     actor: u32,
+    sender: u64,
+    sent: std::cell::Cell<u64>,
     max_floats: usize,
+    stall_timeout: Duration,
     stalls: Arc<AtomicU64>,
     _svc: PubSub<TransitionHeader>,
+    _ack_svc: AckService,
+}
+
+/// A random id from the clock, the pid and a counter (no RNG dependency).
+fn random_u64() -> u64 {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let mut x = wire::monotonic_ns() ^ ((std::process::id() as u64) << 32) ^ COUNTER.fetch_add(1, Ordering::Relaxed).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    // splitmix64 finaliser
+    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    (x ^ (x >> 31)) | 1
 }
 
 impl TransitionSender {
     /// Writes one transition in place and sends it. `header`'s run, actor,
-    /// dims and stamp are filled here. Waits while the replay's buffer is
-    /// full; after the stall timeout returns [`TransportError::Stalled`] and
-    /// the caller still owns the data (nothing was delivered).
+    /// dims, sender, seq and stamp are filled here. Waits while the replay's
+    /// buffer is full or the replay is not (yet) attached; after the stall
+    /// timeout returns [`TransportError::Stalled`] and the caller still owns
+    /// the data (nothing was delivered).
     pub fn send(&self, mut header: TransitionHeader, obs: &[f32], action: &[f32]) -> Result<(), TransportError> {
         let n = obs.len() + action.len();
         if n > self.max_floats {
             return Err(TransportError::TooLarge { obs: obs.len(), act: action.len(), max: self.max_floats });
         }
-        let mut sample = self
-            .publisher
-            .loan_slice_uninit(n)
-            .map_err(|e| TransportError::Send { service: self.service.clone(), msg: err_string(e) })?;
         header.run = self.run;
         header.actor = self.actor;
         header.obs_dim = obs.len() as u32;
         header.act_dim = action.len() as u32;
-        header.stamp_ns = wire::monotonic_ns();
-        *sample.user_header_mut() = header;
-        let buf = sample.payload_mut();
-        for (d, s) in buf.iter_mut().zip(obs.iter().chain(action)) {
-            d.write(*s);
-        }
-        // SAFETY: all n floats were written just above.
-        let sample = unsafe { sample.assume_init() };
+        self.deliver(header, n, |buf| {
+            for (d, s) in buf.iter_mut().zip(obs.iter().chain(action)) {
+                d.write(*s);
+            }
+        })
+    }
+
+    /// Loans a sample of `n` floats, lets `write` fill all of them, and sends
+    /// it until one receiver took it. iceoryx2 reports a frame that found a
+    /// full queue of a not-yet-attached receiver as delivered to nobody
+    /// (Ok(0)); such a frame is written and sent again, never lost.
+    fn deliver(
+        &self,
+        mut header: TransitionHeader,
+        n: usize,
+        write: impl Fn(&mut [std::mem::MaybeUninit<f32>]),
+    ) -> Result<(), TransportError> {
         let start = std::time::Instant::now();
-        match sample.send() {
-            Ok(_) => Ok(()),
-            Err(iceoryx2::port::SendError::UnableToDeliver) => Err(TransportError::Stalled {
-                service: self.service.clone(),
-                waited_ms: start.elapsed().as_millis() as u64,
-            }),
-            Err(e) => Err(TransportError::Send { service: self.service.clone(), msg: err_string(e) }),
+        let send_err = |e: String| TransportError::Send { service: self.service.clone(), msg: e };
+        loop {
+            let mut sample = self.publisher.loan_slice_uninit(n).map_err(|e| send_err(err_string(e)))?;
+            header.sender = self.sender;
+            header.seq = self.sent.get();
+            header.stamp_ns = wire::monotonic_ns();
+            *sample.user_header_mut() = header;
+            write(sample.payload_mut());
+            // SAFETY: `write` initialised all n floats.
+            let sample = unsafe { sample.assume_init() };
+            let stalled = match sample.send() {
+                Ok(0) => start.elapsed() >= self.stall_timeout,
+                Ok(_) => {
+                    self.sent.set(self.sent.get() + 1);
+                    return Ok(());
+                }
+                Err(iceoryx2::port::SendError::UnableToDeliver) => true,
+                Err(e) => return Err(send_err(err_string(e))),
+            };
+            if stalled {
+                return Err(TransportError::Stalled {
+                    service: self.service.clone(),
+                    waited_ms: start.elapsed().as_millis() as u64,
+                });
+            }
+            std::thread::yield_now();
+        }
+    }
+
+    /// Sends `header` and `payload` exactly as given (run, dims and flags
+    /// included): for tools and tests that must produce any frame, valid or
+    /// not. The receiver validates every frame.
+    pub fn send_raw(&self, header: TransitionHeader, payload: &[f32]) -> Result<(), TransportError> {
+        self.deliver(header, payload.len(), |buf| {
+            for (d, s) in buf.iter_mut().zip(payload) {
+                d.write(*s);
+            }
+        })
+    }
+
+    /// Frames the replay has acknowledged from this sender instance.
+    pub fn acknowledged(&self) -> Result<u64, TransportError> {
+        let mut acked = 0;
+        while let Some(s) = self
+            .acks
+            .receive()
+            .map_err(|e| TransportError::Receive { service: format!("{}.acks", self.service), msg: err_string(e) })?
+        {
+            let p = s.payload();
+            let i = 2 * self.actor as usize;
+            if p.len() > i + 1 && p[i] == self.sender {
+                acked = p[i + 1];
+            }
+        }
+        Ok(acked)
+    }
+
+    /// Frames sent by this sender instance.
+    pub fn sent(&self) -> u64 {
+        self.sent.get()
+    }
+
+    /// Waits until the replay has taken every frame this sender sent, so
+    /// that closing the port loses nothing (a publisher's undelivered frames
+    /// vanish with it). Call before a clean exit.
+    pub fn close(self, timeout: Duration) -> Result<(), TransportError> {
+        let end = std::time::Instant::now() + timeout;
+        let mut acked = 0;
+        loop {
+            acked = acked.max(self.acknowledged()?);
+            if acked >= self.sent.get() {
+                return Ok(());
+            }
+            if std::time::Instant::now() >= end {
+                return Err(TransportError::Unacknowledged { sent: self.sent.get(), acked });
+            }
+            self.notify()?;
+            std::thread::sleep(Duration::from_millis(2));
         }
     }
 
@@ -383,9 +544,33 @@ pub struct Frame<'a> {
 pub struct TransitionReceiver {
     subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, [f32], TransitionHeader>,
     listener: iceoryx2::port::listener::Listener<ipc::Service>,
+    acks: iceoryx2::port::publisher::Publisher<ipc::Service, [u64], u64>,
+    receipts: std::cell::RefCell<Receipts>,
     service: String,
     shape: FrameShape,
     _svc: PubSub<TransitionHeader>,
+    _ack_svc: AckService,
+}
+
+/// Per actor id: (sender instance, frames taken from it).
+struct Receipts {
+    per_actor: Vec<(u64, u64)>,
+    gaps: u64,
+    dirty: bool,
+    published: std::time::Instant,
+}
+
+impl Receipts {
+    /// Records a frame; counts a gap when frames of one sender went missing.
+    fn record(&mut self, h: &TransitionHeader) {
+        if let Some(r) = self.per_actor.get_mut(h.actor as usize) {
+            if r.0 == h.sender && h.seq > r.1 {
+                self.gaps += h.seq - r.1;
+            }
+            *r = (h.sender, h.seq + 1);
+            self.dirty = true;
+        }
+    }
 }
 
 impl TransitionReceiver {
@@ -407,6 +592,7 @@ impl TransitionReceiver {
             let Some(sample) = sample else { break };
             n += 1;
             let h = sample.user_header();
+            self.receipts.borrow_mut().record(h);
             let p = sample.payload();
             match wire::check_transition(h, p, &self.shape) {
                 Ok(()) => {
@@ -416,7 +602,34 @@ impl TransitionReceiver {
                 Err(e) => reject(e),
             }
         }
+        if n < max || self.receipts.borrow().published.elapsed() > Duration::from_millis(5) {
+            self.publish_acks()?;
+        }
         Ok(n)
+    }
+
+    /// Publishes the receipts if they changed (drain does this when the
+    /// queue runs dry and at least every 5 ms).
+    pub fn publish_acks(&self) -> Result<(), TransportError> {
+        let mut r = self.receipts.borrow_mut();
+        if !r.dirty {
+            return Ok(());
+        }
+        let send_err = |msg: String| TransportError::Send { service: format!("{}.acks", self.service), msg };
+        let sample = self
+            .acks
+            .loan_slice_uninit(2 * r.per_actor.len())
+            .map_err(|e| send_err(err_string(e)))?;
+        let sample = sample.write_from_fn(|i| if i % 2 == 0 { r.per_actor[i / 2].0 } else { r.per_actor[i / 2].1 });
+        sample.send().map_err(|e| send_err(err_string(e)))?;
+        r.dirty = false;
+        r.published = std::time::Instant::now();
+        Ok(())
+    }
+
+    /// Frames that never arrived from senders still attached (sequence gaps).
+    pub fn gaps(&self) -> u64 {
+        self.receipts.borrow().gaps
     }
 
     /// Sleeps until a sender notifies or `timeout` passes. Returns the
@@ -425,6 +638,12 @@ impl TransitionReceiver {
         self.listener
             .timed_wait(|_| {}, timeout)
             .map_err(|e| TransportError::Wait { service: format!("{}.ready", self.service), msg: err_string(e) })
+    }
+
+    /// Publishers now attached to `transitions` (dead ones count until
+    /// [`Transport::cleanup_dead_nodes`] removed them).
+    pub fn publishers(&self) -> usize {
+        self._svc.dynamic_config().number_of_publishers()
     }
 
     /// The shape every accepted frame has.

@@ -36,6 +36,10 @@ pub struct TransitionHeader {
     pub policy_version: u64,
     /// CLOCK_MONOTONIC time of sending, in ns (latency metrics).
     pub stamp_ns: u64,
+    /// Random id of the sending port instance (a restarted actor gets a new one).
+    pub sender: u64,
+    /// Frames this sender instance sent before this one (gap detection, acks).
+    pub seq: u64,
     pub actor: u32,
     pub env: u32,
     /// Bits of [`flags`].

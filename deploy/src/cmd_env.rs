@@ -1,0 +1,110 @@
+//! `tcl env`: list the registered tasks, print a task's spec, and roll out
+//! one episode to CSV. Only argument parsing and printing live here; the
+//! rollout itself is `actor::rollout::rollout_files`.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Args, Subcommand, ValueEnum};
+
+#[derive(Debug, Subcommand)]
+pub enum EnvCmd {
+    /// List the registered tasks with a one-line description each.
+    List,
+    /// Print a task's spec: observation layout, action bounds, limits,
+    /// info scalars, privileged state and settable initial state.
+    Info {
+        /// Task name (see `tcl env list`).
+        task: String,
+        /// Print the spec as TOML instead of a table.
+        #[arg(long)]
+        toml: bool,
+    },
+    /// Roll out one episode and write it as CSV (one row per step: t,
+    /// observation, action, reward, terminated, truncated, next
+    /// observation, info scalars, privileged state).
+    Rollout(RolloutArgs),
+}
+
+/// Which built-in policy chooses the actions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PolicyArg {
+    /// Uniform random actions within the bounds, seeded by --seed.
+    Random,
+    /// The task's heuristic controller (reads the privileged state).
+    Heuristic,
+}
+
+#[derive(Debug, Args)]
+pub struct RolloutArgs {
+    /// Task name (see `tcl env list`).
+    #[arg(long)]
+    pub task: String,
+    /// Seed of the episode (terrain, initial state, noise, random policy).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Initial-state file: `name = value` lines for the task's initial-state
+    /// components (see `tcl env info TASK`), e.g. `theta` and `theta_dot`
+    /// for the pendulum; the lander's terrain heights, position, angle,
+    /// velocities and initial force.
+    #[arg(long)]
+    pub state: Option<PathBuf>,
+    /// Actions file: CSV, one action per line (`#` comments allowed).
+    #[arg(long, conflicts_with = "policy")]
+    pub actions: Option<PathBuf>,
+    /// Policy choosing the actions when no actions file is given.
+    #[arg(long, value_enum, default_value_t = PolicyArg::Random)]
+    pub policy: PolicyArg,
+    /// Stop after this many steps at most (default: the whole episode).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Where to write the CSV.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write the episode's initial state here, in the --state format,
+    /// so that `--seed S --state FILE` replays it.
+    #[arg(long)]
+    pub save_state: Option<PathBuf>,
+}
+
+impl EnvCmd {
+    pub fn run(self) -> anyhow::Result<()> {
+        match self {
+            EnvCmd::List => {
+                for t in actor::tasks() {
+                    println!("{:<16} {}", t.name, t.description);
+                }
+            }
+            EnvCmd::Info { task, toml } => {
+                let env = actor::make_env(&task, &actor::EnvOptions::default())?;
+                if toml {
+                    print!("{}", toml::to_string(env.spec()).context("writing the spec as TOML")?);
+                } else {
+                    print!("{}", env.spec());
+                }
+            }
+            EnvCmd::Rollout(a) => {
+                let files = actor::rollout::RolloutFiles {
+                    task: a.task,
+                    seed: a.seed,
+                    state: a.state,
+                    actions: a.actions,
+                    heuristic: a.policy == PolicyArg::Heuristic,
+                    max_steps: a.steps,
+                    out: a.out.clone(),
+                    save_state: a.save_state,
+                };
+                let s = actor::rollout::rollout_files(&files)?;
+                let end = if s.terminated {
+                    "terminated"
+                } else if s.truncated {
+                    "truncated"
+                } else {
+                    "stopped"
+                };
+                println!("{} steps ({end}), return {:.3}, written to {}", s.steps, s.episode_return, a.out.display());
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,54 @@
+//! The `tcl` binary's config commands: errors name the key, show round-trips.
+
+use std::process::Command;
+
+const TCL: &str = env!("CARGO_BIN_EXE_tcl");
+
+fn tcl(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(TCL).args(args).output().expect("run tcl");
+    (out.status.success(), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+}
+
+fn temp_file(name: &str, text: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("tcl-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn shipped_configs_pass_check() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/configs");
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        let (ok, out, err) = tcl(&["config", "check", p.to_str().unwrap()]);
+        assert!(ok, "{}: {err}", p.display());
+        assert!(out.ends_with(": ok\n"), "{out}");
+    }
+}
+
+#[test]
+fn check_names_the_bad_key_value_and_range() {
+    let p = temp_file("bad-range.toml", "[learner]\nbatch_size = 0\n");
+    let (ok, _, err) = tcl(&["config", "check", p.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(err.contains("learner.batch_size") && err.contains('0') && err.contains("[1, 65536]"), "{err}");
+    let p = temp_file("bad-key.toml", "[replay]\ncapacityy = 10\n");
+    let (ok, _, err) = tcl(&["config", "check", p.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(err.contains("capacityy") && err.contains("bad-key.toml"), "{err}");
+    let (ok, _, err) = tcl(&["config", "check", "/nonexistent/x.toml"]);
+    assert!(!ok && err.contains("/nonexistent/x.toml"), "{err}");
+}
+
+#[test]
+fn show_prints_a_config_that_checks() {
+    let p = temp_file("partial.toml", "[env]\nactors = 3\n");
+    let (ok, shown, err) = tcl(&["config", "show", p.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    assert!(shown.contains("actors = 3") && shown.contains("# Number of actor processes"), "{shown}");
+    let q = temp_file("shown.toml", &shown);
+    let (ok, _, err) = tcl(&["config", "check", q.to_str().unwrap()]);
+    assert!(ok, "{err}");
+}

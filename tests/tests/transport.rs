@@ -1,0 +1,190 @@
+//! Multi-process tests of the iceoryx2 transport: real processes, real
+//! shared memory.
+
+use proto::probe;
+use proto::transport::{ParamsError, Transport};
+use proto::wire::{self, flags};
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+use tests::{test_sizing, unique_run, Peer};
+
+const PEER: &str = env!("CARGO_BIN_EXE_transport-peer");
+const OBS: usize = 51;
+const ACT: usize = 24;
+
+fn s(v: impl ToString) -> String {
+    v.to_string()
+}
+
+fn send_args(run: &str, actor: u32, from: u64, to: u64, pace_us: u64) -> Vec<String> {
+    vec![s("send"), s(run), s(actor), s(from), s(to), s(OBS), s(ACT), s(pace_us)]
+}
+
+/// Receives until `done(counts)` or the deadline; checks every frame
+/// against the pattern and per-actor order. Returns per-actor counts.
+fn receive_until(
+    rx: &proto::transport::TransitionReceiver,
+    next: &mut HashMap<u32, u64>,
+    deadline: Duration,
+    mut done: impl FnMut(&HashMap<u32, u64>) -> bool,
+) {
+    let end = Instant::now() + deadline;
+    while !done(next) {
+        assert!(Instant::now() < end, "timed out; received so far {next:?}");
+        let n = rx
+            .drain(
+                1024,
+                |f| {
+                    assert!(probe::pattern_matches(&f, probe::PATTERN_EPISODE_LEN), "corrupt frame {:?}", f.header);
+                    let want = next.entry(f.header.actor).or_insert(0);
+                    assert_eq!(probe::pattern_seq(&f), *want, "actor {} out of order", f.header.actor);
+                    *want += 1;
+                },
+                |e| panic!("unexpected rejection: {e}"),
+            )
+            .unwrap();
+        if n == 0 {
+            rx.wait(Duration::from_millis(20)).unwrap();
+        }
+    }
+}
+
+#[test]
+fn four_publisher_processes_every_transition_once_in_order() {
+    let run = unique_run("four");
+    let t = Transport::open(&run, "replay", test_sizing()).unwrap();
+    let rx = t.transition_receiver((OBS as u32, ACT as u32)).unwrap();
+    const N: u64 = 20_000;
+    let mut peers: Vec<Peer> = (0..4).map(|a| Peer::spawn(PEER, &send_args(&run, a, 0, N, 0))).collect();
+    let mut next = HashMap::new();
+    receive_until(&rx, &mut next, Duration::from_secs(120), |c| c.values().sum::<u64>() == 4 * N);
+    for p in &mut peers {
+        p.wait_ok();
+    }
+    // Nothing more arrives: exactly once.
+    std::thread::sleep(Duration::from_millis(50));
+    assert_eq!(rx.drain(usize::MAX, |_| {}, |_| {}).unwrap(), 0);
+    assert_eq!(next.len(), 4);
+    assert!(next.values().all(|&c| c == N), "{next:?}");
+}
+
+#[test]
+fn sigkilled_publisher_blocks_no_one_and_is_cleaned_up() {
+    let run = unique_run("kill");
+    let t = Transport::open(&run, "replay", test_sizing()).unwrap();
+    let rx = t.transition_receiver((OBS as u32, ACT as u32)).unwrap();
+    let mut victim = Peer::spawn(PEER, &send_args(&run, 7, 0, u64::MAX, 200));
+    assert_eq!(victim.line(), "ready");
+    let mut next = HashMap::new();
+    receive_until(&rx, &mut next, Duration::from_secs(30), |c| c.get(&7).copied().unwrap_or(0) >= 50);
+    // SIGKILL mid-stream.
+    unsafe { libc::kill(victim.0.id() as i32, libc::SIGKILL) };
+    victim.0.wait().unwrap();
+    // Others start and finish while the dead node is still registered.
+    const N: u64 = 5_000;
+    let mut peers: Vec<Peer> = (0..2).map(|a| Peer::spawn(PEER, &send_args(&run, a, 0, N, 0))).collect();
+    receive_until(&rx, &mut next, Duration::from_secs(60), |c| {
+        c.get(&0).copied().unwrap_or(0) == N && c.get(&1).copied().unwrap_or(0) == N
+    });
+    for p in &mut peers {
+        p.wait_ok();
+    }
+    // Drain what the victim had delivered before it died; all in order.
+    let _ = rx.drain(usize::MAX, |f| assert!(probe::pattern_matches(&f, probe::PATTERN_EPISODE_LEN)), |e| panic!("{e}"));
+    // iceoryx2 may already have removed the dead node when the new peers
+    // opened the service; either way nothing of it may remain.
+    t.cleanup_dead_nodes();
+    assert_eq!(t.dead_nodes(), 0, "a dead node's resources are left");
+    assert_eq!(rx.publishers(), 0, "the dead publisher still holds its port");
+    assert_eq!(rx.gaps(), 0);
+}
+
+#[test]
+fn late_params_subscriber_gets_the_newest_snapshot_while_learner_idles() {
+    let run = unique_run("late");
+    let (len, hash) = (1000usize, 0xabcdu64);
+    let mut learner = Peer::spawn(PEER, &[s("params-pub"), s(&run), s(len), s(hash), s(5), s(1500)]);
+    assert_eq!(learner.line(), "published 5");
+    // The learner is now idle (only maintaining); a late actor joins.
+    let t = Transport::open(&run, "actor", test_sizing()).unwrap();
+    let mut sub = t.params_subscriber(len, hash).unwrap();
+    let mut buf = vec![0.0; len];
+    let start = Instant::now();
+    let got = loop {
+        if let Some(h) = sub.poll(&mut buf).unwrap() {
+            break h;
+        }
+        assert!(start.elapsed() < Duration::from_secs(3), "late subscriber got nothing");
+        sub.wait(Duration::from_millis(20)).unwrap();
+    };
+    assert_eq!(got.version, 5, "must be the newest, not an older snapshot");
+    assert_eq!(got.updates, 50);
+    assert_eq!(buf[0], 5000.0);
+    assert_eq!(buf[len - 1], (5000 + len - 1) as f32);
+    // Nothing older follows.
+    assert!(sub.poll(&mut buf).unwrap().is_none());
+    learner.wait_ok();
+}
+
+#[test]
+fn snapshot_for_another_network_is_refused() {
+    let run = unique_run("layout");
+    let len = 64usize;
+    let right = wire::layout_hash([("pi.w", &[4i64, 16][..])]);
+    let wrong = wire::layout_hash([("pi.w", &[16i64, 4][..])]);
+    let mut learner = Peer::spawn(PEER, &[s("params-pub"), s(&run), s(len), s(wrong), s(1), s(1500)]);
+    assert_eq!(learner.line(), "published 1");
+    let t = Transport::open(&run, "actor", test_sizing()).unwrap();
+    let mut sub = t.params_subscriber(len, right).unwrap();
+    let mut buf = vec![7.0; len];
+    let start = Instant::now();
+    let err = loop {
+        match sub.poll(&mut buf) {
+            Err(e) => break e,
+            Ok(Some(h)) => panic!("adopted a snapshot of another layout: {h:?}"),
+            Ok(None) => {
+                assert!(start.elapsed() < Duration::from_secs(3), "no snapshot arrived");
+                sub.wait(Duration::from_millis(20)).unwrap();
+            }
+        }
+    };
+    assert!(matches!(err, ParamsError::LayoutMismatch { got, want, .. } if got == wrong && want == right));
+    assert!(err.to_string().contains("another network"), "{err}");
+    assert!(buf.iter().all(|&x| x == 7.0), "refused snapshot touched the buffer");
+    assert_eq!(sub.version(), 0);
+    learner.wait_ok();
+}
+
+#[test]
+fn malformed_frames_are_rejected_and_counted_good_ones_pass() {
+    let run = unique_run("bad");
+    let t = Transport::open(&run, "replay", test_sizing()).unwrap();
+    let rx = t.transition_receiver((OBS as u32, ACT as u32)).unwrap();
+    let mut peer = Peer::spawn(PEER, &[s("send-bad"), s(&run), s(3), s(OBS), s(ACT)]);
+    let mut rejected: HashMap<&'static str, u32> = HashMap::new();
+    let mut messages = Vec::new();
+    let mut good = Vec::new();
+    let end = Instant::now() + Duration::from_secs(20);
+    while good.len() < 7 || rejected.values().sum::<u32>() < 7 {
+        assert!(Instant::now() < end, "got {good:?} good, {rejected:?} rejected");
+        let n = rx
+            .drain(
+                64,
+                |f| good.push((f.header.step, f.header.flags & flags::FIRST)),
+                |e| {
+                    *rejected.entry(e.reason()).or_insert(0) += 1;
+                    messages.push(e.to_string());
+                },
+            )
+            .unwrap();
+        if n == 0 {
+            rx.wait(Duration::from_millis(20)).unwrap();
+        }
+    }
+    peer.wait_ok();
+    assert_eq!(good.iter().map(|g| g.0).collect::<Vec<_>>(), (0..7).collect::<Vec<_>>());
+    let want: HashMap<&str, u32> = [("length", 1), ("dims", 1), ("non_finite", 3), ("flags", 1), ("wrong_run", 1)].into();
+    assert_eq!(rejected, want);
+    assert!(messages.iter().all(|m| m.starts_with("actor 3:")), "{messages:?}");
+    assert!(messages.iter().any(|m| m.contains("action[0] is not finite")), "{messages:?}");
+}
