@@ -35,8 +35,9 @@
 //! velocity `vx`, `vy`, `omega` (Box2D world units: m, rad, m/s, rad/s),
 //! and the force `force_x`, `force_y` applied to its centre on the first
 //! step. Gymnasium's reset is the case x = 10, y = 13.333, angle = velocity
-//! = 0 with a force drawn from U(-1000, 1000)². The legs start at their
-//! rest pose relative to the lander, moving with it rigidly. The dispersion
+//! = 0 with a force drawn from U(-1000, 1000)². The legs start in
+//! Gymnasium's starting pose relative to the hull, rotated with it and
+//! moving with it rigidly. The dispersion
 //! noise still comes from the seed, so `reset_to(seed, initial_state())`
 //! replays `reset(seed)` exactly.
 
@@ -125,7 +126,7 @@ fn full_layout() -> Vec<ObsField> {
 
 fn init_state_layout() -> Vec<ObsField> {
     let mut fields: Vec<ObsField> =
-        (0..=CHUNKS).map(|i| ObsField::scalar(&format!("terrain_h{i}"), 0.0, (H / 2.0) as f32)).collect();
+        (0..=CHUNKS).map(|i| ObsField::scalar(&format!("terrain_h{i}"), 0.0, H as f32)).collect();
     fields.extend([
         ObsField::scalar("x", 0.0, W as f32),
         ObsField::scalar("y", 0.0, 2.0 * H as f32),
@@ -449,9 +450,11 @@ fn create_lander(world: &mut b2::World<NoUserData>, s: &LanderInit) -> b2::BodyH
     lander
 }
 
-/// Creates leg `side` (-1: left of the hull's +x side as in Gymnasium's
-/// loop, +1) at its rest pose relative to the lander, moving rigidly with
-/// it, and its motorised, limited revolute joint.
+/// Creates a leg and its motorised, limited revolute joint. `side` is
+/// Gymnasium's loop variable `i`: -1 makes `legs[0]` (placed on the +x side
+/// of the hull), +1 makes `legs[1]` (on the -x side). The leg starts in
+/// Gymnasium's starting pose relative to the hull, rotated with it and
+/// moving rigidly with it.
 fn create_leg(world: &mut b2::World<NoUserData>, lander: b2::BodyHandle, s: &LanderInit, side: f64) -> b2::BodyHandle {
     let (sin, cos) = s.angle.sin_cos();
     let (dx, dy) = (-(side * LEG_AWAY / SCALE), 0.0);
@@ -701,9 +704,43 @@ mod tests {
         assert!(impulse[0].abs() < 1e-12 && (impulse[1] - 13.0 * 4.0 / 30.0).abs() < 1e-12, "{impulse:?}");
         assert!((point[1] - (5.0 - 4.0 / 30.0)).abs() < 1e-12);
         assert!(imp.side.is_none());
-        // Right side engine (a1 > 0.5) pushes the lander toward -x.
+        // a1 > 0.5 (Gymnasium's "right" booster), upright: an impulse toward
+        // +x applied 12 px left of and 14 px above the centre, so it also
+        // turns the lander clockwise.
         let imp = engine_impulses([0.0, 1.0], [10.0, 5.0], 0.0, [0.0, 0.0]);
-        assert!(imp.side.unwrap().0[0] < 0.0);
+        let (impulse, point) = imp.side.unwrap();
+        assert!((impulse[0] - 0.6 * 12.0 / 30.0).abs() < 1e-12 && impulse[1].abs() < 1e-12, "{impulse:?}");
+        assert!((point[0] - (10.0 - 12.0 / 30.0)).abs() < 1e-12 && (point[1] - (5.0 + 14.0 / 30.0)).abs() < 1e-12, "{point:?}");
+    }
+
+    /// On a tilted, moving hull the legs start where Gymnasium puts them
+    /// relative to an upright resting one (±LEG_AWAY beside the centre,
+    /// tilted by ±0.05; note that Gymnasium's joints start stretched by
+    /// LEG_DOWN and Box2D pulls them together on the first step), rotated
+    /// with the hull and moving rigidly with it.
+    #[test]
+    fn legs_start_in_gymnasiums_pose_relative_to_the_hull() {
+        let init = LanderInit { x: 9.0, y: 11.0, angle: 0.4, vx: 1.0, vy: -2.0, omega: 0.7, force: [0.0, 0.0] };
+        let sim = Sim::build(&smooth_terrain(&[1.0; CHUNKS + 1]), &init);
+        let lander = sim.world.body(sim.lander);
+        let mut sides = Vec::new();
+        for (handle, body) in sim.world.bodies() {
+            if handle == sim.lander || body.borrow().body_type() != b2::BodyType::Dynamic {
+                continue;
+            }
+            let leg = body.borrow();
+            let local = lander.local_point(leg.position());
+            let side = if local.x > 0.0 { -1.0 } else { 1.0 };
+            assert!((local.x as f64 + side * LEG_AWAY / SCALE).abs() < 1e-5 && local.y.abs() < 1e-5, "{local:?}");
+            assert!((leg.angle() as f64 - (0.4 + side * 0.05)).abs() < 1e-6);
+            let rigid = lander.linear_velocity_from_world_point(leg.world_center());
+            let v = leg.linear_velocity();
+            assert!((v.x - rigid.x).abs() < 1e-5 && (v.y - rigid.y).abs() < 1e-5, "{v:?} vs {rigid:?}");
+            assert!((leg.angular_velocity() - 0.7).abs() < 1e-6);
+            sides.push(side);
+        }
+        sides.sort_by(f64::total_cmp);
+        assert_eq!(sides, [-1.0, 1.0]);
     }
 
     #[test]

@@ -44,6 +44,7 @@ pub fn run_script(name: &str, args: &[&str]) -> Result<String, PythonError> {
     let python = venv_python().ok_or_else(|| PythonError::NoVenv(venv_dir()))?;
     let path = script(name);
     let out = Command::new(python)
+        .arg("-B") // no __pycache__ in the source tree
         .arg(&path)
         .args(args)
         .output()

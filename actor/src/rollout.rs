@@ -62,6 +62,13 @@ pub struct StepRecord {
     pub info: Info,
 }
 
+impl StepRecord {
+    /// The episode ended on this step (terminated or truncated).
+    pub fn done(&self) -> bool {
+        self.terminated || self.truncated
+    }
+}
+
 /// A rolled-out episode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Rollout {

@@ -2,6 +2,7 @@
 
 mod bench_transport;
 mod cmd_config;
+mod cmd_env;
 
 use clap::{Parser, Subcommand};
 
@@ -17,6 +18,9 @@ enum Cmd {
     /// Validate or print a run config (TOML).
     #[command(subcommand)]
     Config(cmd_config::ConfigCmd),
+    /// Environments: list tasks, print a spec, roll out an episode to CSV.
+    #[command(subcommand)]
+    Env(cmd_env::EnvCmd),
     /// Benchmarks (not tests): measured side by side with a baseline.
     #[command(subcommand)]
     Bench(BenchCmd),
@@ -26,6 +30,12 @@ enum Cmd {
 enum BenchCmd {
     /// iceoryx2 transitions and params vs a Unix-socket + bincode baseline.
     Transport(bench_transport::TransportBench),
+    /// Env steps/s per task, next to the Python Gymnasium env in the same run.
+    Env {
+        /// Seconds measured per task and side.
+        #[arg(long, default_value_t = 3.0)]
+        seconds: f64,
+    },
     /// A process of the transport benchmark (started by it).
     #[command(hide = true)]
     TransportWorker(bench_transport::Worker),
@@ -35,11 +45,33 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.cmd {
         Cmd::Config(c) => c.run(),
+        Cmd::Env(c) => c.run(),
         Cmd::Bench(BenchCmd::Transport(b)) => b.run(),
+        Cmd::Bench(BenchCmd::Env { seconds }) => bench_env(seconds),
         Cmd::Bench(BenchCmd::TransportWorker(w)) => w.run(),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }
+}
+
+/// `tcl bench env`: Rust and Python side by side, one task at a time.
+fn bench_env(seconds: f64) -> anyhow::Result<()> {
+    println!("| task | Rust steps/s | Gymnasium steps/s | ratio |");
+    println!("|---|---|---|---|");
+    for t in actor::tasks() {
+        let rust = actor::bench::env_steps(t.name, seconds)?;
+        match actor::bench::python_env_steps(t.name, seconds) {
+            Ok(py) => println!(
+                "| {} | {:.0} | {:.0} | {:.1}x |",
+                t.name,
+                rust.steps_per_s(),
+                py.steps_per_s(),
+                rust.steps_per_s() / py.steps_per_s()
+            ),
+            Err(e) => println!("| {} | {:.0} | ({e}) | |", t.name, rust.steps_per_s()),
+        }
+    }
+    Ok(())
 }

@@ -4,6 +4,7 @@
 
 pub mod config;
 pub mod probe;
+pub mod rng;
 pub mod spec;
 pub mod transport;
 pub mod wire;

@@ -151,7 +151,7 @@ impl EnvSpec {
             ));
         }
         for (i, (lo, hi)) in self.action_low.iter().zip(&self.action_high).enumerate() {
-            if !(lo <= hi) || !lo.is_finite() || !hi.is_finite() {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
                 return bad(format!("action bounds [{lo}, {hi}] at index {i} are not a finite interval"));
             }
         }
@@ -160,7 +160,7 @@ impl EnvSpec {
                 if f.size == 0 {
                     return bad(format!("{what} field '{}' has size 0", f.name));
                 }
-                if !(f.low <= f.high) {
+                if f.low.is_nan() || f.high.is_nan() || f.low > f.high {
                     return bad(format!("{what} field '{}' has low {} > high {}", f.name, f.low, f.high));
                 }
             }
@@ -168,7 +168,7 @@ impl EnvSpec {
         if self.max_episode_steps == 0 {
             return bad("max_episode_steps is 0".into());
         }
-        if !(self.control_period_s > 0.0) {
+        if self.control_period_s.is_nan() || self.control_period_s <= 0.0 {
             return bad(format!("control_period_s is {}", self.control_period_s));
         }
         Ok(())

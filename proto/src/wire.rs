@@ -75,6 +75,86 @@ pub struct ParamsHeader {
     pub stamp_ns: u64,
 }
 
+/// Header of a batch of windows (replay -> learner); the payload is one flat
+/// `[f32]` laid out as [`BatchLayout`] says.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("tcl::BatchHeader.v1")]
+pub struct BatchHeader {
+    /// Batches the replay has sent before this one.
+    pub seq: u64,
+    /// Transitions inserted into the replay when it was sampled.
+    pub inserted: u64,
+    pub n: u32,
+    pub t: u32,
+    pub obs_dim: u32,
+    pub act_dim: u32,
+    /// Leading steps of each window that are burn-in only.
+    pub burn_in: u32,
+    pub _pad: u32,
+}
+
+/// Where each array of a batch lies in its flat payload. All arrays are
+/// `[n, t, dim]`, row-major; flags are 0.0 / 1.0.
+///
+/// - `obs`, `action`: o_t, a_t; `reward`: r_{t+1}.
+/// - `prev_action`: a_{t-1} (zero at an episode's first step).
+/// - `terminated`, `truncated`: the episode ended after this step.
+/// - `mask`: 1 where the step is a real step (action and reward valid). The
+///   step after an episode's last one carries its final observation with
+///   mask 0; past it everything is 0. The next observation of step j is
+///   `obs[j + 1]`.
+/// - `first`: 1 where the step is its episode's first (zero LSTM state).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BatchLayout {
+    pub n: usize,
+    pub t: usize,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+}
+
+impl BatchLayout {
+    /// Names of the arrays in payload order with their last dimension.
+    pub fn arrays(&self) -> [(&'static str, usize); 8] {
+        [
+            ("obs", self.obs_dim),
+            ("action", self.act_dim),
+            ("prev_action", self.act_dim),
+            ("reward", 1),
+            ("terminated", 1),
+            ("truncated", 1),
+            ("mask", 1),
+            ("first", 1),
+        ]
+    }
+
+    /// Float range of array `name` in the payload.
+    pub fn range(&self, name: &str) -> std::ops::Range<usize> {
+        let mut start = 0;
+        for (a, d) in self.arrays() {
+            let len = self.n * self.t * d;
+            if a == name {
+                return start..start + len;
+            }
+            start += len;
+        }
+        panic!("no batch array named {name}")
+    }
+
+    /// Total floats of the payload.
+    pub fn len(&self) -> usize {
+        self.n * self.t * (2 * self.act_dim + self.obs_dim + 5)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn of_header(h: &BatchHeader) -> BatchLayout {
+        BatchLayout { n: h.n as usize, t: h.t as usize, obs_dim: h.obs_dim as usize, act_dim: h.act_dim as usize }
+    }
+}
+
 /// FNV-1a, 64 bit.
 fn fnv1a(hash: u64, bytes: &[u8]) -> u64 {
     bytes.iter().fold(hash, |h, &b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
@@ -225,6 +305,19 @@ mod tests {
         let mut bad = h;
         bad.run = 7;
         assert_eq!(check_transition(&bad, &p, &s).unwrap_err().reason(), "wrong_run");
+    }
+
+    #[test]
+    fn batch_layout_tiles_the_payload() {
+        let l = BatchLayout { n: 3, t: 4, obs_dim: 5, act_dim: 2 };
+        let mut end = 0;
+        for (name, d) in l.arrays() {
+            let r = l.range(name);
+            assert_eq!(r.start, end);
+            assert_eq!(r.len(), 3 * 4 * d);
+            end = r.end;
+        }
+        assert_eq!(end, l.len());
     }
 
     #[test]

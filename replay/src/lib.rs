@@ -1,1 +1,11 @@
-//! placeholder-free empty crate, filled by its issue.
+//! `replay`: the sequence replay server behind Algorithm 2 — storage of
+//! transitions per (actor, env) stream, uniform window sampling, the
+//! samples-per-insert rate limiter, crash-safe checkpoints and datasets.
+
+pub mod checkpoint;
+pub mod limiter;
+pub mod sample;
+pub mod store;
+
+pub use limiter::RateLimiter;
+pub use store::{Dims, SequenceStore};

@@ -1,0 +1,283 @@
+//! Checkpoints of the store, the limiter and the sampler RNG.
+//!
+//! File format (little endian), also used for offline datasets:
+//!
+//! ```text
+//! magic    8 bytes  "TCLRPLY1"
+//! meta_len u64      length of meta
+//! meta     bincode 2 (standard config) of `Meta`
+//! arrays   for each stored slot, oldest first: obs f32 x obs_dim, then
+//!          action f32 x act_dim, reward f32, flags u32, policy_version u64,
+//!          episode-link fields are rebuilt on load
+//! crc32    u32      CRC-32 of every byte before it
+//! ```
+//!
+//! Writes are atomic: a temp file in the same directory, fsync, rename,
+//! fsync of the directory. A file that fails any check is reported and never
+//! loaded.
+
+use crate::limiter::LimiterState;
+use crate::store::{Dims, SequenceStore, StreamTail};
+use proto::wire::TransitionHeader;
+use serde::{Deserialize, Serialize};
+use std::io::{BufReader, BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+
+const MAGIC: &[u8; 8] = b"TCLRPLY1";
+
+/// Why a checkpoint could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("checkpoint {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("checkpoint {path} is not a replay checkpoint (bad magic)")]
+    Magic { path: PathBuf },
+    #[error("checkpoint {path} is truncated: {what}")]
+    Truncated { path: PathBuf, what: String },
+    #[error("checkpoint {path} is corrupt: CRC-32 {got:#010x}, expected {want:#010x}")]
+    Checksum { path: PathBuf, got: u32, want: u32 },
+    #[error("checkpoint {path}: metadata unreadable: {msg}")]
+    Meta { path: PathBuf, msg: String },
+    #[error("checkpoint {path} holds obs {got_obs} / action {got_act}, this replay stores {want_obs} / {want_act}")]
+    Dims { path: PathBuf, got_obs: usize, got_act: usize, want_obs: usize, want_act: usize },
+}
+
+/// Everything but the arrays.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Meta {
+    pub format: u32,
+    pub dims: Dims,
+    pub capacity: usize,
+    pub written: u64,
+    pub stored: usize,
+    pub breaks: u64,
+    pub limiter: LimiterState,
+    pub rng: [u64; 4],
+    /// Per stored slot, oldest first: (actor, env, sender, episode, step).
+    pub keys: Vec<(u32, u32, u64, u64, u64)>,
+    pub tails: Vec<StreamTail>,
+    /// Free text: task name, run id, what produced the file.
+    pub note: String,
+}
+
+/// A restored replay state.
+pub struct Restored {
+    pub store: SequenceStore,
+    pub limiter: LimiterState,
+    pub rng: [u64; 4],
+    pub note: String,
+}
+
+struct CrcWriter<W: Write> {
+    inner: W,
+    crc: crc32fast::Hasher,
+}
+
+impl<W: Write> Write for CrcWriter<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.crc.update(&buf[..n]);
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+/// Writes `store` (+ limiter, rng) to `path` atomically.
+pub fn save(path: &Path, store: &SequenceStore, keys: &[(u32, u32, u64, u64, u64)], limiter: LimiterState, rng: [u64; 4], note: &str) -> Result<(), CheckpointError> {
+    let io = |source| CheckpointError::Io { path: path.to_owned(), source };
+    let tmp = path.with_extension("tmp");
+    let meta = Meta {
+        format: 1,
+        dims: store.dims(),
+        capacity: store.capacity(),
+        written: store.inserted(),
+        stored: store.len(),
+        breaks: store.breaks(),
+        limiter,
+        rng,
+        keys: keys.to_vec(),
+        tails: store.streams().to_vec(),
+        note: note.to_owned(),
+    };
+    assert_eq!(keys.len(), store.len(), "one key per stored slot");
+    let meta_bytes = bincode::serde::encode_to_vec(&meta, bincode::config::standard())
+        .map_err(|e| CheckpointError::Meta { path: path.to_owned(), msg: e.to_string() })?;
+    let file = std::fs::File::create(&tmp).map_err(io)?;
+    let mut w = CrcWriter { inner: BufWriter::with_capacity(1 << 20, file), crc: crc32fast::Hasher::new() };
+    w.write_all(MAGIC).map_err(io)?;
+    w.write_all(&(meta_bytes.len() as u64).to_le_bytes()).map_err(io)?;
+    w.write_all(&meta_bytes).map_err(io)?;
+    let d = store.dims();
+    for i in 0..store.len() {
+        let s = store.slot_of_age(i);
+        write_f32s(&mut w, &store.obs[s * d.obs..(s + 1) * d.obs]).map_err(io)?;
+        write_f32s(&mut w, &store.action[s * d.act..(s + 1) * d.act]).map_err(io)?;
+        w.write_all(&store.reward[s].to_le_bytes()).map_err(io)?;
+        w.write_all(&store.flags[s].to_le_bytes()).map_err(io)?;
+        w.write_all(&store.policy_version[s].to_le_bytes()).map_err(io)?;
+    }
+    let crc = w.crc.clone().finalize();
+    let mut inner = w.inner;
+    inner.write_all(&crc.to_le_bytes()).map_err(io)?;
+    let file = inner.into_inner().map_err(|e| io(e.into_error()))?;
+    file.sync_all().map_err(io)?;
+    drop(file);
+    std::fs::rename(&tmp, path).map_err(io)?;
+    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::File::open(dir).and_then(|d| d.sync_all()).map_err(io)?;
+    }
+    Ok(())
+}
+
+fn write_f32s(w: &mut impl Write, xs: &[f32]) -> std::io::Result<()> {
+    for x in xs {
+        w.write_all(&x.to_le_bytes())?;
+    }
+    Ok(())
+}
+
+/// Reads and verifies a checkpoint; `dims` must match the running replay
+/// (`None` accepts any). The capacity is the file's unless `capacity` is
+/// given (then the newest transitions that fit are kept).
+pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<Restored, CheckpointError> {
+    let io = |source| CheckpointError::Io { path: path.to_owned(), source };
+    let bytes = {
+        let mut f = BufReader::new(std::fs::File::open(path).map_err(io)?);
+        let mut v = Vec::new();
+        f.read_to_end(&mut v).map_err(io)?;
+        v
+    };
+    let truncated = |what: &str| CheckpointError::Truncated { path: path.to_owned(), what: what.to_owned() };
+    if bytes.len() < 8 + 8 + 4 {
+        return Err(truncated("shorter than the fixed header"));
+    }
+    if &bytes[..8] != MAGIC {
+        return Err(CheckpointError::Magic { path: path.to_owned() });
+    }
+    let meta_len = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
+    if meta_len > bytes.len() - 20 {
+        return Err(truncated("metadata runs past the end"));
+    }
+    let (body, tail) = bytes.split_at(bytes.len() - 4);
+    let want = u32::from_le_bytes(tail.try_into().unwrap());
+    let got = crc32fast::hash(body);
+    let (meta, _): (Meta, usize) = bincode::serde::decode_from_slice(&body[16..16 + meta_len], bincode::config::standard())
+        .map_err(|e| CheckpointError::Meta { path: path.to_owned(), msg: e.to_string() })
+        .map_err(|e| if got != want { CheckpointError::Checksum { path: path.to_owned(), got, want } } else { e })?;
+    let d = meta.dims;
+    let per = 4 * (d.obs + d.act) + 4 + 4 + 8;
+    let need = 16 + meta_len + meta.stored * per;
+    if body.len() != need {
+        return Err(truncated(&format!("{} bytes of arrays, {} expected for {} transitions", body.len() as i64 - 16 - meta_len as i64, need - 16 - meta_len, meta.stored)));
+    }
+    if got != want {
+        return Err(CheckpointError::Checksum { path: path.to_owned(), got, want });
+    }
+    if let Some(w) = dims {
+        if w != d {
+            return Err(CheckpointError::Dims { path: path.to_owned(), got_obs: d.obs, got_act: d.act, want_obs: w.obs, want_act: w.act });
+        }
+    }
+    if meta.keys.len() != meta.stored {
+        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("{} keys for {} transitions", meta.keys.len(), meta.stored) });
+    }
+    let cap = capacity.unwrap_or(meta.capacity).max(1);
+    let mut store = SequenceStore::new(cap, d);
+    let skip = meta.stored.saturating_sub(cap);
+    let mut at = 16 + meta_len + skip * per;
+    let f32s = |b: &[u8]| b.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect::<Vec<f32>>();
+    for &(actor, env, sender, episode, step) in &meta.keys[skip..] {
+        let obs = f32s(&body[at..at + 4 * d.obs]);
+        at += 4 * d.obs;
+        let action = f32s(&body[at..at + 4 * d.act]);
+        at += 4 * d.act;
+        let reward = f32::from_le_bytes(body[at..at + 4].try_into().unwrap());
+        let flags = u32::from_le_bytes(body[at + 4..at + 8].try_into().unwrap());
+        let policy_version = u64::from_le_bytes(body[at + 8..at + 16].try_into().unwrap());
+        at += 16;
+        let h = TransitionHeader { actor, env, sender, episode, step, reward, flags, policy_version, ..Default::default() };
+        store.insert(&h, &obs, &action);
+    }
+    store.restore_counters(meta.written, meta.breaks);
+    Ok(Restored { store, limiter: meta.limiter, rng: meta.rng, note: meta.note })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::tests::insert_step;
+
+    fn temp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("tcl-replay-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d.join(name)
+    }
+
+    fn filled() -> (SequenceStore, Vec<(u32, u32, u64, u64, u64)>) {
+        let mut s = SequenceStore::new(50, Dims { obs: 3, act: 1 });
+        let mut keys = Vec::new();
+        for k in 0..80u64 {
+            let (a, ep, step) = ((k % 2) as u32, k / 20, (k / 2) % 10);
+            insert_step(&mut s, a, 0, ep, step, 9);
+            keys.push((a, 0, 1 + a as u64, ep, step));
+        }
+        let keys = keys[30..].to_vec();
+        (s, keys)
+    }
+
+    #[test]
+    fn round_trip_restores_windows_and_counters() {
+        let (s, keys) = filled();
+        let p = temp("rt.ckpt");
+        save(&p, &s, &keys, LimiterState { inserts: 80, samples: 7 }, [1, 2, 3, 4], "note").unwrap();
+        let r = load(&p, Some(s.dims()), None).unwrap();
+        assert_eq!(r.limiter, LimiterState { inserts: 80, samples: 7 });
+        assert_eq!(r.rng, [1, 2, 3, 4]);
+        assert_eq!(r.store.len(), 50);
+        assert_eq!(r.store.inserted(), 80);
+        // Same windows: same obs along every chain, oldest first.
+        let l = proto::wire::BatchLayout { n: 1, t: 6, obs_dim: 3, act_dim: 1 };
+        for i in 0..50 {
+            let (a, b) = (s.slot_of_age(i), r.store.slot_of_age(i));
+            let mut x = vec![0.0; l.len()];
+            let mut y = vec![0.0; l.len()];
+            crate::sample::write_window(&s, a, 0, &l, &mut x);
+            crate::sample::write_window(&r.store, b, 0, &l, &mut y);
+            // The first stored step of a stream lost its predecessor in both.
+            assert_eq!(x, y, "window at age {i} differs after restore");
+        }
+    }
+
+    #[test]
+    fn corrupt_truncated_and_foreign_files_are_refused() {
+        let (s, keys) = filled();
+        let p = temp("bad.ckpt");
+        save(&p, &s, &keys, LimiterState::default(), [0; 4], "").unwrap();
+        let good = std::fs::read(&p).unwrap();
+        // One flipped bit in the arrays.
+        let mut b = good.clone();
+        let i = b.len() - 40;
+        b[i] ^= 0x10;
+        std::fs::write(&p, &b).unwrap();
+        let e = load(&p, None, None).err().unwrap();
+        assert!(matches!(e, CheckpointError::Checksum { .. }), "{e}");
+        assert!(e.to_string().contains("corrupt") && e.to_string().contains("bad.ckpt"));
+        // Truncated.
+        std::fs::write(&p, &good[..good.len() - 100]).unwrap();
+        let e = load(&p, None, None).err().unwrap();
+        assert!(matches!(e, CheckpointError::Truncated { .. } | CheckpointError::Checksum { .. }), "{e}");
+        std::fs::write(&p, &good[..10]).unwrap();
+        assert!(matches!(load(&p, None, None), Err(CheckpointError::Truncated { .. })));
+        // Not a checkpoint.
+        std::fs::write(&p, b"hello world, this is not a checkpoint").unwrap();
+        assert!(matches!(load(&p, None, None), Err(CheckpointError::Magic { .. })));
+        // Other dims.
+        std::fs::write(&p, &good).unwrap();
+        let e = load(&p, Some(Dims { obs: 4, act: 1 }), None).err().unwrap();
+        assert!(matches!(e, CheckpointError::Dims { .. }), "{e}");
+        // No temp file left behind by a good save.
+        assert!(!p.with_extension("tmp").exists());
+    }
+}

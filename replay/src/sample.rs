@@ -1,0 +1,213 @@
+//! Sampling for Algorithm 2: N windows of T = burn-in + L1 + L2 consecutive
+//! steps, each starting uniformly at random among the stored training steps,
+//! written straight into a flat batch payload ([`proto::wire::BatchLayout`]).
+
+use crate::store::SequenceStore;
+use proto::rng::Rng;
+use proto::wire::{flags, BatchLayout};
+
+const NONE: u32 = u32::MAX;
+
+/// Picks a start slot uniformly among valid starts (rejection sampling over
+/// the stored slots; final-observation frames are rejected). `None` when the
+/// store holds no training step.
+pub fn sample_start(store: &SequenceStore, rng: &mut Rng) -> Option<usize> {
+    let len = store.len();
+    if len == 0 {
+        return None;
+    }
+    // Final-observation frames are at most half of the slots (one per
+    // episode of >= 1 step), so this ends fast; the bound guards an empty set.
+    for _ in 0..64 * len.max(16) {
+        let slot = store.slot_of_age(rng.below(len as u64) as usize);
+        if store.is_start(slot) {
+            return Some(slot);
+        }
+    }
+    None
+}
+
+/// Writes window `row` of `layout` starting at `start` into `out` (the
+/// whole batch payload). Steps past the stream's chain are zero.
+pub fn write_window(store: &SequenceStore, start: usize, row: usize, layout: &BatchLayout, out: &mut [f32]) {
+    let (t, od, ad) = (layout.t, layout.obs_dim, layout.act_dim);
+    let r = |name: &str| layout.range(name).start;
+    let (o_obs, o_act, o_prev, o_rew, o_term, o_trunc, o_mask, o_first) =
+        (r("obs"), r("action"), r("prev_action"), r("reward"), r("terminated"), r("truncated"), r("mask"), r("first"));
+    let base = row * t;
+    // a_{t-1} of the first step: the stored previous step's action, when linked.
+    let mut prev_action: Option<usize> = match store.prev[start] {
+        NONE => None,
+        p => Some(p as usize),
+    };
+    let mut cur = start as u32;
+    for j in 0..t {
+        let k = base + j;
+        if cur == NONE {
+            out[o_obs + k * od..o_obs + (k + 1) * od].fill(0.0);
+            out[o_act + k * ad..o_act + (k + 1) * ad].fill(0.0);
+            out[o_prev + k * ad..o_prev + (k + 1) * ad].fill(0.0);
+            for o in [o_rew, o_term, o_trunc, o_mask, o_first] {
+                out[o + k] = 0.0;
+            }
+            continue;
+        }
+        let c = cur as usize;
+        let f = store.flags[c];
+        let real = f & flags::FINAL_OBS == 0;
+        out[o_obs + k * od..o_obs + (k + 1) * od].copy_from_slice(&store.obs[c * od..(c + 1) * od]);
+        out[o_act + k * ad..o_act + (k + 1) * ad].copy_from_slice(&store.action[c * ad..(c + 1) * ad]);
+        let prev_dst = &mut out[o_prev + k * ad..o_prev + (k + 1) * ad];
+        match prev_action {
+            Some(p) if f & flags::FIRST == 0 => prev_dst.copy_from_slice(&store.action[p * ad..(p + 1) * ad]),
+            _ => prev_dst.fill(0.0),
+        }
+        let bit = |b: u32| if f & b != 0 { 1.0 } else { 0.0 };
+        out[o_rew + k] = store.reward[c];
+        out[o_term + k] = bit(flags::TERMINATED);
+        out[o_trunc + k] = bit(flags::TRUNCATED);
+        out[o_mask + k] = if real { 1.0 } else { 0.0 };
+        out[o_first + k] = bit(flags::FIRST);
+        prev_action = Some(c);
+        cur = store.next[c];
+    }
+}
+
+/// Fills a whole batch: `layout.n` windows at uniform starts. Returns the
+/// start slots, or `None` when the store holds no training step.
+pub fn sample_batch(store: &SequenceStore, rng: &mut Rng, layout: &BatchLayout, out: &mut [f32]) -> Option<Vec<usize>> {
+    assert_eq!(out.len(), layout.len(), "batch buffer does not match its layout");
+    assert_eq!((layout.obs_dim, layout.act_dim), (store.dims().obs, store.dims().act));
+    let mut starts = Vec::with_capacity(layout.n);
+    for row in 0..layout.n {
+        let s = sample_start(store, rng)?;
+        write_window(store, s, row, layout, out);
+        starts.push(s);
+    }
+    Some(starts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::tests::insert_step;
+    use crate::store::Dims;
+
+    fn layout(n: usize, t: usize) -> BatchLayout {
+        BatchLayout { n, t, obs_dim: 3, act_dim: 1 }
+    }
+
+    fn get(out: &[f32], l: &BatchLayout, name: &str, row: usize, j: usize, d: usize) -> f32 {
+        let dim = l.arrays().iter().find(|a| a.0 == name).unwrap().1;
+        out[l.range(name).start + (row * l.t + j) * dim + d]
+    }
+
+    /// Property: over random episode lengths and stream interleavings, every
+    /// sampled window stays in one stream and one episode, steps are
+    /// consecutive, the step after the last carries the final observation
+    /// with mask 0, and everything after is zero.
+    #[test]
+    fn windows_respect_streams_episodes_and_masks() {
+        for seed in 0..40u64 {
+            let mut rng = Rng::seed_from(seed);
+            let cap = 50 + rng.below(300) as usize;
+            let mut s = SequenceStore::new(cap, Dims { obs: 3, act: 1 });
+            let streams = 1 + rng.below(4) as u32;
+            // per stream: (episode, step, len)
+            let mut st: Vec<(u64, u64, u64)> = (0..streams).map(|_| (0, 0, 1 + rng.below(12))).collect();
+            for _ in 0..(cap * 2) {
+                let a = rng.below(streams as u64) as u32;
+                let (ep, step, len) = st[a as usize];
+                insert_step(&mut s, a, 7, ep, step, len);
+                st[a as usize] = if step == len { (ep + 1, 0, 1 + rng.below(12)) } else { (ep, step + 1, len) };
+            }
+            let l = layout(32, 1 + rng.below(10) as usize);
+            let mut out = vec![f32::NAN; l.len()];
+            sample_batch(&s, &mut rng, &l, &mut out).unwrap();
+            for row in 0..l.n {
+                let who = get(&out, &l, "obs", row, 0, 0);
+                let ep = get(&out, &l, "obs", row, 0, 1);
+                let step0 = get(&out, &l, "obs", row, 0, 2);
+                assert_eq!(get(&out, &l, "mask", row, 0, 0), 1.0, "a window starts at a real step");
+                assert_eq!(get(&out, &l, "first", row, 0, 0), (step0 == 0.0) as u8 as f32);
+                let mut ended = false;
+                let mut past_final = false;
+                for j in 0..l.t {
+                    let m = get(&out, &l, "mask", row, j, 0);
+                    if m == 0.0 && get(&out, &l, "obs", row, j, 0) == 0.0 {
+                        // The stream's newest step so far: nothing follows yet.
+                        past_final = true;
+                    }
+                    if past_final {
+                        for name in ["obs", "action", "prev_action", "reward", "mask", "first"] {
+                            assert_eq!(get(&out, &l, name, row, j, 0), 0.0, "{name} after the episode");
+                        }
+                        continue;
+                    }
+                    assert_eq!(get(&out, &l, "obs", row, j, 0), who, "window mixes streams");
+                    assert_eq!(get(&out, &l, "obs", row, j, 1), ep, "window mixes episodes");
+                    assert_eq!(get(&out, &l, "obs", row, j, 2), step0 + j as f32, "steps not consecutive");
+                    if ended {
+                        assert_eq!(m, 0.0, "final observation is masked");
+                        past_final = true;
+                        continue;
+                    }
+                    assert_eq!(m, 1.0);
+                    assert_eq!(get(&out, &l, "action", row, j, 0), step0 + j as f32 + 0.5);
+                    if j > 0 {
+                        assert_eq!(get(&out, &l, "prev_action", row, j, 0), step0 + j as f32 - 0.5);
+                    }
+                    ended = get(&out, &l, "truncated", row, j, 0) == 1.0;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn first_step_prev_action_is_zero_and_mid_episode_is_linked() {
+        let mut s = SequenceStore::new(64, Dims { obs: 3, act: 1 });
+        for step in 0..=5 {
+            insert_step(&mut s, 0, 0, 0, step, 5);
+        }
+        let l = layout(1, 3);
+        let mut out = vec![0.0; l.len()];
+        write_window(&s, 0, 0, &l, &mut out);
+        assert_eq!(get(&out, &l, "prev_action", 0, 0, 0), 0.0);
+        write_window(&s, 2, 0, &l, &mut out);
+        assert_eq!(get(&out, &l, "prev_action", 0, 0, 0), 1.5);
+        assert_eq!(get(&out, &l, "first", 0, 0, 0), 0.0);
+    }
+
+    /// Chi-square: start slots are uniform over valid starts.
+    #[test]
+    fn starts_are_uniform() {
+        let mut s = SequenceStore::new(200, Dims { obs: 3, act: 1 });
+        let mut step = 0;
+        let mut ep = 0;
+        for _ in 0..260 {
+            insert_step(&mut s, 0, 0, ep, step, 9);
+            if step == 9 {
+                step = 0;
+                ep += 1;
+            } else {
+                step += 1;
+            }
+        }
+        let valid: Vec<usize> = (0..s.len()).map(|i| s.slot_of_age(i)).filter(|&x| s.is_start(x)).collect();
+        let k = valid.len();
+        let draws = 200 * k;
+        let mut counts = vec![0u64; s.capacity()];
+        let mut rng = Rng::seed_from(11);
+        for _ in 0..draws {
+            counts[sample_start(&s, &mut rng).unwrap()] += 1;
+        }
+        let expect = draws as f64 / k as f64;
+        let chi2: f64 = valid.iter().map(|&v| (counts[v] as f64 - expect).powi(2) / expect).sum();
+        // Invalid starts never drawn.
+        let drawn_invalid: u64 = (0..s.capacity()).filter(|x| !valid.contains(x)).map(|x| counts[x]).sum();
+        assert_eq!(drawn_invalid, 0);
+        // df = k - 1 (~179); the 0.999 quantile is about k - 1 + 3.1 * sqrt(2 (k - 1)).
+        let df = (k - 1) as f64;
+        assert!(chi2 < df + 3.1 * (2.0 * df).sqrt(), "chi2 {chi2} for df {df}");
+    }
+}

@@ -1,0 +1,297 @@
+//! The sequence store: a structure-of-arrays ring buffer of transitions with
+//! FIFO eviction, each slot linked to the previous and next step of its
+//! (actor, env) stream so windows of consecutive steps can be read back
+//! although streams interleave in the ring.
+//!
+//! A stream's steps link only within one episode of one sender instance, so
+//! a window never mixes streams or episodes: past an episode's end (or a
+//! gap) its steps are masked.
+
+use proto::wire::{flags, TransitionHeader};
+use std::collections::HashMap;
+
+const NONE: u32 = u32::MAX;
+
+/// Observation and action sizes of every stored transition.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Dims {
+    pub obs: usize,
+    pub act: usize,
+}
+
+/// Where the last step of a stream went, to link the next one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct StreamTail {
+    pub actor: u32,
+    pub env: u32,
+    pub slot: u32,
+    /// `written` counter of that slot when it was written (detects reuse).
+    pub generation: u64,
+    pub sender: u64,
+    pub episode: u64,
+    pub step: u64,
+    pub inserted: u64,
+}
+
+/// The ring buffer. Fields are public to the crate for sampling and
+/// checkpoints; use the methods from outside.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SequenceStore {
+    pub(crate) dims: Dims,
+    pub(crate) capacity: usize,
+    pub(crate) obs: Vec<f32>,
+    pub(crate) action: Vec<f32>,
+    pub(crate) reward: Vec<f32>,
+    pub(crate) flags: Vec<u32>,
+    pub(crate) policy_version: Vec<u64>,
+    /// Value of `written` when the slot was last written.
+    pub(crate) generation: Vec<u64>,
+    pub(crate) next: Vec<u32>,
+    pub(crate) prev: Vec<u32>,
+    /// Total transitions ever written; the next slot is `written % capacity`.
+    pub(crate) written: u64,
+    pub(crate) tails: Vec<StreamTail>,
+    pub(crate) stream_of: HashMap<(u32, u32), usize>,
+    /// Steps that did not continue their stream's last step (lost or reordered frames).
+    pub(crate) breaks: u64,
+    /// Transitions inserted before the checkpoint this store was restored from, beyond those re-inserted.
+    pub(crate) written_before_restore: u64,
+}
+
+impl SequenceStore {
+    /// An empty store of `capacity` transitions.
+    pub fn new(capacity: usize, dims: Dims) -> SequenceStore {
+        assert!(capacity > 0 && capacity < NONE as usize, "capacity must be in 1..2^32-1");
+        SequenceStore {
+            dims,
+            capacity,
+            obs: vec![0.0; capacity * dims.obs],
+            action: vec![0.0; capacity * dims.act],
+            reward: vec![0.0; capacity],
+            flags: vec![0; capacity],
+            policy_version: vec![0; capacity],
+            generation: vec![0; capacity],
+            next: vec![NONE; capacity],
+            prev: vec![NONE; capacity],
+            written: 0,
+            tails: Vec::new(),
+            stream_of: HashMap::new(),
+            breaks: 0,
+            written_before_restore: 0,
+        }
+    }
+
+    pub fn dims(&self) -> Dims {
+        self.dims
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Transitions stored now.
+    pub fn len(&self) -> usize {
+        (self.written as usize).min(self.capacity)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.written == 0
+    }
+
+    /// Transitions ever inserted (across restores).
+    pub fn inserted(&self) -> u64 {
+        self.written_before_restore + self.written
+    }
+
+    /// Steps that did not continue their stream (gaps, restarts mid-episode).
+    pub fn breaks(&self) -> u64 {
+        self.breaks
+    }
+
+    /// Bytes held by the arrays (the store's memory, less a few words).
+    pub fn memory_bytes(&self) -> usize {
+        self.capacity * Self::bytes_per_transition(self.dims)
+    }
+
+    /// Bytes of storage one transition takes.
+    pub fn bytes_per_transition(dims: Dims) -> usize {
+        4 * (dims.obs + dims.act) + 4 + 4 + 8 + 8 + 4 + 4
+    }
+
+    /// The streams seen, with their insert counts.
+    pub fn streams(&self) -> &[StreamTail] {
+        &self.tails
+    }
+
+    /// Ring position of the i-th oldest stored transition.
+    pub(crate) fn slot_of_age(&self, i: usize) -> usize {
+        let oldest = self.written.saturating_sub(self.capacity as u64);
+        ((oldest + i as u64) % self.capacity as u64) as usize
+    }
+
+    /// Stores one validated transition (dims must match; the replay's
+    /// receiver has checked the frame).
+    pub fn insert(&mut self, h: &TransitionHeader, obs: &[f32], action: &[f32]) {
+        debug_assert_eq!(obs.len(), self.dims.obs);
+        debug_assert_eq!(action.len(), self.dims.act);
+        let slot = (self.written % self.capacity as u64) as usize;
+        self.evict(slot);
+        let d = self.dims;
+        self.obs[slot * d.obs..(slot + 1) * d.obs].copy_from_slice(obs);
+        let a = &mut self.action[slot * d.act..(slot + 1) * d.act];
+        if h.flags & flags::FINAL_OBS == 0 {
+            a.copy_from_slice(action);
+        } else {
+            a.fill(0.0);
+        }
+        self.reward[slot] = if h.flags & flags::FINAL_OBS == 0 { h.reward } else { 0.0 };
+        self.flags[slot] = h.flags;
+        self.policy_version[slot] = h.policy_version;
+        self.generation[slot] = self.written;
+        self.link(slot, h);
+        self.written += 1;
+    }
+
+    /// Frees `slot` for reuse: its successor loses its back link.
+    fn evict(&mut self, slot: usize) {
+        if self.written < self.capacity as u64 {
+            return;
+        }
+        let n = self.next[slot];
+        if n != NONE {
+            self.prev[n as usize] = NONE;
+        }
+        self.next[slot] = NONE;
+        self.prev[slot] = NONE;
+    }
+
+    /// Links `slot` after its stream's last step when it continues it.
+    fn link(&mut self, slot: usize, h: &TransitionHeader) {
+        let key = (h.actor, h.env);
+        let idx = match self.stream_of.get(&key) {
+            Some(&i) => i,
+            None => {
+                self.tails.push(StreamTail { actor: h.actor, env: h.env, slot: NONE, ..Default::default() });
+                self.stream_of.insert(key, self.tails.len() - 1);
+                self.tails.len() - 1
+            }
+        };
+        let t = self.tails[idx];
+        let tail_alive = t.slot != NONE && self.generation[t.slot as usize] == t.generation;
+        let same_episode = t.sender == h.sender && t.episode == h.episode;
+        let tail_open = tail_alive && self.flags[t.slot as usize] & flags::FINAL_OBS == 0;
+        if tail_open && same_episode && h.step == t.step + 1 {
+            self.next[t.slot as usize] = slot as u32;
+            self.prev[slot] = t.slot;
+        } else if h.flags & flags::FIRST == 0 && t.slot != NONE {
+            // A mid-episode step that does not continue the tail.
+            self.breaks += 1;
+        }
+        self.tails[idx] = StreamTail {
+            slot: slot as u32,
+            generation: self.written,
+            sender: h.sender,
+            episode: h.episode,
+            step: h.step,
+            inserted: t.inserted + 1,
+            ..t
+        };
+    }
+
+    /// After a restore re-inserted the stored slots: the lifetime counters
+    /// of the original store (ring position and tails stay as rebuilt).
+    pub(crate) fn restore_counters(&mut self, written: u64, breaks: u64) {
+        // The ring was rebuilt from slot 0; keep its own `written` for slot
+        // arithmetic but report the original totals.
+        self.written_before_restore = written.saturating_sub(self.written);
+        self.breaks = breaks;
+    }
+
+    /// True when a window may start at `slot` (a training step, not a
+    /// final-observation frame).
+    pub(crate) fn is_start(&self, slot: usize) -> bool {
+        self.flags[slot] & flags::FINAL_OBS == 0
+    }
+
+    /// Number of slots a window may start at.
+    pub fn valid_starts(&self) -> usize {
+        (0..self.len()).filter(|&i| self.is_start(self.slot_of_age(i))).count()
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A header for step `step` of `episode` of stream (actor, env); the
+    /// last step of an episode of `len` steps is truncated.
+    pub fn header(actor: u32, env: u32, episode: u64, step: u64, len: u64) -> TransitionHeader {
+        let mut f = 0;
+        if step == 0 {
+            f |= flags::FIRST;
+        }
+        if step + 1 == len {
+            f |= flags::TRUNCATED;
+        }
+        if step == len {
+            f = flags::FINAL_OBS;
+        }
+        TransitionHeader { actor, env, episode, step, sender: 1 + actor as u64, reward: step as f32, flags: f, ..Default::default() }
+    }
+
+    /// Observation encoding (actor, env, episode, step) for checks.
+    pub fn obs_of(actor: u32, env: u32, episode: u64, step: u64) -> [f32; 3] {
+        [actor as f32 * 100.0 + env as f32, episode as f32, step as f32]
+    }
+
+    pub fn insert_step(s: &mut SequenceStore, actor: u32, env: u32, episode: u64, step: u64, len: u64) {
+        let h = header(actor, env, episode, step, len);
+        s.insert(&h, &obs_of(actor, env, episode, step), &[step as f32 + 0.5]);
+    }
+
+    #[test]
+    fn links_follow_streams_through_interleaving() {
+        let mut s = SequenceStore::new(100, Dims { obs: 3, act: 1 });
+        for step in 0..=4 {
+            insert_step(&mut s, 0, 0, 0, step, 4);
+            insert_step(&mut s, 1, 0, 0, step, 4);
+        }
+        assert_eq!(s.len(), 10);
+        // Slot 0 (actor 0 step 0) -> 2 -> 4 -> 6 -> 8 (final obs).
+        let mut cur = 0u32;
+        let mut steps = vec![];
+        while cur != NONE {
+            steps.push(s.obs[cur as usize * 3 + 2]);
+            assert_eq!(s.obs[cur as usize * 3], 0.0);
+            cur = s.next[cur as usize];
+        }
+        assert_eq!(steps, vec![0.0, 1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(s.breaks(), 0);
+        assert_eq!(s.valid_starts(), 8);
+    }
+
+    #[test]
+    fn eviction_is_fifo_and_unlinks() {
+        let mut s = SequenceStore::new(4, Dims { obs: 3, act: 1 });
+        for step in 0..6 {
+            insert_step(&mut s, 0, 0, 0, step, 100);
+        }
+        assert_eq!(s.len(), 4);
+        // Oldest stored is step 2, in slot 2; its back link is gone.
+        let oldest = s.slot_of_age(0);
+        assert_eq!(s.obs[oldest * 3 + 2], 2.0);
+        assert_eq!(s.prev[oldest], NONE);
+        assert_eq!(s.next[oldest] as usize, s.slot_of_age(1));
+        assert_eq!(s.memory_bytes(), 4 * SequenceStore::bytes_per_transition(s.dims()));
+    }
+
+    #[test]
+    fn a_gap_breaks_the_chain() {
+        let mut s = SequenceStore::new(16, Dims { obs: 3, act: 1 });
+        insert_step(&mut s, 0, 0, 0, 0, 10);
+        insert_step(&mut s, 0, 0, 0, 1, 10);
+        insert_step(&mut s, 0, 0, 0, 3, 10);
+        assert_eq!(s.next[1], NONE);
+        assert_eq!(s.breaks(), 1);
+    }
+}
