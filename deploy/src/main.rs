@@ -3,6 +3,8 @@
 mod bench_transport;
 mod cmd_config;
 mod cmd_env;
+mod cmd_replay;
+mod serve;
 
 use clap::{Parser, Subcommand};
 
@@ -21,6 +23,8 @@ enum Cmd {
     /// Environments: list tasks, print a spec, roll out an episode to CSV.
     #[command(subcommand)]
     Env(cmd_env::EnvCmd),
+    /// The sequence replay server (started by `tcl launch`, or by hand).
+    Replay(cmd_replay::ReplayCmd),
     /// Benchmarks (not tests): measured side by side with a baseline.
     #[command(subcommand)]
     Bench(BenchCmd),
@@ -46,6 +50,7 @@ fn main() {
     let result = match cli.cmd {
         Cmd::Config(c) => c.run(),
         Cmd::Env(c) => c.run(),
+        Cmd::Replay(c) => c.run(),
         Cmd::Bench(BenchCmd::Transport(b)) => b.run(),
         Cmd::Bench(BenchCmd::Env { seconds }) => bench_env(seconds),
         Cmd::Bench(BenchCmd::TransportWorker(w)) => w.run(),

@@ -8,7 +8,7 @@
 //! meta     bincode 2 (standard config) of `Meta`
 //! arrays   for each stored slot, oldest first: obs f32 x obs_dim, then
 //!          action f32 x act_dim, reward f32, flags u32, policy_version u64,
-//!          episode-link fields are rebuilt on load
+//!          next u32 (age of the stream's next step, u32::MAX = none)
 //! crc32    u32      CRC-32 of every byte before it
 //! ```
 //!
@@ -18,7 +18,6 @@
 
 use crate::limiter::LimiterState;
 use crate::store::{Dims, SequenceStore, StreamTail};
-use proto::wire::TransitionHeader;
 use serde::{Deserialize, Serialize};
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
@@ -53,8 +52,7 @@ pub struct Meta {
     pub breaks: u64,
     pub limiter: LimiterState,
     pub rng: [u64; 4],
-    /// Per stored slot, oldest first: (actor, env, sender, episode, step).
-    pub keys: Vec<(u32, u32, u64, u64, u64)>,
+    /// Stream tails, `slot` as an age.
     pub tails: Vec<StreamTail>,
     /// Free text: task name, run id, what produced the file.
     pub note: String,
@@ -85,7 +83,7 @@ impl<W: Write> Write for CrcWriter<W> {
 }
 
 /// Writes `store` (+ limiter, rng) to `path` atomically.
-pub fn save(path: &Path, store: &SequenceStore, keys: &[(u32, u32, u64, u64, u64)], limiter: LimiterState, rng: [u64; 4], note: &str) -> Result<(), CheckpointError> {
+pub fn save(path: &Path, store: &SequenceStore, limiter: LimiterState, rng: [u64; 4], note: &str) -> Result<(), CheckpointError> {
     let io = |source| CheckpointError::Io { path: path.to_owned(), source };
     let tmp = path.with_extension("tmp");
     let meta = Meta {
@@ -97,11 +95,9 @@ pub fn save(path: &Path, store: &SequenceStore, keys: &[(u32, u32, u64, u64, u64
         breaks: store.breaks(),
         limiter,
         rng,
-        keys: keys.to_vec(),
-        tails: store.streams().to_vec(),
+        tails: store.tails_by_age(),
         note: note.to_owned(),
     };
-    assert_eq!(keys.len(), store.len(), "one key per stored slot");
     let meta_bytes = bincode::serde::encode_to_vec(&meta, bincode::config::standard())
         .map_err(|e| CheckpointError::Meta { path: path.to_owned(), msg: e.to_string() })?;
     let file = std::fs::File::create(&tmp).map_err(io)?;
@@ -117,6 +113,8 @@ pub fn save(path: &Path, store: &SequenceStore, keys: &[(u32, u32, u64, u64, u64
         w.write_all(&store.reward[s].to_le_bytes()).map_err(io)?;
         w.write_all(&store.flags[s].to_le_bytes()).map_err(io)?;
         w.write_all(&store.policy_version[s].to_le_bytes()).map_err(io)?;
+        let next = store.next_age(s).map(|a| a as u32).unwrap_or(u32::MAX);
+        w.write_all(&next.to_le_bytes()).map_err(io)?;
     }
     let crc = w.crc.clone().finalize();
     let mut inner = w.inner;
@@ -167,7 +165,7 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
         .map_err(|e| CheckpointError::Meta { path: path.to_owned(), msg: e.to_string() })
         .map_err(|e| if got != want { CheckpointError::Checksum { path: path.to_owned(), got, want } } else { e })?;
     let d = meta.dims;
-    let per = 4 * (d.obs + d.act) + 4 + 4 + 8;
+    let per = 4 * (d.obs + d.act) + 4 + 4 + 8 + 4;
     let need = 16 + meta_len + meta.stored * per;
     if body.len() != need {
         return Err(truncated(&format!("{} bytes of arrays, {} expected for {} transitions", body.len() as i64 - 16 - meta_len as i64, need - 16 - meta_len, meta.stored)));
@@ -180,27 +178,27 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
             return Err(CheckpointError::Dims { path: path.to_owned(), got_obs: d.obs, got_act: d.act, want_obs: w.obs, want_act: w.act });
         }
     }
-    if meta.keys.len() != meta.stored {
-        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("{} keys for {} transitions", meta.keys.len(), meta.stored) });
-    }
     let cap = capacity.unwrap_or(meta.capacity).max(1);
     let mut store = SequenceStore::new(cap, d);
     let skip = meta.stored.saturating_sub(cap);
     let mut at = 16 + meta_len + skip * per;
     let f32s = |b: &[u8]| b.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect::<Vec<f32>>();
-    for &(actor, env, sender, episode, step) in &meta.keys[skip..] {
+    let mut next_ages = Vec::with_capacity(meta.stored - skip);
+    for _ in skip..meta.stored {
         let obs = f32s(&body[at..at + 4 * d.obs]);
         at += 4 * d.obs;
         let action = f32s(&body[at..at + 4 * d.act]);
         at += 4 * d.act;
-        let reward = f32::from_le_bytes(body[at..at + 4].try_into().unwrap());
-        let flags = u32::from_le_bytes(body[at + 4..at + 8].try_into().unwrap());
+        let word = |o: usize| u32::from_le_bytes(body[at + o..at + o + 4].try_into().unwrap());
+        let reward = f32::from_bits(word(0));
+        let flags = word(4);
         let policy_version = u64::from_le_bytes(body[at + 8..at + 16].try_into().unwrap());
-        at += 16;
-        let h = TransitionHeader { actor, env, sender, episode, step, reward, flags, policy_version, ..Default::default() };
-        store.insert(&h, &obs, &action);
+        let next = word(16);
+        at += 20;
+        store.push_restored(&obs, &action, reward, flags, policy_version);
+        next_ages.push(if next == u32::MAX { None } else { Some(next as usize) });
     }
-    store.restore_counters(meta.written, meta.breaks);
+    store.finish_restore(&next_ages, skip, &meta.tails, meta.written, meta.breaks);
     Ok(Restored { store, limiter: meta.limiter, rng: meta.rng, note: meta.note })
 }
 
@@ -215,23 +213,20 @@ mod tests {
         d.join(name)
     }
 
-    fn filled() -> (SequenceStore, Vec<(u32, u32, u64, u64, u64)>) {
+    fn filled() -> SequenceStore {
         let mut s = SequenceStore::new(50, Dims { obs: 3, act: 1 });
-        let mut keys = Vec::new();
         for k in 0..80u64 {
             let (a, ep, step) = ((k % 2) as u32, k / 20, (k / 2) % 10);
             insert_step(&mut s, a, 0, ep, step, 9);
-            keys.push((a, 0, 1 + a as u64, ep, step));
         }
-        let keys = keys[30..].to_vec();
-        (s, keys)
+        s
     }
 
     #[test]
     fn round_trip_restores_windows_and_counters() {
-        let (s, keys) = filled();
+        let s = filled();
         let p = temp("rt.ckpt");
-        save(&p, &s, &keys, LimiterState { inserts: 80, samples: 7 }, [1, 2, 3, 4], "note").unwrap();
+        save(&p, &s, LimiterState { inserts: 80, samples: 7 }, [1, 2, 3, 4], "note").unwrap();
         let r = load(&p, Some(s.dims()), None).unwrap();
         assert_eq!(r.limiter, LimiterState { inserts: 80, samples: 7 });
         assert_eq!(r.rng, [1, 2, 3, 4]);
@@ -248,13 +243,33 @@ mod tests {
             // The first stored step of a stream lost its predecessor in both.
             assert_eq!(x, y, "window at age {i} differs after restore");
         }
+        // Inserting after the restore continues the streams.
+        let mut a = s.clone();
+        let mut b = r.store;
+        insert_step(&mut a, 0, 0, 3, 9, 9);
+        insert_step(&mut b, 0, 0, 3, 9, 9);
+        assert_eq!(a.breaks(), b.breaks());
+        assert_eq!(b.inserted(), 81);
+        // A smaller capacity keeps the newest.
+        let r = load(&p, None, Some(20)).unwrap();
+        assert_eq!(r.store.len(), 20);
+        for i in 0..20 {
+            let (x0, y0) = (s.slot_of_age(30 + i), r.store.slot_of_age(i));
+            let mut x = vec![0.0; l.len()];
+            let mut y = vec![0.0; l.len()];
+            crate::sample::write_window(&s, x0, 0, &l, &mut x);
+            crate::sample::write_window(&r.store, y0, 0, &l, &mut y);
+            // prev_action of the first kept step may be lost; compare the rest.
+            let obs = l.range("obs");
+            assert_eq!(x[obs.clone()], y[obs], "window at age {} differs", 30 + i);
+        }
     }
 
     #[test]
     fn corrupt_truncated_and_foreign_files_are_refused() {
-        let (s, keys) = filled();
+        let s = filled();
         let p = temp("bad.ckpt");
-        save(&p, &s, &keys, LimiterState::default(), [0; 4], "").unwrap();
+        save(&p, &s, LimiterState::default(), [0; 4], "").unwrap();
         let good = std::fs::read(&p).unwrap();
         // One flipped bit in the arrays.
         let mut b = good.clone();

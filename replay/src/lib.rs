@@ -9,3 +9,5 @@ pub mod store;
 
 pub use limiter::RateLimiter;
 pub use store::{Dims, SequenceStore};
+pub mod metrics;
+pub mod server;

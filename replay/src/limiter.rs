@@ -55,6 +55,16 @@ impl RateLimiter {
         self.spi == 0.0 || size < self.min_size || self.diff() + self.spi <= self.max_diff
     }
 
+    /// How many inserts are allowed now, before any sample (capped).
+    pub fn insert_budget(&self, size: usize, cap: u64) -> u64 {
+        if self.spi == 0.0 {
+            return cap;
+        }
+        let below_min = self.min_size.saturating_sub(size) as u64;
+        let room = ((self.max_diff - self.diff()) / self.spi).floor().max(0.0) as u64;
+        below_min.max(room).min(cap)
+    }
+
     /// May `k` transitions be sampled from a store of `size`?
     pub fn can_sample(&self, size: usize, k: u64) -> bool {
         size >= self.min_size && (self.spi == 0.0 || self.diff() - k as f64 >= self.min_diff)
@@ -117,6 +127,22 @@ mod tests {
         assert!(n > 0);
         assert!(l.diff() - 4.0 < l.min_diff && l.diff() >= l.min_diff);
         assert!(l.can_insert(size), "when sampling is blocked, inserting must be allowed");
+    }
+
+    #[test]
+    fn insert_budget_matches_can_insert() {
+        let mut l = RateLimiter::new(2.0, 10, 20.0, 4).unwrap();
+        let mut size = 0;
+        for _ in 0..5 {
+            let b = l.insert_budget(size, 1000);
+            for _ in 0..b {
+                assert!(l.can_insert(size), "budget {b} allowed a blocked insert");
+                l.on_insert();
+                size += 1;
+            }
+            assert!(!l.can_insert(size) || l.insert_budget(size, 1000) > 0);
+            l.on_sample(4);
+        }
     }
 
     #[test]

@@ -198,11 +198,67 @@ impl SequenceStore {
         };
     }
 
-    /// After a restore re-inserted the stored slots: the lifetime counters
-    /// of the original store (ring position and tails stay as rebuilt).
-    pub(crate) fn restore_counters(&mut self, written: u64, breaks: u64) {
-        // The ring was rebuilt from slot 0; keep its own `written` for slot
-        // arithmetic but report the original totals.
+    /// Age (0 = oldest stored) of a stored slot.
+    pub(crate) fn age_of(&self, slot: usize) -> usize {
+        let oldest = self.slot_of_age(0);
+        (slot + self.capacity - oldest) % self.capacity
+    }
+
+    /// Age of the slot following `slot` in its stream, if any.
+    pub(crate) fn next_age(&self, slot: usize) -> Option<usize> {
+        match self.next[slot] {
+            NONE => None,
+            n => Some(self.age_of(n as usize)),
+        }
+    }
+
+    /// The stream tails with `slot` given as an age (`u32::MAX` when the
+    /// tail's slot is no longer stored).
+    pub(crate) fn tails_by_age(&self) -> Vec<StreamTail> {
+        self.tails
+            .iter()
+            .map(|t| {
+                let alive = t.slot != NONE && self.generation[t.slot as usize] == t.generation;
+                StreamTail { slot: if alive { self.age_of(t.slot as usize) as u32 } else { NONE }, ..*t }
+            })
+            .collect()
+    }
+
+    /// Appends a slot read back from a checkpoint (oldest first) without
+    /// linking; [`Self::finish_restore`] links them.
+    pub(crate) fn push_restored(&mut self, obs: &[f32], action: &[f32], reward: f32, flags: u32, policy_version: u64) {
+        let slot = (self.written % self.capacity as u64) as usize;
+        assert!(self.written < self.capacity as u64, "restore into a store that is too small");
+        let d = self.dims;
+        self.obs[slot * d.obs..(slot + 1) * d.obs].copy_from_slice(obs);
+        self.action[slot * d.act..(slot + 1) * d.act].copy_from_slice(action);
+        self.reward[slot] = reward;
+        self.flags[slot] = flags;
+        self.policy_version[slot] = policy_version;
+        self.generation[slot] = self.written;
+        self.written += 1;
+    }
+
+    /// Links restored slots (`next_ages[i]`: age of slot i's successor in
+    /// the original store, `skip` ages dropped), restores tails and counters.
+    pub(crate) fn finish_restore(&mut self, next_ages: &[Option<usize>], skip: usize, tails: &[StreamTail], written: u64, breaks: u64) {
+        for (i, n) in next_ages.iter().enumerate() {
+            if let Some(n) = n.and_then(|n| n.checked_sub(skip)) {
+                if n < self.len() {
+                    self.next[i] = n as u32;
+                    self.prev[n] = i as u32;
+                }
+            }
+        }
+        for t in tails {
+            let slot = if t.slot == NONE { None } else { (t.slot as usize).checked_sub(skip) };
+            let (slot, generation) = match slot {
+                Some(s) if s < self.len() => (s as u32, s as u64),
+                _ => (NONE, 0),
+            };
+            self.tails.push(StreamTail { slot, generation, ..*t });
+            self.stream_of.insert((t.actor, t.env), self.tails.len() - 1);
+        }
         self.written_before_restore = written.saturating_sub(self.written);
         self.breaks = breaks;
     }

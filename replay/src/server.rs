@@ -1,0 +1,207 @@
+//! The replay server loop: ingest transitions from every actor over the
+//! `transitions` service, serve windows to the learner over `batches`, keep
+//! the rate limiter, checkpoint periodically and at shutdown.
+
+use crate::checkpoint::{self, CheckpointError};
+use crate::limiter::{LimiterError, RateLimiter};
+use crate::metrics::{ActorLabel, ReasonLabel, ReplayMetrics};
+use crate::sample;
+use crate::store::{Dims, SequenceStore};
+use proto::config::Replay as ReplayConfig;
+use proto::rng::Rng;
+use proto::transport::{Sizing, Transport, TransportError};
+use proto::wire::BatchLayout;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Everything the server needs to run.
+#[derive(Debug, Clone)]
+pub struct ServerOptions {
+    pub run_id: String,
+    pub sizing: Sizing,
+    pub dims: Dims,
+    pub replay: ReplayConfig,
+    /// Windows per batch (learner.batch_size).
+    pub batch_size: usize,
+    /// L1 + L2 (burn-in comes from `replay.burn_in`).
+    pub window: usize,
+    /// Checkpoint file: restored from when present, written periodically and at stop.
+    pub checkpoint: Option<PathBuf>,
+    pub seed: u64,
+    /// Stored in checkpoints (task, run).
+    pub note: String,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error(transparent)]
+    Limiter(#[from] LimiterError),
+}
+
+/// What a server run did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Summary {
+    pub restored: usize,
+    pub inserted: u64,
+    pub rejected: u64,
+    pub batches: u64,
+    pub checkpoints: u64,
+}
+
+/// The replay's state, separate from its ports so it can be tested alone.
+pub struct Replay {
+    pub store: SequenceStore,
+    pub limiter: RateLimiter,
+    pub rng: Rng,
+    pub layout: BatchLayout,
+    pub burn_in: usize,
+}
+
+impl Replay {
+    /// A fresh replay, or the one in `opts.checkpoint` when that file exists.
+    pub fn open(opts: &ServerOptions) -> Result<(Replay, usize), ServerError> {
+        let r = &opts.replay;
+        let t = r.burn_in + opts.window;
+        let layout = BatchLayout { n: opts.batch_size, t, obs_dim: opts.dims.obs, act_dim: opts.dims.act };
+        let mut limiter = RateLimiter::new(r.samples_per_insert, r.min_size, r.spi_tolerance, (opts.batch_size * t) as u64)?;
+        let mut rng = Rng::seed_stream(opts.seed, 0x7e91a7);
+        let mut restored = 0;
+        let store = match &opts.checkpoint {
+            Some(p) if p.exists() => {
+                let c = checkpoint::load(p, Some(opts.dims), Some(r.capacity))?;
+                limiter.restore(c.limiter);
+                rng = Rng::from_state(c.rng);
+                restored = c.store.len();
+                c.store
+            }
+            _ => SequenceStore::new(r.capacity, opts.dims),
+        };
+        Ok((Replay { store, limiter, rng, layout, burn_in: r.burn_in }, restored))
+    }
+
+    /// Transitions one batch samples.
+    pub fn per_batch(&self) -> u64 {
+        (self.layout.n * self.layout.t) as u64
+    }
+
+    /// Writes a checkpoint atomically.
+    pub fn save(&self, path: &std::path::Path, note: &str) -> Result<(), CheckpointError> {
+        checkpoint::save(path, &self.store, self.limiter.state(), self.rng.state(), note)
+    }
+}
+
+const LOG_FIRST_REJECTS: u64 = 10;
+
+/// Runs until `stop` is set; checkpoints at the end.
+pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool) -> Result<Summary, ServerError> {
+    let (mut replay, restored) = Replay::open(opts)?;
+    if restored > 0 {
+        eprintln!("replay: restored {restored} transitions from {}", opts.checkpoint.as_ref().unwrap().display());
+    }
+    let t = Transport::open(&opts.run_id, "replay", opts.sizing)?;
+    let rx = t.transition_receiver((opts.dims.obs as u32, opts.dims.act as u32))?;
+    let mut tx = t.batch_sender(replay.layout, opts.replay.prefetch)?;
+    metrics.capacity.set(replay.store.capacity() as i64);
+    metrics.memory_bytes.set(replay.store.memory_bytes() as i64);
+    let mut summary = Summary { restored, ..Default::default() };
+    let every = (opts.replay.checkpoint_every_s > 0.0).then(|| Duration::from_secs_f64(opts.replay.checkpoint_every_s));
+    let mut last_ckpt = Instant::now();
+    let mut last_cleanup = Instant::now();
+    let mut insert_blocked: Option<Instant> = None;
+    let mut sample_blocked: Option<Instant> = None;
+    let k = replay.per_batch();
+    while !stop.load(Ordering::Relaxed) {
+        let mut progress = false;
+        // Ingest as many transitions as the limiter allows.
+        let budget = replay.limiter.insert_budget(replay.store.len(), 4096);
+        if budget > 0 {
+            if let Some(s) = insert_blocked.take() {
+                metrics.insert_blocked_seconds.inc_by(s.elapsed().as_secs_f64());
+            }
+            let store = &mut replay.store;
+            let limiter = &mut replay.limiter;
+            let n = rx.drain(
+                budget as usize,
+                |f| {
+                    store.insert(f.header, f.obs, f.action);
+                    limiter.on_insert();
+                    metrics.inserted_by_actor.get_or_create(&ActorLabel { actor: f.header.actor }).inc();
+                },
+                |e| {
+                    summary.rejected += 1;
+                    metrics.rejected.get_or_create(&ReasonLabel { reason: e.reason() }).inc();
+                    if summary.rejected <= LOG_FIRST_REJECTS || summary.rejected % 1000 == 0 {
+                        eprintln!("replay: rejected frame #{}: {e}", summary.rejected);
+                    }
+                },
+            )?;
+            progress |= n > 0;
+        } else if insert_blocked.is_none() {
+            insert_blocked = Some(Instant::now());
+        }
+        // Serve the learner.
+        if tx.has_room()? {
+            if replay.limiter.can_sample(replay.store.len(), k) {
+                if let Some(s) = sample_blocked.take() {
+                    metrics.sample_blocked_seconds.inc_by(s.elapsed().as_secs_f64());
+                }
+                let (store, rng, layout) = (&replay.store, &mut replay.rng, replay.layout);
+                let inserted = store.inserted();
+                let sent = tx.send_with(inserted, replay.burn_in as u32, |out| sample::sample_batch(store, rng, &layout, out).is_some())?;
+                if sent {
+                    replay.limiter.on_sample(k);
+                    summary.batches += 1;
+                    metrics.sampled_batches.inc();
+                    metrics.sampled_transitions.inc_by(k);
+                    progress = true;
+                }
+            } else if sample_blocked.is_none() {
+                sample_blocked = Some(Instant::now());
+            }
+        }
+        metrics.size.set(replay.store.len() as i64);
+        metrics.inserted.inner().store(replay.store.inserted(), Ordering::Relaxed);
+        metrics.stream_breaks.set(replay.store.breaks() as i64);
+        metrics.transport_gaps.set(rx.gaps() as i64);
+        if let (Some(every), Some(path)) = (every, &opts.checkpoint) {
+            if last_ckpt.elapsed() >= every {
+                checkpoint_now(&replay, path, opts, metrics, &mut summary)?;
+                last_ckpt = Instant::now();
+            }
+        }
+        if !progress {
+            // Only after a drain came back empty: what dead actors delivered is in.
+            if last_cleanup.elapsed() > Duration::from_secs(1) {
+                t.cleanup_dead_nodes();
+                last_cleanup = Instant::now();
+            }
+            rx.wait(Duration::from_millis(50))?;
+        }
+    }
+    // Take what is still queued before the final checkpoint.
+    let store = &mut replay.store;
+    let limiter = &mut replay.limiter;
+    rx.drain(usize::MAX, |f| {
+        store.insert(f.header, f.obs, f.action);
+        limiter.on_insert();
+    }, |_| summary.rejected += 1)?;
+    if let Some(path) = &opts.checkpoint {
+        checkpoint_now(&replay, path, opts, metrics, &mut summary)?;
+    }
+    summary.inserted = replay.store.inserted();
+    Ok(summary)
+}
+
+fn checkpoint_now(replay: &Replay, path: &std::path::Path, opts: &ServerOptions, metrics: &ReplayMetrics, summary: &mut Summary) -> Result<(), ServerError> {
+    let start = Instant::now();
+    replay.save(path, &opts.note)?;
+    summary.checkpoints += 1;
+    metrics.checkpoints.inc();
+    metrics.checkpoint_seconds.set(start.elapsed().as_secs_f64());
+    Ok(())
+}
