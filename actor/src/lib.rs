@@ -13,6 +13,7 @@
 //!   scripts in `actor/py/`.
 //! - [`rng`]: the seeded generator behind every random draw.
 
+pub mod acting;
 pub mod bench;
 pub mod env;
 pub mod lunar_lander;

@@ -1,0 +1,283 @@
+//! The acting loop of one actor process (Algorithm 1's left half): step E
+//! environments, choose actions with the newest parameter snapshot (batched,
+//! the recurrent state carried per env and reset at episode start), add
+//! exploration noise, and publish every transition — tagged with the policy
+//! version — to the replay. Snapshots are adopted between steps; stepping
+//! never waits for the learner.
+//!
+//! The networks are behind the [`Policy`] trait so this crate does not
+//! depend on libtorch; the learner crate implements it.
+
+use crate::env::{Env, EnvError};
+use proto::rng::Rng;
+use proto::spec::EnvSpec;
+use proto::transport::{ParamsError, ParamsSubscriber, TransitionSender, TransportError};
+use proto::wire::{flags, TransitionHeader};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Batched inference over E envs with per-env recurrent state.
+pub trait Policy {
+    /// Floats of the flat parameter snapshot.
+    fn param_len(&self) -> usize;
+    /// Layout hash of the snapshot (see `proto::wire::layout_hash`).
+    fn layout_hash(&self) -> u64;
+    /// Loads a flat snapshot.
+    fn load_flat(&mut self, params: &[f32]);
+    /// Zeroes env `e`'s recurrent state (episode start).
+    fn reset(&mut self, e: usize);
+    /// Deterministic actions for all envs from `obs` [E, obs_dim] and the
+    /// previous actions [E, act_dim]; writes [E, act_dim] into `out`,
+    /// advancing every env's recurrent state.
+    fn act(&mut self, obs: &[f32], prev_action: &[f32], out: &mut [f32]);
+}
+
+/// How the actor behaves.
+#[derive(Debug, Clone)]
+pub struct ActingOptions {
+    pub actor: u32,
+    pub seed: u64,
+    /// Env steps of this actor with uniform random actions.
+    pub start_steps: u64,
+    /// Gaussian exploration noise std, as a fraction of the action half-range.
+    pub expl_noise: f64,
+    /// Stop after this many env steps of this actor (0 = until stopped).
+    pub max_steps: u64,
+    /// Run `eval_episodes` deterministic episodes every this many steps (0 = never).
+    pub eval_every: u64,
+    pub eval_episodes: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ActingError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error(transparent)]
+    Params(#[from] ParamsError),
+}
+
+/// Something the actor reports (the launcher reads these as lines).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    Episode { env: usize, ret: f64, length: u64, steps: u64, version: u64 },
+    Eval { steps: u64, version: u64, mean: f64, std: f64, success: f64, episodes: usize },
+    Adopted { version: u64, steps: u64 },
+}
+
+impl std::fmt::Display for Event {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Event::Episode { env, ret, length, steps, version } => {
+                write!(f, "episode env={env} return={ret:.4} length={length} steps={steps} version={version}")
+            }
+            Event::Eval { steps, version, mean, std, success, episodes } => write!(
+                f,
+                "eval steps={steps} version={version} mean={mean:.4} std={std:.4} success={success:.4} episodes={episodes}"
+            ),
+            Event::Adopted { version, steps } => write!(f, "adopted version={version} steps={steps}"),
+        }
+    }
+}
+
+/// Per-env episode bookkeeping.
+struct Slot {
+    obs: Vec<f32>,
+    prev_action: Vec<f32>,
+    episode: u64,
+    step: u64,
+    ret: f64,
+}
+
+/// Seed of episode `episode` of env `e` of `actor`.
+fn episode_seed(seed: u64, actor: u32, e: usize, episode: u64) -> u64 {
+    let mut r = Rng::seed_stream(seed, ((actor as u64) << 40) ^ ((e as u64) << 20) ^ episode);
+    r.next_u64()
+}
+
+/// Exploration: Gaussian noise scaled to the half-range, then clipped.
+fn add_exploration_noise(spec: &EnvSpec, std: f64, rng: &mut Rng, a: &mut [f32]) {
+    for (i, x) in a.iter_mut().enumerate() {
+        let (lo, hi) = (spec.action_low[i] as f64, spec.action_high[i] as f64);
+        let v = *x as f64 + rng.normal() * std * (hi - lo) / 2.0;
+        *x = v.clamp(lo, hi) as f32;
+    }
+}
+
+fn uniform_action(spec: &EnvSpec, rng: &mut Rng, a: &mut [f32]) {
+    for (i, x) in a.iter_mut().enumerate() {
+        *x = rng.uniform(spec.action_low[i] as f64, spec.action_high[i] as f64) as f32;
+    }
+}
+
+/// Sends until delivered: a stalled replay (full, restarting) keeps the
+/// transition here, so nothing is dropped. Returns false when stopped first.
+fn send_reliably(tx: &TransitionSender, h: TransitionHeader, obs: &[f32], act: &[f32], stop: &AtomicBool) -> Result<bool, TransportError> {
+    loop {
+        match tx.send(h, obs, act) {
+            Ok(()) => return Ok(true),
+            Err(TransportError::Stalled { .. }) if !stop.load(Ordering::Relaxed) => continue,
+            Err(TransportError::Stalled { .. }) => return Ok(false),
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// Adopts the newest snapshot into every policy, if any; returns its version.
+fn adopt(params: &mut ParamsSubscriber, policies: &mut [&mut dyn Policy]) -> Result<Option<u64>, ParamsError> {
+    let adopted = params.poll_with(|_, p| {
+        for pol in policies.iter_mut() {
+            pol.load_flat(p);
+        }
+    })?;
+    Ok(adopted.map(|(h, ())| h.version))
+}
+
+/// Evaluation: its own env instance and its own policy copy (one slot), so
+/// the training envs and their recurrent states are not disturbed.
+pub struct Evaluator<'a> {
+    pub env: &'a mut Box<dyn Env>,
+    pub policy: &'a mut dyn Policy,
+}
+
+/// Runs the acting loop until `stop` or `max_steps`; `report` receives
+/// every [`Event`].
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    opts: &ActingOptions,
+    envs: &mut [Box<dyn Env>],
+    mut eval: Option<Evaluator<'_>>,
+    policy: &mut dyn Policy,
+    tx: &TransitionSender,
+    params: &mut ParamsSubscriber,
+    stop: &AtomicBool,
+    mut report: impl FnMut(&Event),
+) -> Result<u64, ActingError> {
+    let e_count = envs.len();
+    let spec = envs[0].spec().clone();
+    let (od, ad) = (spec.obs_dim(), spec.action_dim);
+    let mut rng = Rng::seed_stream(opts.seed, 0xac70 + opts.actor as u64);
+    let mut slots = Vec::with_capacity(e_count);
+    for (e, env) in envs.iter_mut().enumerate() {
+        let r = env.reset(episode_seed(opts.seed, opts.actor, e, 0))?;
+        policy.reset(e);
+        slots.push(Slot { obs: r.obs, prev_action: vec![0.0; ad], episode: 0, step: 0, ret: 0.0 });
+    }
+    let mut version = 0u64;
+    let mut steps = 0u64;
+    let mut next_eval = opts.eval_every;
+    let (mut obs_b, mut prev_b, mut act_b) = (vec![0.0; e_count * od], vec![0.0; e_count * ad], vec![0.0; e_count * ad]);
+    while !stop.load(Ordering::Relaxed) && (opts.max_steps == 0 || steps < opts.max_steps) {
+        let adopted = match eval.as_mut() {
+            Some(ev) => adopt(params, &mut [&mut *policy, &mut *ev.policy])?,
+            None => adopt(params, &mut [&mut *policy])?,
+        };
+        if let Some(v) = adopted {
+            version = v;
+            report(&Event::Adopted { version, steps });
+        }
+        for (e, s) in slots.iter().enumerate() {
+            obs_b[e * od..(e + 1) * od].copy_from_slice(&s.obs);
+            prev_b[e * ad..(e + 1) * ad].copy_from_slice(&s.prev_action);
+        }
+        if version > 0 {
+            policy.act(&obs_b, &prev_b, &mut act_b);
+        }
+        for (e, env) in envs.iter_mut().enumerate() {
+            let a = &mut act_b[e * ad..(e + 1) * ad];
+            if version == 0 || steps < opts.start_steps {
+                uniform_action(&spec, &mut rng, a);
+            } else {
+                add_exploration_noise(&spec, opts.expl_noise, &mut rng, a);
+            }
+            let st = env.step(a)?;
+            let s = &mut slots[e];
+            let mut f = if s.step == 0 { flags::FIRST } else { 0 };
+            if st.terminated {
+                f |= flags::TERMINATED;
+            }
+            if st.truncated {
+                f |= flags::TRUNCATED;
+            }
+            let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: f, reward: st.reward, ..Default::default() };
+            if !send_reliably(tx, h, &s.obs, a, stop)? {
+                return Ok(steps);
+            }
+            s.ret += st.reward as f64;
+            s.step += 1;
+            s.prev_action.copy_from_slice(a);
+            if st.done() {
+                // o_T follows the last step so its target can bootstrap.
+                let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: flags::FINAL_OBS, ..Default::default() };
+                if !send_reliably(tx, h, &st.obs, a, stop)? {
+                    return Ok(steps);
+                }
+                report(&Event::Episode { env: e, ret: s.ret, length: s.step, steps: steps + 1, version });
+                s.episode += 1;
+                s.step = 0;
+                s.ret = 0.0;
+                s.prev_action.fill(0.0);
+                s.obs = env.reset(episode_seed(opts.seed, opts.actor, e, s.episode))?.obs;
+                policy.reset(e);
+            } else {
+                s.obs = st.obs;
+            }
+        }
+        tx.notify()?;
+        steps += e_count as u64;
+        if opts.eval_every > 0 && steps >= next_eval && version > 0 {
+            next_eval += opts.eval_every;
+            if let Some(Evaluator { env, policy }) = eval.as_mut() {
+                let ev = evaluate(env, &mut **policy, opts.eval_episodes, opts.seed ^ 0xe7a1 ^ steps)?;
+                report(&Event::Eval { steps, version, mean: ev.mean, std: ev.std, success: ev.success, episodes: ev.returns.len() });
+            }
+        }
+    }
+    Ok(steps)
+}
+
+/// Results of deterministic evaluation episodes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalResult {
+    pub returns: Vec<f64>,
+    pub mean: f64,
+    pub std: f64,
+    /// Fraction of episodes whose info scalar `success` was > 0 at the end
+    /// (0 when the task reports none).
+    pub success: f64,
+}
+
+/// Runs `episodes` deterministic episodes on `env` with a one-slot policy
+/// (episode seeds `seed`, `seed + 1`, ...).
+pub fn evaluate(env: &mut Box<dyn Env>, policy: &mut dyn Policy, episodes: usize, seed: u64) -> Result<EvalResult, EnvError> {
+    let spec = env.spec().clone();
+    let ad = spec.action_dim;
+    let mut returns = Vec::with_capacity(episodes);
+    let mut successes = 0;
+    for k in 0..episodes {
+        let mut obs = env.reset(seed.wrapping_add(k as u64))?.obs;
+        policy.reset(0);
+        let mut prev = vec![0.0; ad];
+        let mut a = vec![0.0; ad];
+        let mut ret = 0.0;
+        loop {
+            policy.act(&obs, &prev, &mut a);
+            let st = env.step(&a)?;
+            ret += st.reward as f64;
+            prev.copy_from_slice(&a);
+            if st.done() {
+                if st.info.scalar(&spec, "success").unwrap_or(0.0) > 0.0 {
+                    successes += 1;
+                }
+                break;
+            }
+            obs = st.obs;
+        }
+        returns.push(ret);
+    }
+    policy.reset(0);
+    let n = returns.len().max(1) as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+    Ok(EvalResult { returns, mean, std, success: successes as f64 / n })
+}

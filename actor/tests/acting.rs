@@ -1,0 +1,126 @@
+//! The acting loop over real shared memory, with a small deterministic
+//! policy standing in for the networks.
+
+use actor::acting::{self, ActingOptions, Evaluator, Event, Policy};
+use proto::transport::{ParamsError, Sizing, Transport};
+use proto::wire::flags;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+/// a = clip(w . obs + b + 0.5 * prev), with a per-env step counter as its
+/// "recurrent state" (so resets are observable).
+struct Linear {
+    w: Vec<f32>,
+    state: Vec<u64>,
+    obs_dim: usize,
+}
+
+impl Policy for Linear {
+    fn param_len(&self) -> usize {
+        self.w.len()
+    }
+    fn layout_hash(&self) -> u64 {
+        proto::wire::layout_hash([("w", &[self.w.len() as i64][..])])
+    }
+    fn load_flat(&mut self, p: &[f32]) {
+        self.w.copy_from_slice(p);
+    }
+    fn reset(&mut self, e: usize) {
+        self.state[e] = 0;
+    }
+    fn act(&mut self, obs: &[f32], prev: &[f32], out: &mut [f32]) {
+        for e in 0..out.len() {
+            let o = &obs[e * self.obs_dim..(e + 1) * self.obs_dim];
+            let v: f32 = o.iter().zip(&self.w).map(|(a, b)| a * b).sum::<f32>() + self.w[self.obs_dim] + 0.5 * prev[e];
+            out[e] = v.clamp(-2.0, 2.0);
+            self.state[e] += 1;
+        }
+    }
+}
+
+fn sizing() -> Sizing {
+    Sizing { max_publishers: 4, max_param_subscribers: 4, max_nodes: 16, transition_buffer: 8192, stall_timeout: Duration::from_millis(200) }
+}
+
+#[test]
+fn transitions_are_tagged_flagged_and_complete() {
+    let run = format!("t-acting-{}", std::process::id());
+    let t = Transport::open(&run, "actor-test", sizing()).unwrap();
+    let rx = t.transition_receiver((2, 1)).unwrap();
+    let mut policy = Linear { w: vec![0.0; 3], state: vec![0; 2], obs_dim: 2 };
+    let publisher = t.params_publisher(3, policy.layout_hash()).unwrap();
+    publisher.publish(7, 70, &[0.3, -0.2, 0.1]).unwrap();
+    let tx = t.transition_sender(1, 3).unwrap();
+    let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
+    publisher.maintain().unwrap(); // a late subscriber gets the history
+    let mut envs: Vec<Box<dyn actor::Env>> = (0..2).map(|_| actor::make_env("pendulum-p", &Default::default()).unwrap()).collect();
+    let opts = ActingOptions { actor: 1, seed: 3, start_steps: 100, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1 };
+    let mut events = Vec::new();
+    let stop = AtomicBool::new(false);
+    let steps = acting::run(&opts, &mut envs, None, &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
+    assert_eq!(steps, 1000);
+    let mut frames = Vec::new();
+    rx.drain(usize::MAX, |f| frames.push((*f.header, f.obs.to_vec(), f.action.to_vec())), |e| panic!("{e}")).unwrap();
+    // 1000 steps over 2 envs = 500 per env = 2.5 episodes of 200: 2 finals each.
+    assert_eq!(frames.len(), 1000 + 4);
+    assert!(events.contains(&Event::Adopted { version: 7, steps: 0 }));
+    assert_eq!(events.iter().filter(|e| matches!(e, Event::Episode { .. })).count(), 4);
+    for e in 0..2u32 {
+        let mine: Vec<_> = frames.iter().filter(|f| f.0.env == e).collect();
+        let mut expect_step = 0;
+        let mut expect_ep = 0;
+        for (h, obs, act) in &mine {
+            assert_eq!(h.actor, 1);
+            assert_eq!((h.episode, h.step), (expect_ep, expect_step), "env {e}");
+            assert_eq!(h.policy_version, 7, "every action came from snapshot 7");
+            assert_eq!(h.flags & flags::FIRST != 0, h.step == 0);
+            assert_eq!(obs.len(), 2);
+            if h.flags & flags::FINAL_OBS != 0 {
+                assert_eq!(h.step, 200);
+                expect_ep += 1;
+                expect_step = 0;
+            } else {
+                assert!((-2.0..=2.0).contains(&act[0]));
+                assert_eq!(h.flags & flags::TRUNCATED != 0, h.step == 199);
+                expect_step += 1;
+            }
+        }
+    }
+    // After start_steps (100 steps = 50 rounds of 2 envs) actions are the
+    // deterministic policy's: reproduce one from its obs and prev action.
+    let late: Vec<_> = frames.iter().filter(|f| f.0.env == 0 && f.0.flags & flags::FINAL_OBS == 0 && f.0.episode == 1).collect();
+    let (h, obs, act) = late[10];
+    let prev = late[9].2[0];
+    let want = (0.3 * obs[0] - 0.2 * obs[1] + 0.1 + 0.5 * prev).clamp(-2.0, 2.0);
+    assert_eq!(h.step, 10);
+    assert!((act[0] - want).abs() < 1e-6, "{} vs {want}", act[0]);
+}
+
+#[test]
+fn snapshot_of_another_network_is_refused() {
+    let run = format!("t-acting-bad-{}", std::process::id());
+    let t = Transport::open(&run, "actor-test", sizing()).unwrap();
+    let _rx = t.transition_receiver((2, 1)).unwrap();
+    let mut policy = Linear { w: vec![0.0; 3], state: vec![0; 1], obs_dim: 2 };
+    let publisher = t.params_publisher(3, 12345).unwrap();
+    publisher.publish(1, 1, &[0.0; 3]).unwrap();
+    let tx = t.transition_sender(0, 3).unwrap();
+    let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
+    publisher.maintain().unwrap(); // a late subscriber gets the history
+    let mut envs: Vec<Box<dyn actor::Env>> = vec![actor::make_env("pendulum-p", &Default::default()).unwrap()];
+    let opts = ActingOptions { actor: 0, seed: 3, start_steps: 0, expl_noise: 0.1, max_steps: 10, eval_every: 0, eval_episodes: 1 };
+    let err = acting::run(&opts, &mut envs, None, &mut policy, &tx, &mut params, &AtomicBool::new(false), |_| {}).unwrap_err();
+    assert!(matches!(err, acting::ActingError::Params(ParamsError::LayoutMismatch { .. })), "{err}");
+}
+
+#[test]
+fn evaluation_is_deterministic_and_leaves_training_state_alone() {
+    let mut env = actor::make_env("pendulum-p", &Default::default()).unwrap();
+    let mut p = Linear { w: vec![0.5, 0.1, 0.0], state: vec![0; 1], obs_dim: 2 };
+    let a = acting::evaluate(&mut env, &mut p, 3, 42).unwrap();
+    let b = acting::evaluate(&mut env, &mut p, 3, 42).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(a.returns.len(), 3);
+    assert_eq!(p.state[0], 0, "state reset after evaluation");
+    let _ = Evaluator { env: &mut env, policy: &mut p };
+}
