@@ -6,11 +6,11 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="$root/.venv"
-stamp="$venv/.tcl-setup-v1"
+stamp="$venv/.tcl-setup-v2"
 pins=(torch==2.15.0 mujoco==3.17.0)
 assets=(gymnasium-robotics==1.4.2 dm-control==1.0.50)
 extras=(numpy gymnasium==1.4.0 box2d==2.3.10 pygame==2.6.1 safetensors)
-debs=(libegl1 libegl-mesa0 libgl1-mesa-dri cmake)
+debs=(libegl1 libegl-mesa0 libgl1-mesa-dri cmake fonts-dejavu-core)
 
 if [ -f "$stamp" ] && [ -e "$venv/mujoco-link/libmujoco.so" ] && [ -e "$venv/libtorch/lib/libtorch_cpu.so" ]; then
   exit 0

@@ -2,7 +2,8 @@
 
 Steps one env with uniform random actions drawn in advance (a pool of 4096,
 cycled) and resets with the next seed when an episode ends, for about
---seconds; prints "steps episodes seconds". The Rust side is
+--seconds; prints "steps episodes seconds cpu_seconds" (cpu_seconds: the
+process's CPU time meanwhile, all threads). The Rust side is
 actor::bench::env_steps, which does the same.
 """
 
@@ -27,6 +28,7 @@ def main():
     env.reset(seed=seed)
     steps = episodes = 0
     start = time.perf_counter()
+    cpu = time.process_time()
     while True:
         for _ in range(256):
             _, _, terminated, truncated, _ = env.step(pool[steps % 4096])
@@ -38,7 +40,7 @@ def main():
         elapsed = time.perf_counter() - start
         if elapsed >= args.seconds:
             break
-    print(steps, episodes, elapsed)
+    print(steps, episodes, elapsed, time.process_time() - cpu)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,9 @@
 continuous=True, both from gym.make (with its standard wrappers: TimeLimit,
 OrderEnforcing, PassiveEnvChecker). The "-p" variants add an observation
 wrapper that keeps the same components as the Rust env: cos/sin for the
-pendulum; x, y, angle and the leg contacts for the lander.
+pendulum; x, y, angle and the leg contacts for the lander. The MuJoCo tasks
+(pen, pen-touch, quadruped-walk, quadruped-walk-pixels) come from
+mujoco_tasks.py.
 """
 
 import gymnasium as gym
@@ -39,6 +41,10 @@ class KeepComponents(gym.ObservationWrapper):
 
 
 def make(task):
+    import mujoco_tasks
+
+    if task in mujoco_tasks.TASKS:
+        return mujoco_tasks.make(task)
     if task not in GYM_IDS:
         raise SystemExit(f"unknown task {task!r}; known: {', '.join(GYM_IDS)}")
     gym_id, kwargs = GYM_IDS[task]

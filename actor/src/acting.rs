@@ -176,6 +176,12 @@ pub fn run(
             version = v;
             report(&Event::Adopted { version, steps });
         }
+        if version == 0 && steps >= opts.start_steps {
+            // Past the random phase an actor needs a policy: sleep until the
+            // learner publishes one (no busy wait, stop still honoured).
+            params.wait(std::time::Duration::from_millis(100))?;
+            continue;
+        }
         for (e, s) in slots.iter().enumerate() {
             obs_b[e * od..(e + 1) * od].copy_from_slice(&s.obs);
             prev_b[e * ad..(e + 1) * ad].copy_from_slice(&s.prev_action);

@@ -4,6 +4,9 @@
 //! the project venv). Not a test; `cargo run --release -p actor --example
 //! bench_env` prints both side by side.
 //!
+//! Both sides report wall time and the process's CPU time (all threads),
+//! whose ratio is the fairer one on a machine shared with other work.
+//!
 //! Both sides step one environment with uniform random actions drawn in
 //! advance (a pool of 4096, cycled, so action sampling is not measured) and
 //! reset with the next seed whenever an episode ends; resets are counted in
@@ -22,12 +25,28 @@ pub struct BenchResult {
     pub steps: u64,
     pub episodes: u64,
     pub seconds: f64,
+    /// CPU time the process used meanwhile (all its threads), where
+    /// measured: the load-independent denominator on a shared machine.
+    pub cpu_seconds: Option<f64>,
 }
 
 impl BenchResult {
     pub fn steps_per_s(&self) -> f64 {
         self.steps as f64 / self.seconds
     }
+
+    /// Steps per second of CPU time (`None` where it was not measured).
+    pub fn steps_per_cpu_s(&self) -> Option<f64> {
+        self.cpu_seconds.map(|c| self.steps as f64 / c)
+    }
+}
+
+/// CPU time this process has used so far, all threads (seconds).
+pub fn process_cpu_seconds() -> f64 {
+    let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes the timespec it is given.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut t) };
+    t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
 }
 
 const ACTION_POOL: usize = 4096;
@@ -42,6 +61,7 @@ pub fn env_steps(task: &str, seconds: f64) -> Result<BenchResult, EnvError> {
         .collect();
     let budget = Duration::from_secs_f64(seconds);
     let start = Instant::now();
+    let cpu = process_cpu_seconds();
     let (mut steps, mut episodes, mut seed) = (0u64, 0u64, 0u64);
     env.reset(seed)?;
     loop {
@@ -58,7 +78,8 @@ pub fn env_steps(task: &str, seconds: f64) -> Result<BenchResult, EnvError> {
             break;
         }
     }
-    Ok(BenchResult { task: task.into(), steps, episodes, seconds: start.elapsed().as_secs_f64() })
+    let seconds = start.elapsed().as_secs_f64();
+    Ok(BenchResult { task: task.into(), steps, episodes, seconds, cpu_seconds: Some(process_cpu_seconds() - cpu) })
 }
 
 /// Why the Python side of the benchmark gave no number.
@@ -66,7 +87,7 @@ pub fn env_steps(task: &str, seconds: f64) -> Result<BenchResult, EnvError> {
 pub enum BenchError {
     #[error(transparent)]
     Python(#[from] PythonError),
-    #[error("bench_env.py printed '{0}', expected 'steps episodes seconds'")]
+    #[error("bench_env.py printed '{0}', expected 'steps episodes seconds [cpu_seconds]'")]
     Output(String),
 }
 
@@ -76,11 +97,18 @@ pub fn python_env_steps(task: &str, seconds: f64) -> Result<BenchResult, BenchEr
     let out = python::run_script("bench_env.py", &["--task", task, "--seconds", &seconds.to_string()])?;
     let line = out.lines().last().unwrap_or("").trim().to_string();
     let fields: Vec<&str> = line.split_whitespace().collect();
-    match fields[..] {
-        [s, e, t] => match (s.parse(), e.parse(), t.parse()) {
-            (Ok(steps), Ok(episodes), Ok(seconds)) => Ok(BenchResult { task: task.into(), steps, episodes, seconds }),
-            _ => Err(BenchError::Output(line)),
-        },
+    let (s, e, t, c) = match fields[..] {
+        [s, e, t] => (s, e, t, None),
+        [s, e, t, c] => (s, e, t, Some(c)),
+        _ => return Err(BenchError::Output(line)),
+    };
+    let cpu_seconds = match c.map(str::parse::<f64>) {
+        None => None,
+        Some(Ok(c)) => Some(c),
+        Some(Err(_)) => return Err(BenchError::Output(line)),
+    };
+    match (s.parse(), e.parse(), t.parse()) {
+        (Ok(steps), Ok(episodes), Ok(seconds)) => Ok(BenchResult { task: task.into(), steps, episodes, seconds, cpu_seconds }),
         _ => Err(BenchError::Output(line)),
     }
 }

@@ -54,11 +54,19 @@ impl Step {
     }
 }
 
-/// Options for [`crate::make_env`].
+/// Options for [`crate::make_env`]. A task refuses an option it does not
+/// take with [`EnvError::BadOption`].
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct EnvOptions {
     /// Replace the task's episode limit (its `max_episode_steps`).
     pub max_episode_steps: Option<u32>,
+    /// The object in the hand (the `pen` tasks only; default `pen`): one of
+    /// [`crate::mujoco::pen::OBJECTS`]. The observation layout is the same
+    /// for every object, so a policy trained on one runs on the others.
+    pub object: Option<String>,
+    /// Control steps per env step, the action held and the rewards summed
+    /// (the `quadruped` tasks only; default 2, DMC Vision's action repeat).
+    pub action_repeat: Option<u32>,
 }
 
 /// An environment. Seeded and deterministic: the same seed and actions give
@@ -119,6 +127,11 @@ pub enum EnvError {
     /// A failure of whatever runs the environment (a simulator, a robot link).
     #[error("task {task}: {message}")]
     Backend { task: String, message: String },
+    /// Something the environment needs is not installed on this machine
+    /// (model assets, an offscreen renderer); `message` names what is
+    /// missing, where it was looked for, and what installs it.
+    #[error("task {task} is unavailable: {message}")]
+    Unavailable { task: String, message: String },
 }
 
 /// Validates `action` against `spec` (length `N == action_dim`, finite) and
@@ -201,8 +214,25 @@ impl EpisodeClock {
     }
 }
 
-/// Applies [`EnvOptions`] to a task's spec.
-pub(crate) fn apply_options(mut spec: EnvSpec, options: &EnvOptions) -> Result<EnvSpec, EnvError> {
+/// Applies [`EnvOptions`] to a task's spec, for a task that takes only
+/// `max_episode_steps`: the task-specific options are refused.
+pub(crate) fn apply_options(spec: EnvSpec, options: &EnvOptions) -> Result<EnvSpec, EnvError> {
+    if options.object.is_some() {
+        return Err(EnvError::BadOption { task: spec.name, option: "object", reason: "only the pen tasks take an object".into() });
+    }
+    if options.action_repeat.is_some() {
+        return Err(EnvError::BadOption {
+            task: spec.name,
+            option: "action_repeat",
+            reason: "only the quadruped tasks take an action repeat".into(),
+        });
+    }
+    apply_episode_limit(spec, options)
+}
+
+/// Applies `max_episode_steps` of [`EnvOptions`] to a task's spec (the
+/// other options are the task's to check).
+pub(crate) fn apply_episode_limit(mut spec: EnvSpec, options: &EnvOptions) -> Result<EnvSpec, EnvError> {
     if let Some(n) = options.max_episode_steps {
         if n == 0 {
             return Err(EnvError::BadOption { task: spec.name, option: "max_episode_steps", reason: "must be at least 1".into() });

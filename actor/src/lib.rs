@@ -2,7 +2,8 @@
 //!
 //! - [`env`]: the [`Env`] trait (Gymnasium semantics), its results, the
 //!   typed [`EnvError`] and the helpers the environments share.
-//! - [`pendulum`], [`lunar_lander`]: the environments; registered by task
+//! - [`pendulum`], [`lunar_lander`], [`mujoco`] (the Adroit pen and the
+//!   dm_control quadruped on MuJoCo): the environments; registered by task
 //!   name in [`tasks`] and built by [`make_env`].
 //! - [`policy`]: the random policy and the privileged heuristic
 //!   controllers (a port of Gymnasium's lander heuristic).
@@ -17,6 +18,7 @@ pub mod acting;
 pub mod bench;
 pub mod env;
 pub mod lunar_lander;
+pub mod mujoco;
 pub mod pendulum;
 pub mod policy;
 pub mod python;
@@ -67,6 +69,34 @@ const REGISTRY: &[Registered] = &[
             description: "continuous LunarLander-v3 with velocities removed; observes x, y, angle, leg contacts",
         },
         make: |o| boxed(lunar_lander::LunarLander::new(lunar_lander::Variant::Partial, o)),
+    },
+    Registered {
+        info: TaskInfo {
+            name: "pen",
+            description: "gymnasium-robotics AdroitHandPen-v1 on MuJoCo, 100 steps; observes v1's 45 values (object pose included)",
+        },
+        make: |o| boxed(mujoco::pen::Pen::new(mujoco::pen::Variant::Full, o)),
+    },
+    Registered {
+        info: TaskInfo {
+            name: "pen-touch",
+            description: "AdroitHandPen-v1 by touch: observes 24 joint angles, 21 touch sensors and the goal (51), no object pose",
+        },
+        make: |o| boxed(mujoco::pen::Pen::new(mujoco::pen::Variant::Touch, o)),
+    },
+    Registered {
+        info: TaskInfo {
+            name: "quadruped-walk",
+            description: "dm_control quadruped walk, action repeat 2; observes dm_control's 78 state values",
+        },
+        make: |o| boxed(mujoco::quadruped::Quadruped::new(mujoco::quadruped::Variant::State, o)),
+    },
+    Registered {
+        info: TaskInfo {
+            name: "quadruped-walk-pixels",
+            description: "dm_control quadruped walk, action repeat 2; observes 64x64 RGB (CHW), blanked with probability 0.5",
+        },
+        make: |o| boxed(mujoco::quadruped::Quadruped::new(mujoco::quadruped::Variant::Pixels, o)),
     },
 ];
 

@@ -1,4 +1,5 @@
-//! The `Env` contract, checked on every registered task: registry, specs,
+//! The `Env` contract, checked on every registered task (the MuJoCo ones
+//! need the project venv's assets): registry, specs,
 //! typed errors for bad input, clipping, Gymnasium's terminated/truncated
 //! rule, determinism per seed, and `Send`.
 
@@ -6,24 +7,40 @@ use actor::env::EnvError;
 use actor::{make_env, tasks, Env, EnvOptions};
 use proto::spec::{SpecError, Slot};
 
+/// Every registered task's env; a task whose assets are not installed is
+/// left out (with a note) only when the project venv is absent.
 fn all() -> Vec<Box<dyn Env>> {
-    tasks().iter().map(|t| make_env(t.name, &EnvOptions::default()).unwrap()).collect()
+    tasks().iter().filter_map(|t| available(t.name)).collect()
+}
+
+fn available(task: &str) -> Option<Box<dyn Env>> {
+    match make_env(task, &EnvOptions::default()) {
+        Ok(env) => Some(env),
+        Err(e @ EnvError::Unavailable { .. }) if actor::python::venv_python().is_none() => {
+            eprintln!("SKIPPED {task}: {e}");
+            None
+        }
+        Err(e) => panic!("{task}: {e}"),
+    }
 }
 
 #[test]
 fn registry_lists_every_task_with_a_valid_spec() {
     let names: Vec<_> = tasks().iter().map(|t| t.name).collect();
-    assert_eq!(names, ["pendulum", "pendulum-p", "lunar-lander", "lunar-lander-p"]);
-    for t in tasks() {
+    assert_eq!(
+        names,
+        ["pendulum", "pendulum-p", "lunar-lander", "lunar-lander-p", "pen", "pen-touch", "quadruped-walk", "quadruped-walk-pixels"]
+    );
+    let expected = [(3, 1, 200), (2, 1, 200), (8, 2, 1000), (5, 2, 1000), (45, 24, 100), (51, 24, 100), (78, 12, 500), (12288, 12, 500)];
+    for (t, dims) in tasks().iter().zip(expected) {
         assert!(!t.description.is_empty() && !t.description.contains('\n'));
-        let env = make_env(t.name, &EnvOptions::default()).unwrap();
+        let Some(env) = available(t.name) else { continue };
         let spec = env.spec();
         assert_eq!(spec.name, t.name);
         spec.validate().unwrap();
         assert_eq!(spec.action_low.len(), spec.action_dim);
+        assert_eq!((spec.obs_dim(), spec.action_dim, spec.max_episode_steps), dims, "{}", t.name);
     }
-    let dims: Vec<_> = all().iter().map(|e| (e.spec().obs_dim(), e.spec().action_dim, e.spec().max_episode_steps)).collect();
-    assert_eq!(dims, [(3, 1, 200), (2, 1, 200), (8, 2, 1000), (5, 2, 1000)]);
 }
 
 #[test]
@@ -95,7 +112,7 @@ fn steps_outside_an_episode_are_refused() {
         assert!(matches!(env.step(&zero), Err(EnvError::NeedsReset { .. })), "before reset");
     }
     // After truncation (a short limit) and after termination (lander crash).
-    let mut env = make_env("pendulum", &EnvOptions { max_episode_steps: Some(3) }).unwrap();
+    let mut env = make_env("pendulum", &EnvOptions { max_episode_steps: Some(3), ..Default::default() }).unwrap();
     env.reset(0).unwrap();
     let flags: Vec<_> = (0..3).map(|_| env.step(&[0.0]).unwrap()).map(|s| (s.terminated, s.truncated)).collect();
     assert_eq!(flags, [(false, false), (false, false), (false, true)]);
@@ -122,7 +139,7 @@ fn steps_outside_an_episode_are_refused() {
 #[test]
 fn lander_truncates_at_its_limit() {
     // Hovering on the heuristic past a short limit: truncated, not terminated.
-    let mut env = make_env("lunar-lander", &EnvOptions { max_episode_steps: Some(20) }).unwrap();
+    let mut env = make_env("lunar-lander", &EnvOptions { max_episode_steps: Some(20), ..Default::default() }).unwrap();
     let r = actor::rollout::rollout(
         env.as_mut(),
         &actor::rollout::RolloutRequest { seed: 2, init_state: None, actions: actor::rollout::ActionSource::Heuristic, max_steps: None },
@@ -165,8 +182,12 @@ fn observations_fit_their_spec() {
             spec.check_obs(&s.obs).unwrap();
             assert!(s.reward.is_finite());
             assert_eq!(s.info.privileged.len(), spec.privileged_dim());
-            for (k, f) in spec.obs.iter().enumerate() {
-                assert!(s.obs[k] >= f.low && s.obs[k] <= f.high, "{}: {} = {} outside its range", spec.name, f.name, s.obs[k]);
+            let mut k = 0;
+            for f in &spec.obs {
+                for _ in 0..f.size {
+                    assert!(s.obs[k] >= f.low && s.obs[k] <= f.high, "{}: {} = {} outside its range", spec.name, f.name, s.obs[k]);
+                    k += 1;
+                }
             }
             if s.done() {
                 break;
@@ -194,7 +215,7 @@ fn bad_initial_states_are_typed_errors() {
 
 #[test]
 fn a_zero_episode_limit_is_rejected() {
-    let err = make_env("pendulum", &EnvOptions { max_episode_steps: Some(0) }).err().unwrap();
+    let err = make_env("pendulum", &EnvOptions { max_episode_steps: Some(0), ..Default::default() }).err().unwrap();
     assert!(matches!(err, EnvError::BadOption { option: "max_episode_steps", .. }));
 }
 

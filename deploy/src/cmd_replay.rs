@@ -47,6 +47,7 @@ impl ReplayCmd {
             replay: cfg.replay.clone(),
             batch_size: cfg.learner.batch_size,
             window: cfg.learner.l1 + cfg.learner.l2,
+            updates_per_step: cfg.learner.updates_per_step,
             checkpoint: self.checkpoint.clone(),
             seed: cfg.run.seed,
             note: format!("task={} run={}", cfg.env.task, self.run_id),

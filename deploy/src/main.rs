@@ -1,7 +1,14 @@
 //! `tcl`: the command line of TCL-RL.
 
 mod bench_transport;
+mod cmd_actor;
 mod cmd_config;
+mod cmd_learner;
+mod launch;
+mod plot;
+mod policy;
+mod report;
+mod rundir;
 mod cmd_env;
 mod cmd_replay;
 mod serve;
@@ -23,6 +30,16 @@ enum Cmd {
     /// Environments: list tasks, print a spec, roll out an episode to CSV.
     #[command(subcommand)]
     Env(cmd_env::EnvCmd),
+    /// A whole training run: replay, learner and actors as supervised processes.
+    Launch(launch::LaunchCmd),
+    /// One actor process (started by `tcl launch`, or by hand).
+    Actor(cmd_actor::ActorCmd),
+    /// The learner process (started by `tcl launch`, or by hand).
+    Learner(cmd_learner::LearnerCmd),
+    /// Evaluate a run's (or a checkpoint's) policy: mean ± std return, success rate.
+    Eval(report::EvalCmd),
+    /// Learning curves of one or more runs to PNG.
+    Plot(plot::PlotCmd),
     /// The sequence replay server (started by `tcl launch`, or by hand).
     Replay(cmd_replay::ReplayCmd),
     /// Benchmarks (not tests): measured side by side with a baseline.
@@ -51,6 +68,11 @@ fn main() {
         Cmd::Config(c) => c.run(),
         Cmd::Env(c) => c.run(),
         Cmd::Replay(c) => c.run(),
+        Cmd::Launch(c) => c.run(),
+        Cmd::Actor(c) => c.run(),
+        Cmd::Learner(c) => c.run(),
+        Cmd::Eval(c) => c.run(),
+        Cmd::Plot(c) => c.run(),
         Cmd::Bench(BenchCmd::Transport(b)) => b.run(),
         Cmd::Bench(BenchCmd::Env { seconds }) => bench_env(seconds),
         Cmd::Bench(BenchCmd::TransportWorker(w)) => w.run(),

@@ -1,1 +1,32 @@
-//! placeholder-free empty crate, filled by its issue.
+//! `learner`: the networks of TD3+TCL and its baselines (shared with the
+//! actors for inference), the losses of equations (1)-(7), a checkpointable
+//! Adam, and the [`Learner`] that runs one update per batch of replay
+//! windows (Algorithms 1-2 of the paper).
+//!
+//! Modules: [`nets`] (which networks each algorithm has), [`layers`] and
+//! [`lstm`] (building blocks; the LSTM with in-window resets and a
+//! hand-written backward), [`params`] (flat parameter groups), [`rng`] (seeded streams), [`losses`]
+//! (one function per equation), [`adam`], [`batch`] (the input),
+//! [`learner`] (the update), [`acting`] (batched inference for actors),
+//! [`checkpoint`] (save / resume) and [`bench`] (update timing).
+
+pub mod acting;
+pub mod adam;
+pub mod batch;
+pub mod bench;
+pub mod checkpoint;
+pub mod error;
+pub mod layers;
+pub mod learner;
+pub mod losses;
+pub mod lstm;
+pub mod nets;
+pub mod params;
+pub mod rng;
+
+pub use acting::{ActState, ActingNet};
+pub use batch::{Batch, BatchSlices};
+pub use checkpoint::Manifest;
+pub use error::{LearnerError, Result};
+pub use learner::{device_from_config, Learner, Losses, SnapshotSource, UpdateStats};
+pub use nets::{Algo, Arch};

@@ -216,7 +216,7 @@ section! {
         capacity: usize = 1_000_000usize, Rule::Range(64.0, 1e9);
         /// Transitions stored before the learner may sample.
         min_size: usize = 1000usize, Rule::Range(1.0, 1e9);
-        /// Target sampled transitions per inserted transition (Reverb SampleToInsertRatio); 0 = no limit.
+        /// Sampled transitions per inserted transition (Reverb SampleToInsertRatio); 0 = from learner.updates_per_step.
         samples_per_insert: f64 = 0.0, Rule::Range(0.0, 1e6);
         /// Allowed deviation from samples_per_insert, in sampled transitions.
         spi_tolerance: f64 = 100_000.0, Rule::Range(0.0, 1e12);
@@ -276,7 +276,7 @@ section! {
         d_q: usize = 64usize, Rule::Range(1.0, 65536.0);
         /// d_k: size of the key k = g(o, r).
         d_k: usize = 64usize, Rule::Range(1.0, 65536.0);
-        /// Updates per inserted env step (0 = as fast as the replay allows).
+        /// Updates per inserted env step, enforced by the replay's rate limiter (0 = as fast as possible).
         updates_per_step: f64 = 1.0, Rule::Range(0.0, 1e4);
         /// Publish a parameter snapshot every this many updates.
         snapshot_every: usize = 50usize, Rule::Range(1.0, 1e9);
@@ -291,7 +291,7 @@ section! {
     /// iceoryx2 services (sizes are minimums every process agrees on).
     Transport = "transport" {
         /// Transitions buffered per actor in the replay's subscriber before backpressure.
-        transition_buffer: usize = 1024usize, Rule::Range(1.0, 1048576.0);
+        transition_buffer: usize = 128usize, Rule::Range(1.0, 1048576.0);
         /// Extra publishers beyond the actors (hardware actors, tools, benchmarks).
         spare_publishers: usize = 4usize, Rule::Range(0.0, 1024.0);
         /// Extra params subscribers beyond the actors (evaluators, tools).

@@ -409,6 +409,7 @@ impl Transport {
             actor,
             sender: random_u64(),
             sent: std::cell::Cell::new(0),
+            acked: std::cell::Cell::new(0),
             max_floats,
             stall_timeout: timeout,
             stalls,
@@ -495,6 +496,7 @@ pub struct TransitionSender {
     actor: u32,
     sender: u64,
     sent: std::cell::Cell<u64>,
+    acked: std::cell::Cell<u64>,
     max_floats: usize,
     stall_timeout: Duration,
     stalls: Arc<AtomicU64>,
@@ -587,7 +589,7 @@ impl TransitionSender {
 
     /// Frames the replay has acknowledged from this sender instance.
     pub fn acknowledged(&self) -> Result<u64, TransportError> {
-        let mut acked = 0;
+        let mut acked = self.acked.get();
         while let Some(s) = self
             .acks
             .receive()
@@ -596,9 +598,10 @@ impl TransitionSender {
             let p = s.payload();
             let i = 2 * self.actor as usize;
             if p.len() > i + 1 && p[i] == self.sender {
-                acked = p[i + 1];
+                acked = acked.max(p[i + 1]);
             }
         }
+        self.acked.set(acked);
         Ok(acked)
     }
 
@@ -611,10 +614,14 @@ impl TransitionSender {
     /// that closing the port loses nothing (a publisher's undelivered frames
     /// vanish with it). Call before a clean exit.
     pub fn close(self, timeout: Duration) -> Result<(), TransportError> {
+        self.flush(timeout)
+    }
+
+    /// Waits up to `timeout` until the replay has taken every frame sent so far.
+    pub fn flush(&self, timeout: Duration) -> Result<(), TransportError> {
         let end = std::time::Instant::now() + timeout;
-        let mut acked = 0;
         loop {
-            acked = acked.max(self.acknowledged()?);
+            let acked = self.acknowledged()?;
             if acked >= self.sent.get() {
                 return Ok(());
             }

@@ -26,6 +26,9 @@ pub struct ServerOptions {
     pub batch_size: usize,
     /// L1 + L2 (burn-in comes from `replay.burn_in`).
     pub window: usize,
+    /// learner.updates_per_step: sets the samples-per-insert ratio when
+    /// `replay.samples_per_insert` is 0 (one batch of N x T per update).
+    pub updates_per_step: f64,
     /// Checkpoint file: restored from when present, written periodically and at stop.
     pub checkpoint: Option<PathBuf>,
     pub seed: u64,
@@ -68,7 +71,9 @@ impl Replay {
         let r = &opts.replay;
         let t = r.burn_in + opts.window;
         let layout = BatchLayout { n: opts.batch_size, t, obs_dim: opts.dims.obs, act_dim: opts.dims.act };
-        let mut limiter = RateLimiter::new(r.samples_per_insert, r.min_size, r.spi_tolerance, (opts.batch_size * t) as u64)?;
+        let per_batch = (opts.batch_size * t) as f64;
+        let spi = if r.samples_per_insert > 0.0 { r.samples_per_insert } else { opts.updates_per_step * per_batch };
+        let mut limiter = RateLimiter::new(spi, r.min_size, r.spi_tolerance, per_batch as u64)?;
         let mut rng = Rng::seed_stream(opts.seed, 0x7e91a7);
         let mut restored = 0;
         let store = match &opts.checkpoint {

@@ -1,0 +1,116 @@
+//! `tcl actor`: one actor process — E environments, batched CPU inference
+//! with the newest snapshot, transitions to the replay. Prints one report
+//! line per episode, adoption and evaluation on stdout (read by the launcher).
+
+use crate::policy::TorchPolicy;
+use crate::serve;
+use actor::acting::{self, ActingOptions, Evaluator, Event, Policy};
+use anyhow::{Context, Result};
+use prometheus_client::metrics::{counter::Counter, gauge::Gauge};
+use proto::transport::{Sizing, Transport};
+use proto::Config;
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Duration;
+
+#[derive(clap::Args)]
+pub struct ActorCmd {
+    #[arg(long)]
+    config: PathBuf,
+    #[arg(long)]
+    run_id: String,
+    /// Actor id (0-based; below env.actors + transport.spare_publishers).
+    #[arg(long)]
+    actor: u32,
+    /// Stop after this many env steps of this actor (default: its share of actor.total_env_steps).
+    #[arg(long)]
+    max_steps: Option<u64>,
+    /// Random-action steps of this actor (default: its share of actor.start_steps).
+    #[arg(long)]
+    start_steps: Option<u64>,
+    /// Run evaluation episodes every actor.eval_every env steps (of the whole run).
+    #[arg(long)]
+    eval: bool,
+    /// Port of /metrics (default: metrics.base_port + 3 + actor; 0 = off).
+    #[arg(long)]
+    metrics_port: Option<u16>,
+}
+
+impl ActorCmd {
+    pub fn run(self) -> Result<()> {
+        let cfg = Config::from_file(&self.config)?;
+        let stop = serve::stop_flag();
+        tch::set_num_threads(cfg.actor.threads as i32);
+        let actors = cfg.env.actors as u64;
+        let envs_n = cfg.env.envs_per_actor;
+        let mut envs: Vec<Box<dyn actor::Env>> =
+            (0..envs_n).map(|_| actor::make_env(&cfg.env.task, &Default::default())).collect::<Result<_, _>>()?;
+        let spec = envs[0].spec().clone();
+        tch::manual_seed(cfg.run.seed as i64 + self.actor as i64);
+        let mut policy = TorchPolicy::new(&cfg, &spec, envs_n)?;
+        let t = Transport::open(&self.run_id, &format!("actor-{}", self.actor), Sizing::from_config(&cfg))?;
+        let tx = t.transition_sender(self.actor, spec.obs_dim() + spec.action_dim)?;
+        let mut params = t.params_subscriber(policy.param_len(), policy.layout_hash())?;
+        eprintln!("actor {}: {} x {}, policy of {} floats, layout {:#018x}", self.actor, envs_n, cfg.env.task, policy.param_len(), policy.layout_hash());
+        let mut eval_env = if self.eval { Some(actor::make_env(&cfg.env.task, &Default::default())?) } else { None };
+        let mut eval_policy = if self.eval { Some(TorchPolicy::new(&cfg, &spec, 1)?) } else { None };
+        let eval = match (eval_env.as_mut(), eval_policy.as_mut()) {
+            (Some(env), Some(p)) => Some(Evaluator { env, policy: p as &mut dyn Policy }),
+            _ => None,
+        };
+        let opts = ActingOptions {
+            actor: self.actor,
+            seed: cfg.run.seed,
+            start_steps: self.start_steps.unwrap_or(cfg.actor.start_steps.div_ceil(actors)),
+            expl_noise: cfg.actor.expl_noise,
+            max_steps: self.max_steps.unwrap_or(cfg.actor.total_env_steps.div_ceil(actors)),
+            eval_every: cfg.actor.eval_every.div_ceil(actors),
+            eval_episodes: cfg.actor.eval_episodes,
+        };
+        // Metrics.
+        let mut registry = prometheus_client::registry::Registry::default();
+        let (steps_c, episodes_c, version_g, return_g) = (Counter::<u64>::default(), Counter::<u64>::default(), Gauge::<i64>::default(), Gauge::<f64, std::sync::atomic::AtomicU64>::default());
+        {
+            let r = registry.sub_registry_with_prefix("tcl_actor");
+            r.register("env_steps", "Env steps of this actor (at episode ends)", steps_c.clone());
+            r.register("episodes", "Episodes finished", episodes_c.clone());
+            r.register("policy_version", "Version of the adopted snapshot", version_g.clone());
+            r.register("last_return", "Return of the last episode", return_g.clone());
+        }
+        let port = self.metrics_port.unwrap_or(if cfg.metrics.enabled { cfg.metrics.base_port + 3 + self.actor as u16 } else { 0 });
+        serve::serve_metrics(registry, port)?;
+        let mut out = std::io::stdout();
+        let steps = acting::run(&opts, &mut envs, eval, &mut policy, &tx, &mut params, stop, |e| {
+            match e {
+                Event::Episode { ret, steps, .. } => {
+                    episodes_c.inc();
+                    steps_c.inner().store(*steps, std::sync::atomic::Ordering::Relaxed);
+                    return_g.set(*ret);
+                }
+                Event::Adopted { version, .. } => {
+                    version_g.set(*version as i64);
+                }
+                Event::Eval { .. } => {}
+            }
+            let _ = writeln!(out, "{e}");
+            let _ = out.flush();
+        })
+        .with_context(|| format!("actor {}", self.actor))?;
+        let stalls = tx.stalls();
+        // The replay may be pacing inserts (rate limiter): wait as long as
+        // it makes progress, or until stopped.
+        let mut acked = tx.acknowledged()?;
+        loop {
+            match tx.flush(Duration::from_secs(10)) {
+                Ok(()) => break,
+                Err(proto::TransportError::Unacknowledged { acked: now, sent }) if now > acked && !stop.load(std::sync::atomic::Ordering::Relaxed) => {
+                    eprintln!("actor {}: replay has taken {now} of {sent} transitions, waiting", self.actor);
+                    acked = now;
+                }
+                Err(e) => return Err(e).context("flush transitions to the replay"),
+            }
+        }
+        eprintln!("actor {}: {steps} env steps, {stalls} stalls on a full replay", self.actor);
+        Ok(())
+    }
+}

@@ -1,0 +1,368 @@
+//! `tcl launch CONFIG`: one command for a whole run. Creates the run
+//! directory, starts replay, learner and N actors as child processes,
+//! supervises them (restart with backoff; replay and learner restore from
+//! their checkpoints), shows progress, writes metrics.csv and eval.csv, and
+//! on Ctrl-C / SIGTERM stops every child in order (actors, learner, replay)
+//! so checkpoints are written and no process or shared memory is left.
+
+use crate::rundir::{Progress, RunDir};
+use crate::serve;
+use anyhow::{bail, Context, Result};
+use proto::transport::{Sizing, Transport};
+use proto::Config;
+use std::collections::{HashMap, VecDeque};
+use std::io::{BufRead, BufReader, IsTerminal, Write};
+use std::os::unix::process::CommandExt;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::Ordering;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args)]
+pub struct LaunchCmd {
+    /// Run config (TOML); see `tcl config show`.
+    config: Option<PathBuf>,
+    /// Continue the run in this directory (its config, checkpoints and progress).
+    #[arg(long, conflicts_with = "config")]
+    resume: Option<PathBuf>,
+    /// No progress bar (one status line every 10 s instead).
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Which process a child is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+enum Role {
+    Replay,
+    Learner,
+    Actor(u32),
+}
+
+impl Role {
+    fn name(self) -> String {
+        match self {
+            Role::Replay => "replay".into(),
+            Role::Learner => "learner".into(),
+            Role::Actor(i) => format!("actor-{i}"),
+        }
+    }
+}
+
+struct Supervised {
+    role: Role,
+    args: Vec<String>,
+    child: Option<Child>,
+    restarts: u32,
+    next_start: Instant,
+    finished: bool,
+}
+
+/// What the launcher knows of the run, from the children's report lines.
+#[derive(Default)]
+struct Status {
+    /// Steps reported by each actor's current process.
+    actor_steps: HashMap<u32, u64>,
+    /// Steps of each actor's earlier (crashed) processes.
+    actor_base: HashMap<u32, u64>,
+    actor_version: HashMap<u32, u64>,
+    episodes: u64,
+    recent: VecDeque<f64>,
+    updates: u64,
+    version: u64,
+    updates_rate: f64,
+    last_eval: Option<(u64, f64, f64, f64)>,
+}
+
+impl Status {
+    fn env_steps(&self, base: u64) -> u64 {
+        base + self.actor_steps.values().sum::<u64>() + self.actor_base.values().sum::<u64>()
+    }
+    fn mean_return(&self) -> f64 {
+        if self.recent.is_empty() {
+            f64::NAN
+        } else {
+            self.recent.iter().sum::<f64>() / self.recent.len() as f64
+        }
+    }
+    fn lag(&self) -> u64 {
+        let min = self.actor_version.values().copied().min().unwrap_or(0);
+        self.version.saturating_sub(min)
+    }
+}
+
+/// `key=value` pairs of a report line, after its first word.
+fn fields(line: &str) -> (String, HashMap<String, String>) {
+    let mut it = line.split_whitespace();
+    let kind = it.next().unwrap_or("").to_string();
+    let kv = it.filter_map(|w| w.split_once('=')).map(|(k, v)| (k.to_string(), v.to_string())).collect();
+    (kind, kv)
+}
+
+fn num(kv: &HashMap<String, String>, k: &str) -> f64 {
+    kv.get(k).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN)
+}
+
+fn tcl_exe() -> Result<PathBuf> {
+    std::env::current_exe().context("locate the tcl binary")
+}
+
+fn spawn(role: Role, args: &[String], run: &RunDir, lines: &mpsc::Sender<(Role, String)>) -> Result<Child> {
+    let log = std::fs::OpenOptions::new().create(true).append(true).open(run.logs().join(format!("{}.log", role.name())))?;
+    let mut cmd = Command::new(tcl_exe()?);
+    cmd.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(log);
+    // Own process group: the terminal's Ctrl-C reaches the launcher only,
+    // which stops children in order. Children die with the launcher.
+    cmd.process_group(0);
+    // SAFETY: prctl is async-signal-safe; called between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+    let mut child = cmd.spawn().with_context(|| format!("start {}", role.name()))?;
+    let out = child.stdout.take().unwrap();
+    let tx = lines.clone();
+    let mut log_out = std::fs::OpenOptions::new().create(true).append(true).open(run.logs().join(format!("{}.out", role.name())))?;
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            let _ = writeln!(log_out, "{line}");
+            if tx.send((role, line)).is_err() {
+                break;
+            }
+        }
+    });
+    Ok(child)
+}
+
+fn signal(child: &Child, sig: i32) {
+    // SAFETY: plain kill(2) on our own child's pid.
+    unsafe { libc::kill(child.id() as i32, sig) };
+}
+
+/// Sends SIGTERM and waits up to `grace`, then SIGKILL.
+fn stop_child(s: &mut Supervised, grace: Duration) {
+    if let Some(mut c) = s.child.take() {
+        signal(&c, libc::SIGTERM);
+        let end = Instant::now() + grace;
+        loop {
+            if let Ok(Some(_)) = c.try_wait() {
+                return;
+            }
+            if Instant::now() >= end {
+                let _ = c.kill();
+                let _ = c.wait();
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+fn backoff(restarts: u32) -> Duration {
+    Duration::from_millis((500u64 << restarts.min(6)).min(30_000))
+}
+
+/// Runs a whole training; returns the run directory.
+pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) -> Result<PathBuf> {
+    let stop = serve::stop_flag();
+    let base = resumed.clone().unwrap_or_default();
+    let run_id = {
+        let stem: String = run.root.file_name().unwrap().to_string_lossy().chars().filter(|c| c.is_ascii_alphanumeric() || *c == '-').collect();
+        let id = if cfg.run.run_id.is_empty() { stem } else { cfg.run.run_id.clone() };
+        let id = if resumed.is_some() { format!("{id}-r{}", crate::rundir::timestamp()) } else { id };
+        id.chars().rev().take(64).collect::<Vec<_>>().into_iter().rev().collect::<String>()
+    };
+    // Leftovers of crashed processes from earlier runs go first.
+    Transport::open(&run_id, "launcher", Sizing::from_config(&cfg))?.cleanup_dead_nodes();
+    let config = run.config().to_string_lossy().into_owned();
+    let ckpt = run.checkpoints().to_string_lossy().into_owned();
+    let remaining = if cfg.actor.total_env_steps == 0 { 0 } else { cfg.actor.total_env_steps.saturating_sub(base.env_steps).max(1) };
+    let per_actor = remaining.div_ceil(cfg.env.actors as u64);
+    let start_left = cfg.actor.start_steps.saturating_sub(base.env_steps);
+    let per_actor_start = start_left.div_ceil(cfg.env.actors as u64);
+    let common = |sub: &str| vec![sub.to_string(), "--config".into(), config.clone(), "--run-id".into(), run_id.clone()];
+    let mut procs = vec![
+        Supervised { role: Role::Replay, args: [common("replay"), vec!["--checkpoint".into(), run.replay_checkpoint().to_string_lossy().into()]].concat(), child: None, restarts: 0, next_start: Instant::now(), finished: false },
+        Supervised { role: Role::Learner, args: [common("learner"), vec!["--checkpoint-dir".into(), ckpt.clone()]].concat(), child: None, restarts: 0, next_start: Instant::now(), finished: false },
+    ];
+    for i in 0..cfg.env.actors as u32 {
+        let mut a = [
+            common("actor"),
+            vec!["--actor".into(), i.to_string(), "--max-steps".into(), per_actor.to_string(), "--start-steps".into(), per_actor_start.to_string()],
+        ]
+        .concat();
+        if i == 0 {
+            a.push("--eval".into());
+        }
+        procs.push(Supervised { role: Role::Actor(i), args: a, child: None, restarts: 0, next_start: Instant::now(), finished: false });
+    }
+    let (tx, rx) = mpsc::channel::<(Role, String)>();
+    let mut status = Status::default();
+    let new_files = resumed.is_none();
+    let mut metrics_csv = csv_file(&run.metrics_csv(), "time_s,env_steps,episodes,mean_return,updates,updates_per_s,version,policy_lag", new_files)?;
+    let mut eval_csv = csv_file(&run.eval_csv(), "time_s,env_steps,version,mean_return,std_return,success,episodes", new_files)?;
+    let start = Instant::now();
+    let mut last_row = Instant::now();
+    let mut last_line = Instant::now();
+    let tty = std::io::stderr().is_terminal() && !quiet;
+    eprintln!("tcl launch: run {} (id {run_id}), {} actors, task {}", run.root.display(), cfg.env.actors, cfg.env.task);
+    let mut done_at: Option<Instant> = None;
+    while !stop.load(Ordering::Relaxed) {
+        // Start or restart what is not running.
+        for p in procs.iter_mut() {
+            if p.child.is_none() && !p.finished && Instant::now() >= p.next_start {
+                p.child = Some(spawn(p.role, &p.args, &run, &tx)?);
+            }
+            if let Some(c) = p.child.as_mut() {
+                if let Some(st) = c.try_wait()? {
+                    p.child = None;
+                    if st.success() && matches!(p.role, Role::Actor(_)) {
+                        p.finished = true;
+                    } else {
+                        p.restarts += 1;
+                        p.next_start = Instant::now() + backoff(p.restarts);
+                        eprintln!("\ntcl launch: {} exited ({st}); restart {} in {:?} (log: {})", p.role.name(), p.restarts, backoff(p.restarts), run.logs().join(format!("{}.log", p.role.name())).display());
+                        if let Role::Actor(i) = p.role {
+                            // A restarted actor counts from 0 again: keep what
+                            // it did, and give it only the steps it has left.
+                            let done = status.actor_steps.remove(&i).unwrap_or(0);
+                            let base_i = status.actor_base.entry(i).or_insert(0);
+                            *base_i += done;
+                            let left = per_actor.saturating_sub(*base_i).max(1);
+                            set_arg(&mut p.args, "--max-steps", &left.to_string());
+                            let start_left = per_actor_start.saturating_sub(*base_i);
+                            set_arg(&mut p.args, "--start-steps", &start_left.to_string());
+                        }
+                    }
+                }
+            }
+        }
+        // Reports.
+        while let Ok((role, line)) = rx.try_recv() {
+            let (kind, kv) = fields(&line);
+            match (role, kind.as_str()) {
+                (Role::Actor(i), "episode") => {
+                    status.episodes += 1;
+                    status.recent.push_back(num(&kv, "return"));
+                    if status.recent.len() > 20 {
+                        status.recent.pop_front();
+                    }
+                    let s = num(&kv, "steps") as u64;
+                    let e = status.actor_steps.entry(i).or_insert(0);
+                    *e = (*e).max(s);
+                }
+                (Role::Actor(i), "adopted") => {
+                    status.actor_version.insert(i, num(&kv, "version") as u64);
+                }
+                (Role::Actor(_), "eval") => {
+                    let row = (status.env_steps(base.env_steps), num(&kv, "mean"), num(&kv, "std"), num(&kv, "success"));
+                    writeln!(eval_csv, "{:.1},{},{},{},{},{},{}", start.elapsed().as_secs_f64() + base.wall_s, row.0, num(&kv, "version"), row.1, row.2, row.3, num(&kv, "episodes"))?;
+                    eval_csv.flush()?;
+                    status.last_eval = Some((row.0, row.1, row.2, row.3));
+                }
+                (Role::Learner, "update") => {
+                    status.updates = num(&kv, "updates") as u64;
+                    status.version = num(&kv, "version") as u64;
+                    status.updates_rate = num(&kv, "updates_per_s");
+                }
+                _ => {}
+            }
+        }
+        let steps = status.env_steps(base.env_steps);
+        if last_row.elapsed() >= Duration::from_secs(1) {
+            last_row = Instant::now();
+            let t = start.elapsed().as_secs_f64() + base.wall_s;
+            writeln!(metrics_csv, "{t:.1},{steps},{},{:.3},{},{:.2},{},{}", status.episodes + base.episodes, status.mean_return(), status.updates, status.updates_rate, status.version, status.lag())?;
+            metrics_csv.flush()?;
+            run.save_progress(&Progress { run_id: run_id.clone(), env_steps: steps, episodes: status.episodes + base.episodes, updates: status.updates, wall_s: t })?;
+        }
+        let line = format!(
+            "[{:>7}/{}] episodes {:>5} | return {:>9.2} | updates {:>7} ({:>5.1}/s) | version {} lag {} | eval {}",
+            steps,
+            cfg.actor.total_env_steps,
+            status.episodes + base.episodes,
+            status.mean_return(),
+            status.updates,
+            status.updates_rate,
+            status.version,
+            status.lag(),
+            status.last_eval.map(|e| format!("{:.1}", e.1)).unwrap_or_else(|| "-".into())
+        );
+        if tty {
+            eprint!("\r{line}\x1b[K");
+        } else if last_line.elapsed() >= Duration::from_secs(10) {
+            last_line = Instant::now();
+            eprintln!("{line}");
+        }
+        let actors_done = procs.iter().filter(|p| matches!(p.role, Role::Actor(_))).all(|p| p.finished);
+        if actors_done && cfg.actor.total_env_steps > 0 {
+            // Give the learner a moment to publish its last stats, then stop.
+            let t = *done_at.get_or_insert_with(Instant::now);
+            if t.elapsed() > Duration::from_millis(500) {
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    if tty {
+        eprintln!();
+    }
+    let interrupted = stop.load(Ordering::Relaxed);
+    // Stop in order: actors (they flush to the replay), learner, replay.
+    for role_is in [|r: Role| matches!(r, Role::Actor(_)), |r: Role| r == Role::Learner, |r: Role| r == Role::Replay] {
+        for p in procs.iter_mut().filter(|p| role_is(p.role)) {
+            stop_child(p, Duration::from_secs(20));
+        }
+    }
+    while let Ok((role, line)) = rx.try_recv() {
+        if role == Role::Learner && line.starts_with("update") {
+            let (_, kv) = fields(&line);
+            status.updates = num(&kv, "updates") as u64;
+        }
+    }
+    let t = start.elapsed().as_secs_f64() + base.wall_s;
+    run.save_progress(&Progress { run_id: run_id.clone(), env_steps: status.env_steps(base.env_steps), episodes: status.episodes + base.episodes, updates: status.updates, wall_s: t })?;
+    Transport::open(&run_id, "launcher-end", Sizing::from_config(&cfg))?.cleanup_dead_nodes();
+    if interrupted {
+        eprintln!("tcl launch: stopped; checkpoints in {}; continue with `tcl launch --resume {}`", run.checkpoints().display(), run.root.display());
+    }
+    Ok(run.root.clone())
+}
+
+fn set_arg(args: &mut [String], key: &str, value: &str) {
+    if let Some(i) = args.iter().position(|a| a == key) {
+        args[i + 1] = value.to_string();
+    }
+}
+
+fn csv_file(path: &std::path::Path, header: &str, fresh: bool) -> Result<std::fs::File> {
+    let exists = path.exists();
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).with_context(|| format!("open {}", path.display()))?;
+    if fresh || !exists {
+        writeln!(f, "{header}")?;
+    }
+    Ok(f)
+}
+
+impl LaunchCmd {
+    pub fn run(self) -> Result<()> {
+        let (cfg, run, resumed) = match (&self.config, &self.resume) {
+            (_, Some(dir)) => {
+                let run = RunDir::open(dir)?;
+                let cfg = run.load_config()?;
+                let p = run.load_progress().unwrap_or_default();
+                (cfg, run, Some(p))
+            }
+            (Some(c), None) => {
+                let cfg = Config::from_file(c)?;
+                let run = RunDir::create(&cfg)?;
+                (cfg, run, None)
+            }
+            (None, None) => bail!("give a config file or --resume RUN_DIR"),
+        };
+        let root = launch(cfg, run, resumed, self.quiet)?;
+        crate::report::finish(&root)
+    }
+}

@@ -1,0 +1,101 @@
+//! `tcl eval` and the end of `tcl launch`: evaluate a trained policy and
+//! draw the run's curves.
+
+use crate::policy::{load_acting, TorchPolicy};
+use crate::rundir::RunDir;
+use actor::acting::{self, EvalResult, Policy};
+use anyhow::{bail, Context, Result};
+use proto::Config;
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args)]
+pub struct EvalCmd {
+    /// A run directory, or an acting snapshot file (checkpoints/acting.bin).
+    target: PathBuf,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Evaluate on another task with the same observation and action layout
+    /// (e.g. an unseen object), without retraining.
+    #[arg(long)]
+    task: Option<String>,
+    /// Config of the run (only needed for a snapshot file outside its run directory).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Seed of the first episode.
+    #[arg(long, default_value_t = 1_000_000)]
+    seed: u64,
+}
+
+/// Config and snapshot path of a run directory or snapshot file.
+fn locate(target: &Path, config: Option<&Path>) -> Result<(Config, PathBuf)> {
+    if target.is_dir() {
+        let run = RunDir::open(target)?;
+        let cfg = match config {
+            Some(c) => Config::from_file(c)?,
+            None => run.load_config()?,
+        };
+        return Ok((cfg, run.checkpoints().join("acting.bin")));
+    }
+    let cfg_path = match config {
+        Some(c) => c.to_owned(),
+        None => target.parent().and_then(Path::parent).map(|r| r.join("config.toml")).context("give --config for a snapshot outside its run directory")?,
+    };
+    Ok((Config::from_file(&cfg_path)?, target.to_owned()))
+}
+
+/// Runs `episodes` deterministic episodes of the snapshot's policy.
+pub fn evaluate(target: &Path, config: Option<&Path>, task: Option<&str>, episodes: usize, seed: u64) -> Result<(EvalResult, u64, u64)> {
+    let (cfg, snap) = locate(target, config)?;
+    let task = task.unwrap_or(&cfg.env.task).to_string();
+    let mut env = actor::make_env(&task, &Default::default())?;
+    let spec = env.spec().clone();
+    let mut policy = TorchPolicy::new(&cfg, &spec, 1).with_context(|| format!("task {task} does not fit the run's networks"))?;
+    let (hash, version, updates, params) = load_acting(&snap)?;
+    if hash != policy.layout_hash() || params.len() != policy.param_len() {
+        bail!(
+            "{} holds a network with layout hash {hash:#x} ({} floats); the config and task {task} give {:#x} ({} floats)",
+            snap.display(),
+            params.len(),
+            policy.layout_hash(),
+            policy.param_len()
+        );
+    }
+    policy.load_flat(&params);
+    Ok((acting::evaluate(&mut env, &mut policy, episodes, seed)?, version, updates))
+}
+
+fn describe(r: &EvalResult, version: u64, updates: u64) -> String {
+    format!(
+        "return {:.1} ± {:.1} over {} episodes, success {:.0}% (snapshot v{version}, {updates} updates)",
+        r.mean,
+        r.std,
+        r.returns.len(),
+        100.0 * r.success
+    )
+}
+
+impl EvalCmd {
+    pub fn run(self) -> Result<()> {
+        let (r, v, u) = evaluate(&self.target, self.config.as_deref(), self.task.as_deref(), self.episodes, self.seed)?;
+        println!("{}", describe(&r, v, u));
+        Ok(())
+    }
+}
+
+/// After a launch: curves.png and a final evaluation.
+pub fn finish(root: &Path) -> Result<()> {
+    let run = RunDir::open(root)?;
+    let cfg = run.load_config()?;
+    match crate::plot::plot(&[root.to_owned()], &run.curves_png(), false) {
+        Ok(()) => println!("curves: {}", run.curves_png().display()),
+        Err(e) => println!("curves: none ({e})"),
+    }
+    if run.checkpoints().join("acting.bin").exists() {
+        let (r, v, u) = evaluate(root, None, None, cfg.actor.eval_episodes.max(10), 1_000_000)?;
+        println!("eval: {}", describe(&r, v, u));
+    } else {
+        println!("eval: no acting snapshot in {} yet", run.checkpoints().display());
+    }
+    Ok(())
+}

@@ -1,0 +1,119 @@
+//! The run directory: `runs/<name>-<timestamp>/` holding the resolved
+//! config, logs, metrics.csv, eval.csv, checkpoints and curves.png.
+
+use anyhow::{Context, Result};
+use proto::Config;
+use std::path::{Path, PathBuf};
+
+/// Paths of one run.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    pub root: PathBuf,
+}
+
+/// Progress saved for `--resume`.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Progress {
+    pub run_id: String,
+    pub env_steps: u64,
+    pub episodes: u64,
+    pub updates: u64,
+    pub wall_s: f64,
+}
+
+/// `YYYYmmdd-HHMMSS` in UTC.
+pub fn timestamp() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default().as_secs() as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + (m <= 2) as i64;
+    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+impl RunDir {
+    /// Creates a fresh run directory and writes the resolved config.
+    pub fn create(cfg: &Config) -> Result<RunDir> {
+        let base = Path::new(&cfg.run.runs_dir);
+        let mut root = base.join(format!("{}-{}", cfg.run.name, timestamp()));
+        let mut k = 1;
+        while root.exists() {
+            root = base.join(format!("{}-{}-{k}", cfg.run.name, timestamp()));
+            k += 1;
+        }
+        let d = RunDir { root };
+        for sub in [d.logs(), d.checkpoints()] {
+            std::fs::create_dir_all(&sub).with_context(|| format!("create {}", sub.display()))?;
+        }
+        std::fs::write(d.config(), cfg.to_documented_toml()).with_context(|| format!("write {}", d.config().display()))?;
+        Ok(d)
+    }
+
+    /// An existing run directory (for `--resume`, `eval`, `plot`).
+    pub fn open(root: &Path) -> Result<RunDir> {
+        let d = RunDir { root: root.to_owned() };
+        anyhow::ensure!(d.config().exists(), "{} is not a run directory (no config.toml)", root.display());
+        Ok(d)
+    }
+
+    pub fn config(&self) -> PathBuf {
+        self.root.join("config.toml")
+    }
+    pub fn logs(&self) -> PathBuf {
+        self.root.join("logs")
+    }
+    pub fn checkpoints(&self) -> PathBuf {
+        self.root.join("checkpoints")
+    }
+    pub fn replay_checkpoint(&self) -> PathBuf {
+        self.checkpoints().join("replay.ckpt")
+    }
+    pub fn metrics_csv(&self) -> PathBuf {
+        self.root.join("metrics.csv")
+    }
+    pub fn eval_csv(&self) -> PathBuf {
+        self.root.join("eval.csv")
+    }
+    pub fn curves_png(&self) -> PathBuf {
+        self.root.join("curves.png")
+    }
+    pub fn progress(&self) -> PathBuf {
+        self.root.join("progress.toml")
+    }
+
+    pub fn load_config(&self) -> Result<Config> {
+        Ok(Config::from_file(&self.config())?)
+    }
+
+    pub fn load_progress(&self) -> Result<Progress> {
+        let p = self.progress();
+        let text = std::fs::read_to_string(&p).with_context(|| format!("read {}", p.display()))?;
+        toml::from_str(&text).with_context(|| format!("parse {}", p.display()))
+    }
+
+    /// Writes progress atomically.
+    pub fn save_progress(&self, p: &Progress) -> Result<()> {
+        let tmp = self.progress().with_extension("tmp");
+        std::fs::write(&tmp, toml::to_string(p)?)?;
+        std::fs::rename(&tmp, self.progress())?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn timestamp_has_the_documented_shape() {
+        let t = super::timestamp();
+        assert_eq!(t.len(), 15, "{t}");
+        assert_eq!(&t[8..9], "-");
+        assert!(t.starts_with("20"), "{t}");
+    }
+}

@@ -1,0 +1,159 @@
+//! The acting network: the trunk (f and h for TD3+TCL, the actor LSTM for
+//! td3-lstm, the frame stack for td3) and the policy pi, for batched
+//! inference over E environments with per-env recurrent state.
+//!
+//! Actors build it from the same config as the learner, load the learner's
+//! flat snapshots into it ([`ActingNet::load_flat`]), and call
+//! [`ActingNet::act_step`] once per env step. The state of env e is reset
+//! (zeroed, as is a_{t-1}) on the step where `first[e]` is true, exactly as
+//! the learner resets it inside a replay window.
+
+use crate::error::{LearnerError, Result};
+use crate::layers::Policy;
+use crate::nets::{self, Algo, Arch, Dims, Trunk};
+use crate::params::{layout_hash, GroupBuilder, ParamGroup};
+use proto::config::Learner as LearnerConfig;
+use proto::spec::EnvSpec;
+use tch::{Device, Kind, Tensor};
+
+/// Per-env recurrent state: LSTM (h, c) `[E, H]` each, or for the fc
+/// baseline the two previous observations `[E, 2 obs]` (in `h`; `c` is empty).
+#[derive(Debug)]
+pub struct ActState {
+    pub h: Tensor,
+    pub c: Tensor,
+}
+
+/// f, h and pi (or the baselines' equivalents) with their own flat buffer.
+pub struct ActingNet {
+    algo: Algo,
+    dims: Dims,
+    trunk: Trunk,
+    pi: Policy,
+    group: ParamGroup,
+    device: Device,
+    hash: u64,
+}
+
+impl ActingNet {
+    /// The acting network of `cfg.algo` for `spec` on `device` (weights
+    /// initialised from a fixed seed; load a snapshot).
+    pub fn new(cfg: &LearnerConfig, spec: &EnvSpec, device: Device) -> Result<ActingNet> {
+        let algo = Algo::parse(&cfg.algo)?;
+        let dims = Dims::new(cfg, spec)?;
+        if device.is_cuda() && !tch::Cuda::is_available() {
+            return Err(LearnerError::CudaUnavailable);
+        }
+        let (mid, half) = nets::action_box(spec, device);
+        let mut b = GroupBuilder::new("acting", device, 0);
+        let trunk = Trunk::new(&mut b, algo.arch(), &dims);
+        let pi = Policy::new(&mut b, "pi", dims.actor_features(algo.arch()), dims.hidden, &mid, &half);
+        let group = b.finish();
+        for t in group.tensors() {
+            let _ = t.set_requires_grad(false);
+        }
+        let hash = layout_hash(&group.layout());
+        Ok(ActingNet { algo, dims, trunk, pi, group, device, hash })
+    }
+
+    pub fn algo(&self) -> Algo {
+        self.algo
+    }
+
+    pub fn device(&self) -> Device {
+        self.device
+    }
+
+    /// (name, shape) of every tensor, in snapshot order.
+    pub fn layout(&self) -> Vec<(String, Vec<i64>)> {
+        self.group.layout()
+    }
+
+    /// [`proto::wire::layout_hash`] of [`ActingNet::layout`].
+    pub fn layout_hash(&self) -> u64 {
+        self.hash
+    }
+
+    /// Floats in a snapshot.
+    pub fn num_floats(&self) -> usize {
+        self.group.numel() as usize
+    }
+
+    /// All weights as one flat f32 vector.
+    pub fn flat_params(&self) -> Vec<f32> {
+        Vec::<f32>::try_from(self.group.flat().to_device(Device::Cpu)).expect("f32 buffer")
+    }
+
+    /// Loads a flat snapshot (from [`crate::Learner::acting_snapshot`]).
+    /// Rejects wrong lengths and non-finite values without changing the net.
+    pub fn load_flat(&mut self, flat: &[f32]) -> Result<()> {
+        if flat.len() != self.num_floats() {
+            return Err(LearnerError::SnapshotLength { expected: self.num_floats(), got: flat.len(), layout_hash: self.hash });
+        }
+        if let Some(index) = flat.iter().position(|v| !v.is_finite()) {
+            return Err(LearnerError::SnapshotNotFinite { index, value: flat[index] });
+        }
+        let src = Tensor::f_from_slice(flat)?.to_device(self.device);
+        tch::no_grad(|| self.group.flat().shallow_clone().copy_(&src));
+        Ok(())
+    }
+
+    /// A zero state for `envs` environments.
+    pub fn initial_state(&self, envs: i64) -> ActState {
+        let opts = (Kind::Float, self.device);
+        match self.algo.arch() {
+            Arch::Tcl | Arch::Lstm => ActState {
+                h: Tensor::zeros([envs, self.dims.lstm], opts),
+                c: Tensor::zeros([envs, self.dims.lstm], opts),
+            },
+            Arch::Fc => ActState {
+                h: Tensor::zeros([envs, (nets::FRAME_STACK - 1) * self.dims.obs], opts),
+                c: Tensor::zeros([envs, 0], opts),
+            },
+        }
+    }
+
+    /// One deterministic policy step for E envs: `obs [E, obs_dim]`,
+    /// `prev_action [E, act_dim]` (a_{t-1}), `first[e]` = env e starts an
+    /// episode on this step. Returns `a_t [E, act_dim]` in env units (within
+    /// the action bounds; exploration noise is the actor's business) and the
+    /// next state.
+    pub fn act_step(&self, obs: &Tensor, prev_action: &Tensor, first: &[bool], state: &ActState) -> Result<(Tensor, ActState)> {
+        let e = first.len() as i64;
+        let check = |what: &'static str, x: &Tensor, want: [i64; 2]| -> Result<()> {
+            if x.size() != want {
+                return Err(LearnerError::Acting { what, reason: format!("has shape {:?}, expected {want:?}", x.size()) });
+            }
+            Ok(())
+        };
+        check("obs", obs, [e, self.dims.obs])?;
+        check("prev_action", prev_action, [e, self.dims.act])?;
+        let fresh = self.initial_state(e);
+        check("state.h", &state.h, [e, fresh.h.size()[1]])?;
+        check("state.c", &state.c, [e, fresh.c.size()[1]])?;
+        tch::no_grad(|| {
+            let obs = obs.to_device(self.device).to_kind(Kind::Float);
+            let keep: Vec<f32> = first.iter().map(|f| if *f { 0.0 } else { 1.0 }).collect();
+            let keep = Tensor::f_from_slice(&keep)?.to_device(self.device).unsqueeze(1);
+            let prev_a = prev_action.to_device(self.device).to_kind(Kind::Float) * &keep;
+            let (h0, c0) = (&state.h * &keep, &state.c * &keep);
+            Ok(match &self.trunk {
+                Trunk::Tcl { f, h } => {
+                    let z = f.forward(&obs);
+                    let (hn, cn) = h.lstm.step(&Tensor::cat(&[z.shallow_clone(), prev_a], 1), &h0, &c0);
+                    let q = h.head.forward(&hn);
+                    (self.pi.forward(&Tensor::cat(&[z, q], 1)), ActState { h: hn, c: cn })
+                }
+                Trunk::Lstm { rnn } => {
+                    let (hn, cn) = rnn.step(&Tensor::cat(&[obs, prev_a], 1), &h0, &c0);
+                    (self.pi.forward(&hn), ActState { h: hn.shallow_clone(), c: cn })
+                }
+                Trunk::Fc => {
+                    let feat = Tensor::cat(&[h0, obs], 1);
+                    let hist = feat.narrow(1, self.dims.obs, (nets::FRAME_STACK - 1) * self.dims.obs).contiguous();
+                    (self.pi.forward(&feat), ActState { h: hist, c: c0 })
+                }
+            })
+        })
+    }
+}

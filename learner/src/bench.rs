@@ -1,0 +1,73 @@
+//! Update timing (not a test): synthetic windows with episode boundaries,
+//! and the mean wall time of `Learner::update`. `examples/bench_update.rs`
+//! runs it side by side with the PyTorch reference `bench/reference.py`.
+
+use crate::batch::Batch;
+use crate::error::Result;
+use crate::learner::Learner;
+use crate::rng::SplitMix64;
+use proto::config::Config;
+use proto::spec::EnvSpec;
+use std::time::Instant;
+use tch::{Device, Kind, Tensor};
+
+/// A spec with `obs` observation and `act` action components in [-1, 1].
+pub fn box_spec(name: &str, obs: usize, act: usize) -> EnvSpec {
+    EnvSpec {
+        name: name.to_string(),
+        obs: vec![proto::spec::ObsField::new("o", obs, -10.0, 10.0)],
+        action_dim: act,
+        action_low: vec![-1.0; act],
+        action_high: vec![1.0; act],
+        max_episode_steps: 200,
+        control_period_s: 0.05,
+        info: vec![],
+        privileged: vec![],
+        init_state: vec![],
+    }
+}
+
+/// N random windows of T frames where each window starts `offset` steps
+/// into an episode of `episode_len` steps; a window that reaches the
+/// episode's end holds the final-observation frame (mask 0) and then the
+/// next episode (first = 1). Deterministic for a seed.
+pub fn synthetic_batch(n: i64, t: i64, obs: i64, act: i64, episode_len: i64, seed: u64) -> Batch {
+    let mut rng = SplitMix64::new(seed, 0x5eed);
+    let offsets: Vec<i64> = (0..n).map(|_| (rng.next_u64() % (episode_len as u64 + 1)) as i64).collect();
+    // Position of frame j of window i in its stream: the frame index inside
+    // an episode of episode_len steps + 1 final-obs frame.
+    let pos = Tensor::from_slice(&offsets).unsqueeze(1) + Tensor::arange(t, (Kind::Int64, Device::Cpu)).unsqueeze(0);
+    let pos = pos.remainder(episode_len + 1);
+    let flag = |x: Tensor| x.to_kind(Kind::Float);
+    let uniform = |rng: &mut SplitMix64, shape: &[i64]| {
+        Tensor::from_slice(&rng.uniform(shape.iter().product::<i64>() as usize, -1.0, 1.0)).view(shape)
+    };
+    Batch {
+        obs: rng.normal(&[n, t, obs], Device::Cpu),
+        action: uniform(&mut rng, &[n, t, act]),
+        prev_action: uniform(&mut rng, &[n, t, act]),
+        reward: rng.normal(&[n, t], Device::Cpu),
+        terminated: Tensor::zeros([n, t], (Kind::Float, Device::Cpu)),
+        truncated: flag(pos.eq(episode_len - 1)),
+        mask: 1.0 - flag(pos.eq(episode_len)),
+        first: flag(pos.eq(0)),
+    }
+}
+
+/// Mean milliseconds per update over `iters` updates (after `warmup`) of a
+/// learner for `cfg` on `spec`, on CPU with `cfg.learner.threads` threads.
+pub fn update_ms(cfg: &Config, spec: &EnvSpec, warmup: usize, iters: usize) -> Result<f64> {
+    let mut learner = Learner::new(cfg, spec, Device::Cpu, 0)?;
+    let t = learner.window();
+    let batches: Vec<Batch> = (0..4)
+        .map(|i| synthetic_batch(cfg.learner.batch_size as i64, t, spec.obs_dim() as i64, spec.action_dim as i64, 200, i as u64))
+        .collect();
+    for i in 0..warmup {
+        learner.update(&batches[i % batches.len()])?;
+    }
+    let start = Instant::now();
+    for i in 0..iters {
+        learner.update(&batches[i % batches.len()])?;
+    }
+    Ok(start.elapsed().as_secs_f64() * 1e3 / iters.max(1) as f64)
+}

@@ -1,0 +1,732 @@
+//! The learner: one update of TD3+TCL (or a baseline) on a batch of windows.
+//!
+//! One update runs every network once over the window and shares the passes
+//! between the losses:
+//!
+//! 1. online f (and g, h) over the window, target f', g', h' once (no grad);
+//! 2. L_TCL (5)-(7) from q, k and the targets' q', k';
+//! 3. the critic loss (1) with the target (2) from the target actor and
+//!    critics on the target encoders' features of step t+1 (target-policy
+//!    smoothing noise, min of the twins, done-masking on `terminated` only);
+//! 4. every `policy_delay` updates the actor loss (3) (or TD3+BC's) on the
+//!    same forward, with detached features and the critic's weights cut from
+//!    the graph, then the EMA of every target.
+//!
+//! One backward pass of the summed losses gives every gradient; the LSTMs
+//! are differentiated by hand ([`crate::lstm`]) from the gradient of their
+//! outputs, and f from the gradient of z. Which loss reaches which network:
+//!
+//! | loss            | f | g | h | W | critics | actor |
+//! |-----------------|---|---|---|---|---------|-------|
+//! | critic (1)      | x |   | x |   | x       |       |
+//! | TCL (7)         | x | x | x | x |         |       |
+//! | actor (3)       |   |   |   |   |         | x     |
+//!
+//! Optimisers: Adam per group — encoders f, g, h, W (`encoder_lr`), critics
+//! (`critic_lr`), actor (`actor_lr`). f and h get the sum of the TCL and the
+//! critic gradient in one Adam; the critic's part is scaled by
+//! `critic_lr / encoder_lr` (exact for plain SGD, 1 with the defaults), so
+//! one backward through the LSTM serves both losses.
+
+use crate::adam::Adam;
+use crate::batch::Batch;
+use crate::error::{LearnerError, Result};
+use crate::losses;
+use crate::lstm::{reset_steps, Lstm, LstmTrace};
+use crate::nets::{self, Algo, Arch, Dims, Groups, Nets, Trunk};
+use crate::params::{layout_hash, ParamGroup};
+use crate::rng::SplitMix64;
+use proto::config::{Config, Learner as LearnerConfig};
+use proto::spec::EnvSpec;
+use std::collections::HashMap;
+use tch::{Device, Kind, Tensor};
+
+/// Which copy of the acting networks a snapshot is taken from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SnapshotSource {
+    /// The EMA targets (smoother; the default).
+    Ema,
+    /// The online networks.
+    Online,
+}
+
+impl SnapshotSource {
+    /// Parses `learner.snapshot_source`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "ema" => Ok(SnapshotSource::Ema),
+            "online" => Ok(SnapshotSource::Online),
+            other => Err(LearnerError::Config {
+                key: "learner.snapshot_source".into(),
+                value: format!("{other:?}"),
+                reason: "one of ema | online".into(),
+            }),
+        }
+    }
+}
+
+/// Which losses an update applies. Training uses [`Losses::ALL`]; the
+/// others exist to test what each loss changes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Losses {
+    pub critic: bool,
+    pub actor: bool,
+    pub tcl: bool,
+}
+
+impl Losses {
+    pub const ALL: Losses = Losses { critic: true, actor: true, tcl: true };
+}
+
+/// What one update did. Losses that were not computed are NaN.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UpdateStats {
+    /// Updates done before this one.
+    pub update: u64,
+    /// The actor and the targets were updated (every `policy_delay` updates).
+    pub actor_updated: bool,
+    /// (1), summed over both critics.
+    pub critic_loss: f32,
+    /// (3) (or TD3+BC's loss).
+    pub actor_loss: f32,
+    /// L_C of (5).
+    pub info_nce: f32,
+    /// Top-1 accuracy of InfoNCE.
+    pub info_nce_accuracy: f32,
+    /// L_R of (6).
+    pub regularizer: f32,
+    /// L_TCL of (7).
+    pub tcl_loss: f32,
+    /// Mean Q1, Q2 on the batch's actions, and mean target.
+    pub q1_mean: f32,
+    pub q2_mean: f32,
+    pub target_mean: f32,
+    /// TD3+BC's lambda (NaN for online algorithms).
+    pub bc_lambda: f32,
+    /// L2 norms of the gradients (NaN where the group was not updated).
+    pub grad_norm_encoder: f32,
+    pub grad_norm_critic: f32,
+    pub grad_norm_actor: f32,
+}
+
+/// Picks the device named by `learner.device`.
+pub fn device_from_config(cfg: &LearnerConfig) -> Result<Device> {
+    match cfg.device.as_str() {
+        "cpu" => Ok(Device::Cpu),
+        "cuda" if tch::Cuda::is_available() => Ok(Device::Cuda(0)),
+        "cuda" => Err(LearnerError::CudaUnavailable),
+        other => Err(LearnerError::Config {
+            key: "learner.device".into(),
+            value: format!("{other:?}"),
+            reason: "one of cpu | cuda".into(),
+        }),
+    }
+}
+
+/// Adam state of each group.
+pub(crate) struct Optimizers {
+    pub encoder: Option<Adam>,
+    pub critic: Adam,
+    pub actor: Adam,
+}
+
+/// The learner.
+pub struct Learner {
+    pub(crate) algo: Algo,
+    pub(crate) cfg: LearnerConfig,
+    pub(crate) dims: Dims,
+    pub(crate) burn_in: i64,
+    pub(crate) device: Device,
+    pub(crate) seed: u64,
+    pub(crate) updates: u64,
+    pub(crate) online: Nets,
+    pub(crate) online_groups: Groups,
+    pub(crate) target: Nets,
+    pub(crate) target_groups: Groups,
+    pub(crate) opt: Optimizers,
+    low: Tensor,
+    high: Tensor,
+    half: Tensor,
+    /// Per group (encoder, critic, actor): which entries autograd
+    /// differentiates (the rest — LSTMs, and f for TCL — are done by hand).
+    autograd: [Vec<bool>; 3],
+}
+
+/// Online forward of one update: the features the TD3 losses consume and
+/// what the hand-written backward needs.
+struct Forward {
+    critic_feat: Tensor,
+    actor_feat: Option<Tensor>,
+    critic_feat_t: Tensor,
+    actor_feat_t: Tensor,
+    /// Extra loss mask (fc: steps with a known frame stack).
+    known: Option<Tensor>,
+    tcl: Option<TclTerms>,
+    manual: Manual,
+}
+
+struct TclTerms {
+    q: Tensor,
+    k: Tensor,
+    q_t: Tensor,
+    k_t: Tensor,
+}
+
+enum Manual {
+    None,
+    Tcl { z: Tensor, z_leaf: Tensor, hs_leaf: Tensor, trace: LstmTrace },
+    Lstm { hc_leaf: Tensor, trace_c: LstmTrace, actor: Option<(Tensor, LstmTrace)> },
+}
+
+/// Group indices.
+const ENC: usize = 0;
+const CRIT: usize = 1;
+const ACT: usize = 2;
+
+/// Multiplies the gradient flowing through `x` by `s`, leaving its value.
+fn scale_grad(x: &Tensor, s: f64) -> Tensor {
+    let d = x.detach();
+    &d + (x - &d) * s
+}
+
+/// Stream ids of the target noise: update u draws from stream
+/// `NOISE_STREAM + u` of the seed, so the noise is a function of (seed, u).
+const NOISE_STREAM: u64 = 1 << 62;
+
+impl Learner {
+    /// A learner for `cfg.learner` on the env `spec`, with windows of
+    /// `cfg.replay.burn_in + l1 + l2` frames. Sets torch's thread count and
+    /// seeds torch's generator with `seed`; the initial weights and the
+    /// target noise come from the learner's own streams of `seed`
+    /// ([`crate::rng`]).
+    pub fn new(cfg: &Config, spec: &EnvSpec, device: Device, seed: u64) -> Result<Learner> {
+        let lc = cfg.learner.clone();
+        lc.validate().map_err(|e| LearnerError::Config { key: "learner".into(), value: String::new(), reason: e.to_string() })?;
+        let algo = Algo::parse(&lc.algo)?;
+        let dims = Dims::new(&lc, spec)?;
+        if device.is_cuda() && !tch::Cuda::is_available() {
+            return Err(LearnerError::CudaUnavailable);
+        }
+        tch::set_num_threads(lc.threads as i32);
+        tch::manual_seed((seed & 0x7fff_ffff_ffff_ffff) as i64);
+        let (mid, half) = nets::action_box(spec, device);
+        let low = Tensor::from_slice(&spec.action_low).to_device(device);
+        let high = Tensor::from_slice(&spec.action_high).to_device(device);
+        let arch = algo.arch();
+        let (online, online_groups) = nets::build(arch, &dims, &mid, &half, device, seed);
+        let (target, target_groups) = nets::build(arch, &dims, &mid, &half, device, seed);
+        for (t, o) in target_groups.all().into_iter().zip(online_groups.all()) {
+            t.copy_from(o);
+            for x in t.tensors() {
+                let _ = x.set_requires_grad(false);
+            }
+        }
+        let adam = |g: &ParamGroup, lr: f64| Adam::new(g.numel(), lr, device);
+        let opt = Optimizers {
+            encoder: online_groups.encoder.as_ref().map(|g| adam(g, lc.encoder_lr)),
+            critic: adam(&online_groups.critic, lc.critic_lr),
+            actor: adam(&online_groups.actor, lc.actor_lr),
+        };
+        let manual_prefixes: &[&str] = match arch {
+            Arch::Tcl => &["f.", "h.lstm."],
+            Arch::Lstm => &["a_rnn.", "c_rnn."],
+            Arch::Fc => &[],
+        };
+        let flags = |g: Option<&ParamGroup>| -> Vec<bool> {
+            g.map(|g| g.entries().iter().map(|e| !manual_prefixes.iter().any(|p| e.name.starts_with(p))).collect())
+                .unwrap_or_default()
+        };
+        let autograd = [
+            flags(online_groups.encoder.as_ref()),
+            flags(Some(&online_groups.critic)),
+            flags(Some(&online_groups.actor)),
+        ];
+        Ok(Learner {
+            algo,
+            cfg: lc,
+            dims,
+            burn_in: cfg.replay.burn_in as i64,
+            device,
+            seed,
+            updates: 0,
+            online,
+            online_groups,
+            target,
+            target_groups,
+            opt,
+            low,
+            high,
+            half,
+            autograd,
+        })
+    }
+
+    pub fn algo(&self) -> Algo {
+        self.algo
+    }
+
+    pub fn device(&self) -> Device {
+        self.device
+    }
+
+    /// Updates done so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// Frames per window the learner expects: burn_in + l1 + l2.
+    pub fn window(&self) -> i64 {
+        self.burn_in + (self.cfg.l1 + self.cfg.l2) as i64
+    }
+
+    /// The online or target groups by index (encoder, critic, actor).
+    fn groups(&self, target: bool) -> [Option<&ParamGroup>; 3] {
+        let g = if target { &self.target_groups } else { &self.online_groups };
+        [g.encoder.as_ref(), Some(&g.critic), Some(&g.actor)]
+    }
+
+    /// One update on `batch` (Algorithm 1's three update lines).
+    pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
+        self.update_with(batch, Losses::ALL)
+    }
+
+    /// One update applying only the chosen losses.
+    pub fn update_with(&mut self, batch: &Batch, losses: Losses) -> Result<UpdateStats> {
+        let t_len = self.window();
+        batch.validate(t_len, self.dims.obs, self.dims.act)?;
+        let batch = batch.to_device(self.device);
+        let arch = self.algo.arch();
+        let delay_step = self.updates % self.cfg.policy_delay as u64 == 0;
+        let actor_on = delay_step && losses.actor;
+        let tcl_on = losses.tcl && arch == Arch::Tcl;
+        if !(losses.critic || actor_on || tcl_on) {
+            return Err(LearnerError::Config {
+                key: "losses".into(),
+                value: format!("{losses:?}"),
+                reason: "an update needs at least one loss".into(),
+            });
+        }
+
+        let (b, tq) = (self.burn_in, t_len - self.burn_in);
+        let train = |x: &Tensor| x.narrow(1, b, tq);
+        let keep = 1.0 - &batch.first;
+        let resets = reset_steps(&keep);
+        let prev_a = &batch.prev_action * keep.unsqueeze(-1);
+
+        let fwd = match arch {
+            Arch::Tcl => self.forward_tcl(&batch, &keep, &resets, &prev_a),
+            Arch::Lstm => self.forward_lstm(&batch, &keep, &resets, &prev_a, actor_on),
+            Arch::Fc => self.forward_fc(&batch, &keep),
+        };
+        let mut step_mask = train(&batch.mask);
+        if let Some(k) = &fwd.known {
+            step_mask = step_mask * k;
+        }
+        let crit_mask = step_mask.narrow(1, 0, tq - 1);
+
+        // --- (1)-(2): critics.
+        let a_data = train(&batch.action).narrow(1, 0, tq - 1);
+        let pre1 = self.online.critic.q1.feature_part(&fwd.critic_feat);
+        let q1 = self.online.critic.q1.from_feature_part(&pre1.narrow(1, 0, tq - 1), &a_data);
+        let q2 = self.online.critic.q2.forward(&fwd.critic_feat.narrow(1, 0, tq - 1), &a_data);
+        let y = tch::no_grad(|| {
+            let next_a = self.target.pi.forward(&fwd.actor_feat_t.narrow(1, 1, tq - 1));
+            let mut rng = SplitMix64::new(self.seed, NOISE_STREAM.wrapping_add(self.updates));
+            let std_normal = rng.normal(&next_a.size(), self.device);
+            let eps = losses::target_policy_noise(&std_normal, self.cfg.target_noise, self.cfg.target_noise_clip, &self.half);
+            let next_a = (next_a + eps).maximum(&self.low).minimum(&self.high);
+            let next_q = self.target.critic.min(&fwd.critic_feat_t.narrow(1, 1, tq - 1), &next_a);
+            let r = train(&batch.reward).narrow(1, 0, tq - 1);
+            let term = train(&batch.terminated).narrow(1, 0, tq - 1);
+            losses::td_target(&r, &term, self.cfg.gamma, &next_q)
+        });
+        let l_critic = losses::critic_loss(&q1, &q2, &y, &crit_mask);
+
+        // --- (5)-(7): TCL.
+        let nan = || Tensor::from(f32::NAN).to_device(self.device);
+        let (l_tcl, nce, reg, acc) = match (&fwd.tcl, tcl_on) {
+            (Some(t), true) => {
+                let valid = train(&batch.mask);
+                let l1 = self.cfg.l1 as i64;
+                let w = self.online.w.as_ref().expect("TCL has W");
+                let nce = losses::info_nce_loss(&t.q.narrow(1, 0, l1), w, &t.k, &valid, &train(&batch.first));
+                let reg = losses::regularizer_loss(&t.q, &t.q_t, &t.k, &t.k_t, &valid);
+                let l = losses::tcl_loss(&nce.loss, &reg, self.cfg.alpha);
+                (Some(l), nce.loss.detach(), reg.detach(), nce.accuracy)
+            }
+            _ => (None, nan(), nan(), nan()),
+        };
+
+        // --- (3): actor, every policy_delay updates.
+        let (l_actor, bc_lambda) = match (&fwd.actor_feat, actor_on) {
+            (Some(feat), true) => {
+                let a_pi = self.online.pi.forward(feat);
+                let q_pi = self.online.critic.q1.from_feature_part_detached(&pre1.detach(), &a_pi);
+                if self.algo.behaviour_cloning() {
+                    let (l, lambda) = losses::td3_bc_actor_loss(&q_pi, &a_pi, &train(&batch.action), &self.half, &step_mask, self.cfg.bc_alpha);
+                    (Some(l), lambda)
+                } else {
+                    (Some(losses::actor_loss(&q_pi, &step_mask)), nan())
+                }
+            }
+            _ => (None, nan()),
+        };
+
+        // --- One backward pass of the summed losses.
+        let mut total: Option<Tensor> = None;
+        let mut add = |l: &Tensor| total = Some(match total.take() { Some(t) => t + l, None => l.shallow_clone() });
+        if losses.critic {
+            add(&l_critic);
+        }
+        if let Some(l) = &l_tcl {
+            add(l);
+        }
+        if let Some(l) = &l_actor {
+            add(l);
+        }
+        let total = total.expect("at least one loss");
+        let grads = self.backward(&total, &fwd.manual)?;
+
+        // --- Optimiser steps and EMA.
+        let stepped = [
+            arch == Arch::Tcl && (tcl_on || losses.critic),
+            losses.critic,
+            actor_on,
+        ];
+        let mut norms = [f32::NAN; 3];
+        for (i, grads) in grads.into_iter().enumerate() {
+            let Some(g) = grads else { continue };
+            if !stepped[i] {
+                continue;
+            }
+            let group = self.groups(false)[i].expect("group with gradients exists");
+            let flat = group.flatten_grads(&g);
+            let param = group.flat().shallow_clone();
+            norms[i] = flat.norm().double_value(&[]) as f32;
+            let opt = match i {
+                ENC => self.opt.encoder.as_mut().expect("encoder optimiser"),
+                CRIT => &mut self.opt.critic,
+                _ => &mut self.opt.actor,
+            };
+            opt.step(&param, &flat);
+        }
+        if delay_step {
+            self.update_targets();
+        }
+
+        let scalars = Tensor::stack(
+            &[
+                l_critic.detach(),
+                l_actor.as_ref().map(|l| l.detach()).unwrap_or_else(nan),
+                nce,
+                acc,
+                reg,
+                l_tcl.as_ref().map(|l| l.detach()).unwrap_or_else(nan),
+                losses::masked_mean(&q1.detach(), &crit_mask),
+                losses::masked_mean(&q2.detach(), &crit_mask),
+                losses::masked_mean(&y, &crit_mask),
+                bc_lambda.reshape([]),
+            ],
+            0,
+        );
+        let v = Vec::<f32>::try_from(scalars.to_device(Device::Cpu)).map_err(LearnerError::Torch)?;
+        let stats = UpdateStats {
+            update: self.updates,
+            actor_updated: actor_on,
+            critic_loss: v[0],
+            actor_loss: v[1],
+            info_nce: v[2],
+            info_nce_accuracy: v[3],
+            regularizer: v[4],
+            tcl_loss: v[5],
+            q1_mean: v[6],
+            q2_mean: v[7],
+            target_mean: v[8],
+            bc_lambda: v[9],
+            grad_norm_encoder: norms[ENC],
+            grad_norm_critic: norms[CRIT],
+            grad_norm_actor: norms[ACT],
+        };
+        self.updates += 1;
+        Ok(stats)
+    }
+
+    /// EMA of the targets: encoders f', g', h' with `encoder_tau`, critics
+    /// and actor with `tau` (W has no target).
+    fn update_targets(&self) {
+        tch::no_grad(|| {
+            if let (Some(t), Some(o)) = (&self.target_groups.encoder, &self.online_groups.encoder) {
+                let w = o.index_of("W").expect("encoder has W");
+                let n = o.prefix_numel(w);
+                let _ = t.flat().narrow(0, 0, n).lerp_(&o.flat().narrow(0, 0, n), self.cfg.encoder_tau);
+            }
+            let _ = self.target_groups.critic.flat().shallow_clone().lerp_(self.online_groups.critic.flat(), self.cfg.tau);
+            let _ = self.target_groups.actor.flat().shallow_clone().lerp_(self.online_groups.actor.flat(), self.cfg.tau);
+        })
+    }
+
+    /// TD3+TCL: z = f(o), q = h(z, a_prev), k = g(o, r) online and target.
+    fn forward_tcl(&self, batch: &Batch, keep: &Tensor, resets: &[bool], prev_a: &Tensor) -> Forward {
+        let (b, tq) = (self.burn_in, batch.t() - self.burn_in);
+        let train = |x: &Tensor| x.narrow(1, b, tq);
+        let Trunk::Tcl { f, h } = &self.online.trunk else { unreachable!("TCL trunk") };
+        let g = self.online.g.as_ref().expect("TCL has g");
+        let z = f.forward(&batch.obs);
+        let z_leaf = z.detach().set_requires_grad(true);
+        let (hs, trace) = h.lstm.forward(&Tensor::cat(&[z.detach(), prev_a.shallow_clone()], 2), keep, resets);
+        let hs_leaf = hs.narrow(1, b, tq).detach().set_requires_grad(true);
+        let q = h.head.forward(&hs_leaf);
+        let key_in = Tensor::cat(&[train(&batch.obs), train(&batch.reward).unsqueeze(-1)], 2);
+        let k = g.forward(&key_in);
+        let (z_t, q_t, k_t) = tch::no_grad(|| {
+            let Trunk::Tcl { f: ft, h: ht } = &self.target.trunk else { unreachable!("TCL trunk") };
+            let z_t = ft.forward(&batch.obs);
+            let (hs_t, _) = ht.lstm.forward(&Tensor::cat(&[z_t.shallow_clone(), prev_a.shallow_clone()], 2), keep, resets);
+            let q_t = ht.head.forward(&hs_t.narrow(1, b, tq));
+            let k_t = self.target.g.as_ref().expect("TCL has g").forward(&key_in);
+            (z_t, q_t, k_t)
+        });
+        let feat = Tensor::cat(&[train(&z_leaf), q.shallow_clone()], 2);
+        let ratio = self.cfg.critic_lr / self.cfg.encoder_lr;
+        let critic_feat = if ratio != 1.0 && ratio.is_finite() { scale_grad(&feat, ratio) } else { feat.shallow_clone() };
+        let feat_t = Tensor::cat(&[train(&z_t), q_t.shallow_clone()], 2);
+        Forward {
+            critic_feat,
+            actor_feat: Some(feat.detach()),
+            critic_feat_t: feat_t.shallow_clone(),
+            actor_feat_t: feat_t,
+            known: None,
+            tcl: Some(TclTerms { q, k, q_t, k_t }),
+            manual: Manual::Tcl { z, z_leaf, hs_leaf, trace },
+        }
+    }
+
+    /// td3-lstm: independent LSTMs over [o_t, a_{t-1}] for critic and actor.
+    fn forward_lstm(&self, batch: &Batch, keep: &Tensor, resets: &[bool], prev_a: &Tensor, actor_on: bool) -> Forward {
+        let (b, tq) = (self.burn_in, batch.t() - self.burn_in);
+        let x = Tensor::cat(&[batch.obs.shallow_clone(), prev_a.shallow_clone()], 2);
+        fn actor_rnn(n: &Nets) -> &Lstm {
+            match &n.trunk {
+                Trunk::Lstm { rnn } => rnn,
+                _ => unreachable!("LSTM trunk"),
+            }
+        }
+        let crnn = self.online.critic_rnn.as_ref().expect("critic LSTM");
+        let (hc, trace_c) = crnn.forward(&x, keep, resets);
+        let hc_leaf = hc.narrow(1, b, tq).detach().set_requires_grad(true);
+        let actor = actor_on.then(|| {
+            let (ha, trace_a) = actor_rnn(&self.online).forward(&x, keep, resets);
+            (ha.narrow(1, b, tq).detach().set_requires_grad(true), trace_a)
+        });
+        let (hc_t, ha_t) = tch::no_grad(|| {
+            let (hc_t, _) = self.target.critic_rnn.as_ref().expect("critic LSTM").forward(&x, keep, resets);
+            let (ha_t, _) = actor_rnn(&self.target).forward(&x, keep, resets);
+            (hc_t.narrow(1, b, tq), ha_t.narrow(1, b, tq))
+        });
+        Forward {
+            critic_feat: hc_leaf.shallow_clone(),
+            actor_feat: actor.as_ref().map(|(l, _)| l.shallow_clone()),
+            critic_feat_t: hc_t,
+            actor_feat_t: ha_t,
+            known: None,
+            tcl: None,
+            manual: Manual::Lstm { hc_leaf, trace_c, actor },
+        }
+    }
+
+    /// td3 (fc): a stack of the last 3 observations.
+    fn forward_fc(&self, batch: &Batch, keep: &Tensor) -> Forward {
+        let (b, tq) = (self.burn_in, batch.t() - self.burn_in);
+        let stack = nets::frame_stack(&batch.obs, keep).narrow(1, b, tq);
+        let known = nets::stack_known(&batch.first).narrow(1, b, tq);
+        Forward {
+            critic_feat: stack.shallow_clone(),
+            actor_feat: Some(stack.shallow_clone()),
+            critic_feat_t: stack.shallow_clone(),
+            actor_feat_t: stack,
+            known: Some(known),
+            tcl: None,
+            manual: Manual::None,
+        }
+    }
+
+    /// Gradients of `total` for every entry of every online group:
+    /// autograd for the MLPs (and the LSTM outputs / z as leaves), then
+    /// the LSTMs by hand, then f from dz.
+    fn backward(&self, total: &Tensor, manual: &Manual) -> Result<[Option<Vec<Option<Tensor>>>; 3]> {
+        let groups = self.groups(false);
+        let mut inputs: Vec<Tensor> = Vec::new();
+        let mut slots: Vec<(usize, usize)> = Vec::new();
+        for (gi, g) in groups.iter().enumerate() {
+            let Some(g) = g else { continue };
+            for (ei, t) in g.tensors().iter().enumerate() {
+                if self.autograd[gi][ei] {
+                    inputs.push(t.shallow_clone());
+                    slots.push((gi, ei));
+                }
+            }
+        }
+        let leaves: Vec<Tensor> = match manual {
+            Manual::None => vec![],
+            Manual::Tcl { z_leaf, hs_leaf, .. } => vec![z_leaf.shallow_clone(), hs_leaf.shallow_clone()],
+            Manual::Lstm { hc_leaf, actor, .. } => {
+                let mut v = vec![hc_leaf.shallow_clone()];
+                if let Some((ha, _)) = actor {
+                    v.push(ha.shallow_clone());
+                }
+                v
+            }
+        };
+        let n_params = inputs.len();
+        inputs.extend(leaves.iter().map(|l| l.shallow_clone()));
+        let mut out = Tensor::f_run_backward(&[total], &inputs, false, false)?;
+        let leaf_grads: Vec<Tensor> = out.split_off(n_params);
+        let mut grads: [Option<Vec<Option<Tensor>>>; 3] =
+            [0, 1, 2].map(|i| groups[i].map(|g| (0..g.entries().len()).map(|_| None).collect()));
+        for ((gi, ei), g) in slots.into_iter().zip(out) {
+            if g.defined() {
+                grads[gi].as_mut().unwrap()[ei] = Some(g);
+            }
+        }
+        let or_zeros = |g: &Tensor, like: &Tensor| if g.defined() { g.shallow_clone() } else { like.zeros_like() };
+        let mut put = |gi: usize, name: &str, t: Tensor| {
+            let idx = groups[gi].and_then(|g| g.index_of(name)).unwrap_or_else(|| panic!("no parameter {name}"));
+            grads[gi].as_mut().unwrap()[idx] = Some(t);
+        };
+        match manual {
+            Manual::None => {}
+            Manual::Tcl { z, z_leaf, hs_leaf, trace } => {
+                let Trunk::Tcl { f, h } = &self.online.trunk else { unreachable!() };
+                let d_hs = or_zeros(&leaf_grads[1], hs_leaf);
+                let lg = h.lstm.backward(trace, &d_hs, self.burn_in, true);
+                put(ENC, "h.lstm.w_ih", lg.w_ih);
+                put(ENC, "h.lstm.w_hh", lg.w_hh);
+                put(ENC, "h.lstm.b", lg.b);
+                let dz = or_zeros(&leaf_grads[0], z_leaf) + lg.x.expect("dx").narrow(2, 0, self.dims.z);
+                let f_params: Vec<Tensor> = f.layers.iter().flat_map(|l| [l.w.shallow_clone(), l.b.shallow_clone()]).collect();
+                let surrogate = (z * dz).sum(Kind::Float);
+                let fg = Tensor::f_run_backward(&[surrogate], &f_params, false, false)?;
+                for (l, pair) in f.layers.iter().enumerate().zip(fg.chunks(2)) {
+                    let (i, _) = l;
+                    put(ENC, &format!("f.l{i}.w"), pair[0].shallow_clone());
+                    put(ENC, &format!("f.l{i}.b"), pair[1].shallow_clone());
+                }
+            }
+            Manual::Lstm { hc_leaf, trace_c, actor } => {
+                let crnn = self.online.critic_rnn.as_ref().expect("critic LSTM");
+                let lg = crnn.backward(trace_c, &or_zeros(&leaf_grads[0], hc_leaf), self.burn_in, false);
+                put(CRIT, "c_rnn.w_ih", lg.w_ih);
+                put(CRIT, "c_rnn.w_hh", lg.w_hh);
+                put(CRIT, "c_rnn.b", lg.b);
+                if let Some((ha_leaf, trace_a)) = actor {
+                    let Trunk::Lstm { rnn } = &self.online.trunk else { unreachable!() };
+                    let lg = rnn.backward(trace_a, &or_zeros(&leaf_grads[1], ha_leaf), self.burn_in, false);
+                    put(ACT, "a_rnn.w_ih", lg.w_ih);
+                    put(ACT, "a_rnn.w_hh", lg.w_hh);
+                    put(ACT, "a_rnn.b", lg.b);
+                }
+            }
+        }
+        Ok(grads)
+    }
+
+    /// (name, shape) of the acting network's tensors, in snapshot order —
+    /// equal to [`crate::ActingNet::layout`] for the same config.
+    pub fn acting_layout(&self) -> Vec<(String, Vec<i64>)> {
+        let g = &self.online_groups;
+        let mut v = match &g.encoder {
+            Some(e) => e.layout()[..g.trunk_len].to_vec(),
+            None => vec![],
+        };
+        v.extend(g.actor.layout());
+        v
+    }
+
+    /// [`proto::wire::layout_hash`] of [`Learner::acting_layout`].
+    pub fn acting_layout_hash(&self) -> u64 {
+        layout_hash(&self.acting_layout())
+    }
+
+    /// The acting networks (trunk, pi) as one flat f32 vector, from the EMA
+    /// targets or the online networks; loads into [`crate::ActingNet::load_flat`].
+    pub fn acting_snapshot(&self, source: SnapshotSource) -> Vec<f32> {
+        let g = match source {
+            SnapshotSource::Ema => &self.target_groups,
+            SnapshotSource::Online => &self.online_groups,
+        };
+        let flat = match &g.encoder {
+            Some(e) => Tensor::cat(&[e.flat().narrow(0, 0, e.prefix_numel(g.trunk_len)), g.actor.flat().shallow_clone()], 0),
+            None => g.actor.flat().shallow_clone(),
+        };
+        Vec::<f32>::try_from(flat.to_device(Device::Cpu)).expect("f32 snapshot")
+    }
+
+    /// The deterministic actions pi chooses at every frame of each window
+    /// of `batch` (`[N, T, act]`), with the recurrent state reset where
+    /// `first` is set — what [`crate::ActingNet::act_step`] gives when fed the
+    /// same frames one by one.
+    pub fn window_actions(&self, batch: &Batch, source: SnapshotSource) -> Result<Tensor> {
+        batch.validate(batch.t(), self.dims.obs, self.dims.act)?;
+        let b = batch.to_device(self.device);
+        let nets = match source {
+            SnapshotSource::Ema => &self.target,
+            SnapshotSource::Online => &self.online,
+        };
+        let keep = 1.0 - &b.first;
+        let resets = reset_steps(&keep);
+        let prev_a = &b.prev_action * keep.unsqueeze(-1);
+        Ok(tch::no_grad(|| match &nets.trunk {
+            Trunk::Tcl { f, h } => {
+                let z = f.forward(&b.obs);
+                let (hs, _) = h.lstm.forward(&Tensor::cat(&[z.shallow_clone(), prev_a], 2), &keep, &resets);
+                nets.pi.forward(&Tensor::cat(&[z, h.head.forward(&hs)], 2))
+            }
+            Trunk::Lstm { rnn } => {
+                let (hs, _) = rnn.forward(&Tensor::cat(&[b.obs.shallow_clone(), prev_a], 2), &keep, &resets);
+                nets.pi.forward(&hs)
+            }
+            Trunk::Fc => nets.pi.forward(&nets::frame_stack(&b.obs, &keep)),
+        }))
+    }
+
+    /// Every online, target and optimiser tensor by a unique name (for
+    /// checkpoints and bit-exact comparisons).
+    pub fn state_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut v = Vec::new();
+        let opts = [self.opt.encoder.as_ref(), Some(&self.opt.critic), Some(&self.opt.actor)];
+        for (gi, (o, t)) in self.groups(false).into_iter().zip(self.groups(true)).enumerate() {
+            let (Some(o), Some(t)) = (o, t) else { continue };
+            let adam = opts[gi].expect("optimiser per group");
+            for (e, (ot, tt)) in o.entries().iter().zip(o.tensors().iter().zip(t.tensors())) {
+                let narrow = |x: &Tensor| x.narrow(0, e.offset, e.numel).view(e.shape.as_slice());
+                v.push((format!("online/{}/{}", o.name(), e.name), ot.detach()));
+                v.push((format!("target/{}/{}", o.name(), e.name), tt.detach()));
+                v.push((format!("adam_m/{}/{}", o.name(), e.name), narrow(&adam.m)));
+                v.push((format!("adam_v/{}/{}", o.name(), e.name), narrow(&adam.v)));
+            }
+        }
+        v
+    }
+
+    /// Named parameters of the online groups (`group/name` -> tensor), for tests.
+    pub fn online_params(&self) -> HashMap<String, Tensor> {
+        let mut m = HashMap::new();
+        for g in self.groups(false).into_iter().flatten() {
+            for (e, t) in g.entries().iter().zip(g.tensors()) {
+                m.insert(format!("{}/{}", g.name(), e.name), t.detach().copy());
+            }
+        }
+        m
+    }
+
+    /// Named parameters of the target groups, for tests.
+    pub fn target_params(&self) -> HashMap<String, Tensor> {
+        let mut m = HashMap::new();
+        for g in self.groups(true).into_iter().flatten() {
+            for (e, t) in g.entries().iter().zip(g.tensors()) {
+                m.insert(format!("{}/{}", g.name(), e.name), t.detach().copy());
+            }
+        }
+        m
+    }
+}

@@ -1,0 +1,264 @@
+//! The losses of TD3+TCL, one function per equation of the paper.
+//!
+//! Shapes: `N` windows; the training part of a window has `Tq = L1 + L2`
+//! steps (burn-in already cut off). Masks are f32 0/1 and every mean is over
+//! the masked-in elements only (0 if there are none).
+
+use tch::{Kind, Tensor};
+
+/// Value used for masked-out logits (finite, so an all-masked row stays finite).
+const MASKED_LOGIT: f64 = -1e9;
+
+/// Mean of `x` over the elements where `mask` is 1 (0 where none is).
+pub fn masked_mean(x: &Tensor, mask: &Tensor) -> Tensor {
+    (x * mask).sum(Kind::Float) / mask.sum(Kind::Float).clamp_min(1.0)
+}
+
+/// What (5) returns besides the loss.
+pub struct InfoNce {
+    /// L_C, a scalar.
+    pub loss: Tensor,
+    /// Top-1 accuracy of picking the positive among the candidates, a scalar.
+    pub accuracy: Tensor,
+    /// Number of (query, positive) pairs that entered the loss, a scalar.
+    pub pairs: Tensor,
+}
+
+/// The candidate keys of every (offset, query step) as `[L2, L1, N, d_k]`
+/// strided views: `out[l-1, t, m] = k[m, t + l]`.
+fn future(x: &Tensor, l1: i64) -> Tensor {
+    let len = x.size()[1];
+    // [N, L1+L2-1, ..] -> unfold time: [N, L2, .., L1]
+    let u = x.narrow(1, 1, len - 1).unfold(1, l1, 1);
+    if u.dim() == 4 {
+        u.permute([1, 3, 0, 2])
+    } else {
+        u.permute([1, 2, 0])
+    }
+}
+
+/// Equation (5), the InfoNCE loss L_C with the log-bilinear score q^T W k.
+///
+/// Queries are the steps `t in 0..L1` of the training part (`q [N, L1, d_q]`),
+/// keys all its steps (`k [N, L1+L2, d_k]`). The positive of query (n, t) at
+/// offset `l in 1..=L2` is k[n, t+l]; its candidates are the keys k[m, t+l]
+/// of every window m of the batch (N-1 negatives). Keys of invalid steps are
+/// no candidates; a pair enters the loss only if both steps are valid and
+/// no episode starts in (t, t+l] (it does not cross an episode end).
+pub fn info_nce_loss(q: &Tensor, w: &Tensor, k: &Tensor, valid: &Tensor, first: &Tensor) -> InfoNce {
+    let (n, l1) = (q.size()[0], q.size()[1]);
+    let tq = k.size()[1];
+    assert!(tq > l1, "keys must extend past the queries");
+    let dev = q.device();
+    // Scores [L2, L1, N, N]: (q_t W)_n . k_{t+l, m}.
+    let qw = q.matmul(w).transpose(0, 1); // [L1, N, dk]
+    let keys = future(k, l1).transpose(-1, -2); // [L2, L1, dk, N]
+    let logits = qw.unsqueeze(0).matmul(&keys);
+    let key_valid = future(valid, l1); // [L2, L1, N]
+    let logits = logits.masked_fill(&key_valid.unsqueeze(2).eq(0.0), MASKED_LOGIT);
+    let log_p = logits.log_softmax(-1, Kind::Float).diagonal(0, -2, -1); // [L2, L1, N]
+    // Pair validity: both ends valid, same episode.
+    let episode = first.cumsum(1, Kind::Float);
+    let q_valid = valid.narrow(1, 0, l1).transpose(0, 1).unsqueeze(0);
+    let same = future(&episode, l1).eq_tensor(&episode.narrow(1, 0, l1).transpose(0, 1).unsqueeze(0));
+    let pair = key_valid * q_valid * same.to_kind(Kind::Float);
+    let pairs = pair.sum(Kind::Float);
+    let loss = -(log_p * &pair).sum(Kind::Float) / pairs.clamp_min(1.0);
+    let hits = tch::no_grad(|| {
+        let idx = Tensor::arange(n, (Kind::Int64, dev));
+        logits.argmax(-1, false).eq_tensor(&idx).to_kind(Kind::Float)
+    });
+    let accuracy = (hits * &pair).sum(Kind::Float) / pairs.clamp_min(1.0);
+    InfoNce { loss, accuracy, pairs }
+}
+
+/// Equation (6), the regulariser L_R: squared distance of the query and key
+/// to those of the EMA target encoders h'(f'(.)) and g', divided by d_q and
+/// d_k, averaged over valid steps. `q*, k*`: `[N, Tq, d]`, `valid [N, Tq]`.
+pub fn regularizer_loss(q: &Tensor, q_target: &Tensor, k: &Tensor, k_target: &Tensor, valid: &Tensor) -> Tensor {
+    let d_q = q.size()[2] as f64;
+    let d_k = k.size()[2] as f64;
+    let dq = (q - q_target.detach()).square().sum_dim_intlist(-1, false, Kind::Float) / d_q;
+    let dk = (k - k_target.detach()).square().sum_dim_intlist(-1, false, Kind::Float) / d_k;
+    masked_mean(&(dq + dk), valid)
+}
+
+/// Equation (7): L_TCL = L_C + alpha L_R.
+pub fn tcl_loss(contrastive: &Tensor, regularizer: &Tensor, alpha: f64) -> Tensor {
+    contrastive + regularizer * alpha
+}
+
+/// The clipped target-policy smoothing noise epsilon of (2), in action
+/// units: `clip(sigma * n, -c, c) * half_range` from standard normal
+/// samples `n` (`[.., act]`).
+pub fn target_policy_noise(std_normal: &Tensor, sigma: f64, clip: f64, half: &Tensor) -> Tensor {
+    (std_normal * sigma).clamp(-clip, clip) * half
+}
+
+/// The target of (1)-(2): `r + gamma (1 - terminated) y` where
+/// `y = min_i Q'_i(o_{t+1}, pi'(o_{t+1}) + eps)` is given. Truncated steps
+/// bootstrap (only `terminated` cuts the return).
+pub fn td_target(reward: &Tensor, terminated: &Tensor, gamma: f64, next_min_q: &Tensor) -> Tensor {
+    reward + (1.0 - terminated) * next_min_q * gamma
+}
+
+/// Equation (1) for both critics: the sum over i of the masked mean of
+/// `(Q_i(o_t, a_t) - target)^2`.
+pub fn critic_loss(q1: &Tensor, q2: &Tensor, target: &Tensor, mask: &Tensor) -> Tensor {
+    let y = target.detach();
+    masked_mean(&(q1 - &y).square(), mask) + masked_mean(&(q2 - &y).square(), mask)
+}
+
+/// Equation (3): the actor maximises Q1(o_t, pi(o_t)), so the loss is its
+/// negated masked mean. `q_pi` must come from a critic whose weights are
+/// cut from the graph.
+pub fn actor_loss(q_pi: &Tensor, mask: &Tensor) -> Tensor {
+    -masked_mean(q_pi, mask)
+}
+
+/// TD3+BC's actor loss: `-lambda mean Q1(o, pi(o)) + mean |pi(o) - a|^2`
+/// with `lambda = bc_alpha / mean |Q1|` (not differentiated) and actions
+/// measured in half-ranges. Returns (loss, lambda).
+pub fn td3_bc_actor_loss(q_pi: &Tensor, pi: &Tensor, action: &Tensor, half: &Tensor, mask: &Tensor, bc_alpha: f64) -> (Tensor, Tensor) {
+    let lambda = (bc_alpha / masked_mean(&q_pi.abs(), mask).clamp_min(1e-6)).detach();
+    let bc = ((pi - action) / half).square().mean_dim(-1, false, Kind::Float);
+    (-masked_mean(q_pi, mask) * &lambda + masked_mean(&bc, mask), lambda)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::Device;
+
+    fn t3(data: &[f32], s: [i64; 3]) -> Tensor {
+        Tensor::from_slice(data).view(s)
+    }
+
+    /// InfoNCE by explicit loops in f64 over the valid pairs only.
+    fn hand_info_nce(q: &Tensor, w: &Tensor, k: &Tensor, valid: &Tensor, first: &Tensor) -> (f64, f64) {
+        let (n, l1, dq) = (q.size()[0], q.size()[1], q.size()[2]);
+        let (tq, dk) = (k.size()[1], k.size()[2]);
+        let qv = |a: i64, b: i64, c: i64| q.double_value(&[a, b, c]);
+        let kv = |a: i64, b: i64, c: i64| k.double_value(&[a, b, c]);
+        let ok = |a: i64, b: i64| valid.double_value(&[a, b]) > 0.5;
+        let starts = |a: i64, from: i64, to: i64| (from..=to).any(|s| first.double_value(&[a, s]) > 0.5);
+        let score = |nq: i64, t: i64, mk: i64, j: i64| {
+            let mut s = 0.0;
+            for a in 0..dq {
+                for b in 0..dk {
+                    s += qv(nq, t, a) * w.double_value(&[a, b]) * kv(mk, j, b);
+                }
+            }
+            s
+        };
+        let (mut total, mut count, mut hits) = (0.0, 0.0, 0.0);
+        for l in 1..(tq - l1 + 1) {
+            for t in 0..l1 {
+                for i in 0..n {
+                    if !(ok(i, t) && ok(i, t + l) && !starts(i, t + 1, t + l)) {
+                        continue;
+                    }
+                    let cands: Vec<(i64, f64)> = (0..n).filter(|&m| ok(m, t + l)).map(|m| (m, score(i, t, m, t + l))).collect();
+                    let lse = cands.iter().map(|c| c.1.exp()).sum::<f64>().ln();
+                    let pos = cands.iter().find(|c| c.0 == i).unwrap().1;
+                    total += lse - pos;
+                    count += 1.0;
+                    let best = cands.iter().cloned().fold((-1, f64::NEG_INFINITY), |a, c| if c.1 > a.1 { c } else { a });
+                    hits += (best.0 == i) as i32 as f64;
+                }
+            }
+        }
+        (total / count, hits / count)
+    }
+
+    #[test]
+    fn info_nce_equals_a_hand_computation_on_a_tiny_example() {
+        // N = 2, L1 = 1, L2 = 1, d = 2: one pair per window.
+        let q = t3(&[1.0, 0.0, 0.0, 1.0], [2, 1, 2]);
+        let w = Tensor::from_slice(&[2.0f32, 0.0, 0.0, 1.0]).view([2, 2]);
+        let k = t3(&[9.0, 9.0, 1.0, 0.5, 9.0, 9.0, 0.0, 2.0], [2, 2, 2]);
+        let valid = Tensor::ones([2, 2], (Kind::Float, Device::Cpu));
+        let first = Tensor::zeros([2, 2], (Kind::Float, Device::Cpu));
+        // Scores s[n][m] = q_n W k_{m,1}: q0 W = (2, 0), q1 W = (0, 1);
+        // k_{0,1} = (1, .5), k_{1,1} = (0, 2) -> s = [[2, 0], [.5, 2]].
+        let l0 = -(2f64 - (2f64.exp() + 0f64.exp()).ln());
+        let l1 = -(2f64 - (0.5f64.exp() + 2f64.exp()).ln());
+        let out = info_nce_loss(&q, &w, &k, &valid, &first);
+        assert!((out.loss.double_value(&[]) - (l0 + l1) / 2.0).abs() < 1e-6);
+        assert_eq!(out.accuracy.double_value(&[]), 1.0);
+        assert_eq!(out.pairs.double_value(&[]), 2.0);
+    }
+
+    #[test]
+    fn masked_pairs_and_invalid_keys_do_not_contribute() {
+        tch::manual_seed(7);
+        let (n, l1, l2, d) = (4, 3, 3, 5);
+        let q = Tensor::randn([n, l1, d], (Kind::Float, Device::Cpu));
+        let w = Tensor::randn([d, d], (Kind::Float, Device::Cpu));
+        let k = Tensor::randn([n, l1 + l2, d], (Kind::Float, Device::Cpu));
+        let valid = Tensor::ones([n, l1 + l2], (Kind::Float, Device::Cpu));
+        let first = Tensor::zeros([n, l1 + l2], (Kind::Float, Device::Cpu));
+        // Window 1: episode ends at step 2, the final-obs frame 3 is invalid,
+        // a new episode starts at 4. Window 2: padding from step 5.
+        let _ = valid.get(1).get(3).fill_(0.0);
+        let _ = first.get(1).get(4).fill_(1.0);
+        let _ = valid.get(2).get(5).fill_(0.0);
+        let out = info_nce_loss(&q, &w, &k, &valid, &first);
+        let (want, acc) = hand_info_nce(&q, &w, &k, &valid, &first);
+        assert!((out.loss.double_value(&[]) - want).abs() < 1e-5, "{} vs {want}", out.loss.double_value(&[]));
+        assert!((out.accuracy.double_value(&[]) - acc).abs() < 1e-6);
+        // 4 windows x 9 pairs, minus the masked ones.
+        let all = (n * l1 * l2) as f64;
+        assert!(out.pairs.double_value(&[]) < all);
+        // Keys of invalid steps are neither positives nor negatives.
+        let k2 = k.copy();
+        let _ = k2.get(1).get(3).fill_(1e3);
+        let _ = k2.get(2).get(5).fill_(-1e3);
+        let out2 = info_nce_loss(&q, &w, &k2, &valid, &first);
+        assert_eq!(out.loss.double_value(&[]), out2.loss.double_value(&[]));
+        // And a pair crossing the episode start carries no gradient to its query.
+        let qg = q.copy().set_requires_grad(true);
+        let only_cross = {
+            // Row 1, query step 2: its positives 3 (invalid), 4, 5 (new episode).
+            let out = info_nce_loss(&qg, &w, &k, &valid, &first);
+            Tensor::run_backward(&[out.loss], &[&qg], false, false).remove(0)
+        };
+        assert_eq!(only_cross.get(1).get(2).abs().sum(Kind::Float).double_value(&[]), 0.0);
+        assert!(only_cross.get(1).get(1).abs().sum(Kind::Float).double_value(&[]) > 0.0);
+    }
+
+    #[test]
+    fn target_noise_is_clipped_relative_to_the_half_range() {
+        let half = Tensor::from_slice(&[2.0f32, 0.5]);
+        let n = crate::rng::SplitMix64::new(1, 0).normal(&[20000, 2], Device::Cpu);
+        let eps = target_policy_noise(&n, 0.4, 0.5, &half);
+        let col = |i: i64| eps.select(1, i);
+        assert!((col(0).abs().max().double_value(&[]) - 1.0).abs() < 1e-6, "clip at c * half = 1");
+        assert!((col(1).abs().max().double_value(&[]) - 0.25).abs() < 1e-6, "clip at c * half = 0.25");
+        // Clipping at 1.25 sigma: a good part of the mass sits at the bound.
+        let at_bound = col(0).abs().ge(1.0 - 1e-6).to_kind(Kind::Float).mean(Kind::Float).double_value(&[]);
+        assert!(at_bound > 0.15 && at_bound < 0.27, "{at_bound}");
+        assert!(col(0).mean(Kind::Float).double_value(&[]).abs() < 0.03);
+    }
+
+    #[test]
+    fn td_target_bootstraps_through_truncation_only() {
+        let r = Tensor::from_slice(&[1.0f32, 1.0, 1.0]);
+        let term = Tensor::from_slice(&[0.0f32, 1.0, 0.0]);
+        let next = Tensor::from_slice(&[10.0f32, 10.0, 10.0]);
+        let y = Vec::<f32>::try_from(td_target(&r, &term, 0.5, &next)).unwrap();
+        assert_eq!(y, vec![6.0, 1.0, 6.0]);
+    }
+
+    #[test]
+    fn regularizer_divides_by_the_widths_and_masks() {
+        let q = Tensor::ones([1, 2, 4], (Kind::Float, Device::Cpu));
+        let k = Tensor::ones([1, 2, 2], (Kind::Float, Device::Cpu));
+        let zq = q.zeros_like();
+        let zk = k.zeros_like() + 3.0;
+        let valid = Tensor::from_slice(&[1.0f32, 0.0]).view([1, 2]);
+        // |1-0|^2 * 4 / 4 + |1-3|^2 * 2 / 2 = 1 + 4.
+        let r = regularizer_loss(&q, &zq, &k, &zk, &valid).double_value(&[]);
+        assert!((r - 5.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,304 @@
+//! The networks of each algorithm and how they are grouped.
+//!
+//! * `td3-tcl` (ours): z = f(o) (2-layer MLP), k = g(o, r) (2-layer MLP, own
+//!   parameters), q = h(z_0:t, a_0:t-1) (1-layer LSTM over [z_t, a_{t-1}] and
+//!   a 2-layer MLP head), bilinear W `[d_q, d_k]`; actor pi(z, q) and twin
+//!   critics Q(z, q, a).
+//! * `td3-lstm` (the paper's recurrent baseline): one LSTM over
+//!   [o_t, a_{t-1}] for the actor and an independent one for the critics,
+//!   each followed by the MLP layers of the actor resp. critics; no TCL.
+//! * `td3` (fc): actor and critics on a stack of the last 3 observations
+//!   (zeros before an episode's start).
+//!
+//! The `td3-bc*` variants use the same networks with the TD3+BC actor loss.
+//!
+//! The acting part — the trunk (f and h for TCL, the actor LSTM for
+//! td3-lstm, nothing for fc) and the policy pi — is declared by the same
+//! code in the learner and in [`crate::ActingNet`], so their layouts agree by
+//! construction.
+
+use crate::error::{LearnerError, Result};
+use crate::layers::{Mlp, Policy, TwinCritic};
+use crate::lstm::Lstm;
+use crate::params::{GroupBuilder, Init, ParamGroup};
+use proto::config::Learner as LearnerConfig;
+use proto::spec::EnvSpec;
+use tch::{Device, Kind, Tensor};
+
+/// Frames in the fc baseline's observation stack.
+pub const FRAME_STACK: i64 = 3;
+
+/// The algorithms of `learner.algo`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Algo {
+    Td3Tcl,
+    Td3Lstm,
+    Td3,
+    Td3BcTcl,
+    Td3BcLstm,
+    Td3Bc,
+}
+
+/// The network family of an algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Arch {
+    /// f, g, h, W + actor and critics on [z, q].
+    Tcl,
+    /// Independent LSTMs for actor and critic.
+    Lstm,
+    /// Frame stack of 3, no memory.
+    Fc,
+}
+
+impl Algo {
+    /// Parses a `learner.algo` value.
+    pub fn parse(s: &str) -> Result<Algo> {
+        Ok(match s {
+            "td3-tcl" => Algo::Td3Tcl,
+            "td3-lstm" => Algo::Td3Lstm,
+            "td3" => Algo::Td3,
+            "td3-bc-tcl" => Algo::Td3BcTcl,
+            "td3-bc-lstm" => Algo::Td3BcLstm,
+            "td3-bc" => Algo::Td3Bc,
+            other => {
+                return Err(LearnerError::Config {
+                    key: "learner.algo".into(),
+                    value: format!("{other:?}"),
+                    reason: "one of td3-tcl | td3-lstm | td3 | td3-bc-tcl | td3-bc-lstm | td3-bc".into(),
+                })
+            }
+        })
+    }
+
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Td3Tcl => "td3-tcl",
+            Algo::Td3Lstm => "td3-lstm",
+            Algo::Td3 => "td3",
+            Algo::Td3BcTcl => "td3-bc-tcl",
+            Algo::Td3BcLstm => "td3-bc-lstm",
+            Algo::Td3Bc => "td3-bc",
+        }
+    }
+
+    pub fn arch(self) -> Arch {
+        match self {
+            Algo::Td3Tcl | Algo::Td3BcTcl => Arch::Tcl,
+            Algo::Td3Lstm | Algo::Td3BcLstm => Arch::Lstm,
+            Algo::Td3 | Algo::Td3Bc => Arch::Fc,
+        }
+    }
+
+    /// TD3+BC (offline) actor loss?
+    pub fn behaviour_cloning(self) -> bool {
+        matches!(self, Algo::Td3BcTcl | Algo::Td3BcLstm | Algo::Td3Bc)
+    }
+}
+
+/// Network sizes, from the config and the env spec.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dims {
+    pub obs: i64,
+    pub act: i64,
+    pub hidden: i64,
+    pub z: i64,
+    pub lstm: i64,
+    pub d_q: i64,
+    pub d_k: i64,
+}
+
+impl Dims {
+    pub fn new(cfg: &LearnerConfig, spec: &EnvSpec) -> Result<Dims> {
+        spec.validate()?;
+        if spec.obs_dim() == 0 || spec.action_dim == 0 {
+            return Err(LearnerError::Config {
+                key: "env spec".into(),
+                value: format!("obs_dim {} action_dim {}", spec.obs_dim(), spec.action_dim),
+                reason: "the networks need at least one observation and one action component".into(),
+            });
+        }
+        Ok(Dims {
+            obs: spec.obs_dim() as i64,
+            act: spec.action_dim as i64,
+            hidden: cfg.hidden as i64,
+            z: cfg.z_dim as i64,
+            lstm: cfg.lstm_hidden as i64,
+            d_q: cfg.d_q as i64,
+            d_k: cfg.d_k as i64,
+        })
+    }
+
+    /// Width of the features the policy sees.
+    pub fn actor_features(&self, arch: Arch) -> i64 {
+        match arch {
+            Arch::Tcl => self.z + self.d_q,
+            Arch::Lstm => self.lstm,
+            Arch::Fc => FRAME_STACK * self.obs,
+        }
+    }
+
+    /// Width of the features the critics see (besides the action).
+    pub fn critic_features(&self, arch: Arch) -> i64 {
+        self.actor_features(arch)
+    }
+}
+
+/// The action box as `(mid, half)` tensors on a device.
+pub fn action_box(spec: &EnvSpec, device: Device) -> (Tensor, Tensor) {
+    let lo = Tensor::from_slice(&spec.action_low);
+    let hi = Tensor::from_slice(&spec.action_high);
+    let mid = ((&hi + &lo) * 0.5).to_device(device);
+    let half = ((&hi - &lo) * 0.5).to_device(device);
+    (mid, half)
+}
+
+/// The recurrent part of the query: LSTM over [z_t, a_{t-1}], then an MLP.
+#[derive(Debug)]
+pub struct QueryNet {
+    pub lstm: Lstm,
+    pub head: Mlp,
+}
+
+/// The acting trunk: what turns observations into the policy's features.
+#[derive(Debug)]
+pub enum Trunk {
+    /// f and h of TD3+TCL.
+    Tcl { f: Mlp, h: QueryNet },
+    /// The actor's own LSTM over [o_t, a_{t-1}].
+    Lstm { rnn: Lstm },
+    /// No parameters: the features are the frame stack.
+    Fc,
+}
+
+impl Trunk {
+    /// Declares the trunk's parameters (`f.*`, `h.*` or `a_rnn.*`).
+    pub fn new(b: &mut GroupBuilder, arch: Arch, d: &Dims) -> Trunk {
+        match arch {
+            Arch::Tcl => Trunk::Tcl {
+                f: Mlp::new(b, "f", &[d.obs, d.hidden, d.z]),
+                h: QueryNet {
+                    lstm: Lstm::new(b, "h.lstm", d.z + d.act, d.lstm),
+                    head: Mlp::new(b, "h.head", &[d.lstm, d.lstm, d.d_q]),
+                },
+            },
+            Arch::Lstm => Trunk::Lstm { rnn: Lstm::new(b, "a_rnn", d.obs + d.act, d.lstm) },
+            Arch::Fc => Trunk::Fc,
+        }
+    }
+}
+
+/// Every network of one learner copy (online or target).
+pub struct Nets {
+    pub trunk: Trunk,
+    /// g of TD3+TCL.
+    pub g: Option<Mlp>,
+    /// W of (5), `[d_q, d_k]`.
+    pub w: Option<Tensor>,
+    /// The critics' LSTM of td3-lstm.
+    pub critic_rnn: Option<Lstm>,
+    pub critic: TwinCritic,
+    pub pi: Policy,
+}
+
+/// The parameter groups of one learner copy. `encoder` exists for TCL only:
+/// f and h (the acting trunk) first, then g, then W (W has no EMA target).
+pub struct Groups {
+    pub encoder: Option<ParamGroup>,
+    /// Entries of the encoder group that are the acting trunk (f, h).
+    pub trunk_len: usize,
+    pub critic: ParamGroup,
+    pub actor: ParamGroup,
+}
+
+impl Groups {
+    /// All groups, in checkpoint order.
+    pub fn all(&self) -> Vec<&ParamGroup> {
+        let mut v = Vec::with_capacity(3);
+        if let Some(e) = &self.encoder {
+            v.push(e);
+        }
+        v.push(&self.critic);
+        v.push(&self.actor);
+        v
+    }
+}
+
+/// Builds one copy of an algorithm's networks.
+pub fn build(arch: Arch, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, seed: u64) -> (Nets, Groups) {
+    let mut crit = GroupBuilder::new("critic", device, seed);
+    let mut act = GroupBuilder::new("actor", device, seed);
+    let feat = d.actor_features(arch);
+    let mut trunk_len = 0;
+    let (trunk, g, w, critic_rnn, encoder) = match arch {
+        Arch::Tcl => {
+            let mut enc = GroupBuilder::new("encoder", device, seed);
+            let trunk = Trunk::new(&mut enc, arch, d);
+            trunk_len = enc.len();
+            let g = Mlp::new(&mut enc, "g", &[d.obs + 1, d.hidden, d.d_k]);
+            let w = enc.param("W", &[d.d_q, d.d_k], Init::Uniform(1.0 / (d.d_k as f64).sqrt()));
+            (trunk, Some(g), Some(w), None, Some(enc))
+        }
+        Arch::Lstm => {
+            let trunk = Trunk::new(&mut act, arch, d);
+            let rnn = Lstm::new(&mut crit, "c_rnn", d.obs + d.act, d.lstm);
+            (trunk, None, None, Some(rnn), None)
+        }
+        Arch::Fc => (Trunk::Fc, None, None, None, None),
+    };
+    let critic = TwinCritic::new(&mut crit, d.critic_features(arch), d.act, d.hidden);
+    let pi = Policy::new(&mut act, "pi", feat, d.hidden, mid, half);
+    let groups = Groups { encoder: encoder.map(|e| e.finish()), trunk_len, critic: crit.finish(), actor: act.finish() };
+    (Nets { trunk, g, w, critic_rnn, critic, pi }, groups)
+}
+
+/// The fc baseline's stacked features `[N, T, 3 obs]` of a window: for step
+/// t, `[o_{t-2}, o_{t-1}, o_t]`, with the frames before an episode's start
+/// (and before the window) zero. `keep[n, t] = 0` where row n starts an
+/// episode at t.
+pub fn frame_stack(obs: &Tensor, keep: &Tensor) -> Tensor {
+    let (n, t_len, od) = (obs.size()[0], obs.size()[1], obs.size()[2]);
+    let opts = (Kind::Float, obs.device());
+    let pad = |x: &Tensor, k: i64, w: i64| Tensor::cat(&[Tensor::zeros([n, k, w], opts), x.narrow(1, 0, t_len - k)], 1);
+    let k1 = keep.unsqueeze(-1);
+    // o_{t-1} is from the same episode iff no start at t.
+    let prev1 = pad(obs, 1, od) * &k1;
+    // o_{t-2} needs no start at t and at t-1.
+    let k2 = &k1 * pad(&k1, 1, 1);
+    let prev2 = pad(obs, 2, od) * k2;
+    Tensor::cat(&[prev2, prev1, obs.shallow_clone()], 2)
+}
+
+/// Steps whose frame stack is fully known from the window (the fc baseline
+/// trains only on those): t >= 2, or an episode start at t or t-1 (t = 1),
+/// or at t (t = 0). `[N, T]`, 0/1.
+pub fn stack_known(first: &Tensor) -> Tensor {
+    let t_len = first.size()[1];
+    let known = Tensor::ones_like(first);
+    let _ = known.narrow(1, 0, 1).copy_(&first.narrow(1, 0, 1));
+    if t_len > 1 {
+        let f01 = first.narrow(1, 0, 1).maximum(&first.narrow(1, 1, 1));
+        let _ = known.narrow(1, 1, 1).copy_(&f01);
+    }
+    known
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_stack_zeroes_frames_before_an_episode_start() {
+        // One row, 5 steps, obs = step index + 1; episode starts at step 3.
+        let obs = Tensor::from_slice(&[1f32, 2., 3., 4., 5.]).view([1, 5, 1]);
+        let first = Tensor::from_slice(&[0f32, 0., 0., 1., 0.]).view([1, 5]);
+        let keep = 1.0 - &first;
+        let s = frame_stack(&obs, &keep);
+        let v = Vec::<f32>::try_from(s.reshape([-1])).unwrap();
+        #[rustfmt::skip]
+        let want = [0., 0., 1.,   0., 1., 2.,   1., 2., 3.,   0., 0., 4.,   0., 4., 5.];
+        assert_eq!(v, want);
+        let known = Vec::<f32>::try_from(stack_known(&first).reshape([-1])).unwrap();
+        assert_eq!(known, [0., 0., 1., 1., 1.]);
+    }
+}

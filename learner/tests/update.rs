@@ -1,0 +1,269 @@
+//! Properties of one learner update: which parameters each loss changes,
+//! the EMA of the targets, checkpoint round trips, snapshots and the acting
+//! network, and input checks.
+
+use learner::bench::{box_spec, synthetic_batch};
+use learner::{ActingNet, Batch, Learner, LearnerError, Losses, SnapshotSource};
+use proto::Config;
+use std::collections::HashMap;
+use tch::{Device, Kind, Tensor};
+
+const OBS: usize = 3;
+const ACT: usize = 2;
+
+fn config(algo: &str) -> Config {
+    let mut c = Config::default();
+    let l = &mut c.learner;
+    l.algo = algo.into();
+    l.threads = 1;
+    l.batch_size = 6;
+    l.l1 = 3;
+    l.l2 = 3;
+    l.hidden = 16;
+    l.z_dim = 5;
+    l.lstm_hidden = 7;
+    l.d_q = 4;
+    l.d_k = 6;
+    l.tau = 0.1;
+    l.encoder_tau = 0.3;
+    l.critic_lr = 1e-2;
+    l.actor_lr = 2e-2;
+    l.encoder_lr = 5e-3;
+    c
+}
+
+fn learner(algo: &str, seed: u64) -> Learner {
+    Learner::new(&config(algo), &box_spec("t", OBS, ACT), Device::Cpu, seed).unwrap()
+}
+
+/// A batch with an episode start inside some windows (episodes of 4 steps).
+fn batch(l: &Learner, seed: u64) -> Batch {
+    synthetic_batch(6, l.window(), OBS as i64, ACT as i64, 4, seed)
+}
+
+fn changed(before: &HashMap<String, Tensor>, after: &HashMap<String, Tensor>) -> Vec<String> {
+    let mut v: Vec<String> = before.iter().filter(|(k, t)| !t.equal(&after[*k])).map(|(k, _)| k.clone()).collect();
+    v.sort();
+    v
+}
+
+/// Updates a fresh learner once with only `losses` and checks that exactly
+/// the parameters whose name starts with one of `expect` changed (each of
+/// them, and nothing else).
+fn assert_changes(algo: &str, losses: Losses, expect: &[&str]) {
+    let mut l = learner(algo, 1);
+    let b = batch(&l, 2);
+    let before = l.online_params();
+    l.update_with(&b, losses).unwrap();
+    let after = l.online_params();
+    let got = changed(&before, &after);
+    let mut want: Vec<String> = before.keys().filter(|k| expect.iter().any(|p| k.starts_with(p))).cloned().collect();
+    want.sort();
+    assert_eq!(got, want, "{algo} {losses:?}");
+}
+
+const CRITIC: Losses = Losses { critic: true, actor: false, tcl: false };
+const ACTOR: Losses = Losses { critic: false, actor: true, tcl: false };
+const TCL: Losses = Losses { critic: false, actor: false, tcl: true };
+
+#[test]
+fn critic_loss_changes_the_critics_and_f_and_h_but_not_g_w_or_the_actor() {
+    assert_changes("td3-tcl", CRITIC, &["critic/", "encoder/f.", "encoder/h."]);
+}
+
+#[test]
+fn tcl_loss_changes_the_encoders_but_not_the_critics_or_the_actor() {
+    assert_changes("td3-tcl", TCL, &["encoder/"]);
+}
+
+#[test]
+fn actor_loss_changes_only_the_actor() {
+    assert_changes("td3-tcl", ACTOR, &["actor/"]);
+    assert_changes("td3-bc-tcl", ACTOR, &["actor/"]);
+    assert_changes("td3-lstm", ACTOR, &["actor/"]);
+    assert_changes("td3", ACTOR, &["actor/"]);
+}
+
+#[test]
+fn baselines_critic_loss_changes_only_the_critic_group() {
+    // td3-lstm: the critics' own LSTM is in the critic group.
+    assert_changes("td3-lstm", CRITIC, &["critic/"]);
+    assert_changes("td3", CRITIC, &["critic/"]);
+}
+
+#[test]
+fn full_update_changes_everything_on_delay_steps_and_not_the_actor_otherwise() {
+    let mut l = learner("td3-tcl", 3);
+    let b = batch(&l, 4);
+    let p0 = l.online_params();
+    let s0 = l.update(&b).unwrap();
+    assert!(s0.actor_updated && s0.info_nce.is_finite() && s0.actor_loss.is_finite());
+    let p1 = l.online_params();
+    assert_eq!(changed(&p0, &p1).len(), p0.len(), "every tensor moves on update 0");
+    let s1 = l.update(&b).unwrap();
+    assert!(!s1.actor_updated && s1.actor_loss.is_nan());
+    let p2 = l.online_params();
+    assert!(changed(&p1, &p2).iter().all(|k| !k.starts_with("actor/")));
+    assert!(s1.info_nce_accuracy >= 0.0 && s1.info_nce_accuracy <= 1.0);
+    assert!(s0.grad_norm_encoder > 0.0 && s0.grad_norm_critic > 0.0 && s0.grad_norm_actor > 0.0);
+}
+
+#[test]
+fn targets_are_the_ema_of_the_online_networks_on_delay_steps_only() {
+    let mut l = learner("td3-tcl", 5);
+    let b = batch(&l, 6);
+    // Update 0 is a delay step (policy_delay 2): target <- lerp(target, online, tau).
+    let t0 = l.target_params();
+    l.update(&b).unwrap();
+    let (o1, t1) = (l.online_params(), l.target_params());
+    for (k, t) in &t1 {
+        let tau = if k.starts_with("encoder/") { 0.3 } else { 0.1 };
+        if k == "encoder/W" {
+            assert!(t.equal(&t0[k]), "W has no target");
+            continue;
+        }
+        let want = &t0[k] + (&o1[k] - &t0[k]) * tau;
+        let d = (t - want).abs().max().double_value(&[]);
+        assert!(d < 1e-6, "{k}: {d}");
+        assert!(!t.equal(&t0[k]), "{k} moved");
+    }
+    // Update 1 is not: targets stay.
+    l.update(&b).unwrap();
+    let t2 = l.target_params();
+    assert!(changed(&t1, &t2).is_empty());
+}
+
+fn state(l: &Learner) -> Vec<(String, Tensor)> {
+    l.state_tensors().into_iter().map(|(n, t)| (n, t.copy())).collect()
+}
+
+fn assert_bit_equal(a: &[(String, Tensor)], b: &[(String, Tensor)]) {
+    assert_eq!(a.len(), b.len());
+    for ((na, ta), (nb, tb)) in a.iter().zip(b) {
+        assert_eq!(na, nb);
+        assert!(ta.equal(tb), "{na} differs");
+    }
+}
+
+#[test]
+fn checkpoint_round_trip_continues_bit_exactly() {
+    for algo in ["td3-tcl", "td3-lstm", "td3"] {
+        let dir = std::env::temp_dir().join(format!("learner-ckpt-{}-{algo}", std::process::id()));
+        let mut a = learner(algo, 11);
+        let batches: Vec<Batch> = (0..6).map(|i| batch(&a, 20 + i)).collect();
+        for b in &batches[..3] {
+            a.update(b).unwrap();
+        }
+        a.save_checkpoint(&dir).unwrap();
+        // A fresh learner with other weights and seed takes everything from the checkpoint.
+        let mut b = learner(algo, 99);
+        b.load_checkpoint(&dir).unwrap();
+        assert_eq!(b.updates(), 3);
+        assert_bit_equal(&state(&a), &state(&b));
+        for batch in &batches[3..] {
+            let sa = a.update(batch).unwrap();
+            let sb = b.update(batch).unwrap();
+            assert_eq!(format!("{sa:?}"), format!("{sb:?}"), "{algo}");
+            assert_bit_equal(&state(&a), &state(&b));
+        }
+        // And the parameters did move (the comparison is not vacuous).
+        let fresh = learner(algo, 11);
+        assert!(state(&fresh).iter().zip(state(&a)).any(|(x, y)| !x.1.equal(&y.1)));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
+#[test]
+fn checkpoint_of_another_network_or_corrupt_file_is_rejected_without_changes() {
+    let dir = std::env::temp_dir().join(format!("learner-ckpt-bad-{}", std::process::id()));
+    let a = learner("td3-tcl", 1);
+    a.save_checkpoint(&dir).unwrap();
+    let mut other = learner("td3-lstm", 1);
+    let e = other.load_checkpoint(&dir).unwrap_err().to_string();
+    assert!(e.contains("algo") && e.contains("td3-tcl") && e.contains("td3-lstm"), "{e}");
+    let mut c = config("td3-tcl");
+    c.learner.hidden = 32;
+    let mut wider = Learner::new(&c, &box_spec("t", OBS, ACT), Device::Cpu, 1).unwrap();
+    let before = state(&wider);
+    let e = wider.load_checkpoint(&dir).unwrap_err().to_string();
+    assert!(e.contains("layout"), "{e}");
+    assert_bit_equal(&before, &state(&wider));
+    std::fs::write(dir.join("learner.safetensors"), b"not a safetensors file").unwrap();
+    let mut same = learner("td3-tcl", 2);
+    let e = same.load_checkpoint(&dir).unwrap_err();
+    assert!(matches!(e, LearnerError::Checkpoint { .. }), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn acting_net_reproduces_the_learner_policy_step_by_step() {
+    for algo in ["td3-tcl", "td3-lstm", "td3"] {
+        let mut l = learner(algo, 7);
+        let b = batch(&l, 8);
+        l.update(&b).unwrap();
+        let cfg = config(algo);
+        let spec = box_spec("t", OBS, ACT);
+        let mut net = ActingNet::new(&cfg.learner, &spec, Device::Cpu).unwrap();
+        assert_eq!(net.layout(), l.acting_layout(), "{algo}");
+        assert_eq!(net.layout_hash(), l.acting_layout_hash());
+        for source in [SnapshotSource::Online, SnapshotSource::Ema] {
+            let snap = l.acting_snapshot(source);
+            net.load_flat(&snap).unwrap();
+            assert_eq!(net.flat_params(), snap);
+            let want = l.window_actions(&b, source).unwrap();
+            let mut st = net.initial_state(b.n());
+            for t in 0..b.t() {
+                let first: Vec<bool> = Vec::<f32>::try_from(b.first.select(1, t)).unwrap().iter().map(|f| *f > 0.5).collect();
+                // a_{t-1} as recorded in the batch (the acting loop passes its own).
+                let prev = b.prev_action.select(1, t);
+                let (a, next) = net.act_step(&b.obs.select(1, t), &prev, &first, &st).unwrap();
+                let d = (a - want.select(1, t)).abs().max().double_value(&[]);
+                assert!(d < 1e-5, "{algo} {source:?} step {t}: {d}");
+                st = next;
+            }
+        }
+        // The two sources differ after an update (EMA lags).
+        assert_ne!(l.acting_snapshot(SnapshotSource::Online), l.acting_snapshot(SnapshotSource::Ema));
+    }
+}
+
+#[test]
+fn bad_snapshots_and_inputs_are_rejected() {
+    let cfg = config("td3-tcl");
+    let spec = box_spec("t", OBS, ACT);
+    let mut net = ActingNet::new(&cfg.learner, &spec, Device::Cpu).unwrap();
+    let good = net.flat_params();
+    let e = net.load_flat(&good[1..]).unwrap_err();
+    assert!(matches!(e, LearnerError::SnapshotLength { .. }), "{e}");
+    let mut nan = good.clone();
+    nan[5] = f32::NAN;
+    assert!(matches!(net.load_flat(&nan).unwrap_err(), LearnerError::SnapshotNotFinite { index: 5, .. }));
+    assert_eq!(net.flat_params(), good, "a rejected snapshot changes nothing");
+    let st = net.initial_state(2);
+    let obs = Tensor::zeros([2, OBS as i64 + 1], (Kind::Float, Device::Cpu));
+    let prev = Tensor::zeros([2, ACT as i64], (Kind::Float, Device::Cpu));
+    let e = net.act_step(&obs, &prev, &[true, false], &st).unwrap_err().to_string();
+    assert!(e.contains("obs") && e.contains("[2, 4]"), "{e}");
+
+    let mut l = learner("td3-tcl", 1);
+    let mut short = synthetic_batch(6, l.window() - 1, OBS as i64, ACT as i64, 4, 0);
+    let e = l.update(&short).unwrap_err().to_string();
+    assert!(e.contains("obs") && e.contains("shape"), "{e}");
+    short = batch(&l, 0);
+    let _ = short.reward.get(2).get(3).fill_(f64::INFINITY);
+    let e = l.update(&short).unwrap_err().to_string();
+    assert!(e.contains("reward") && e.contains("[2, 3]"), "{e}");
+    assert_eq!(l.updates(), 0);
+}
+
+#[test]
+fn cuda_without_a_gpu_is_a_clear_error() {
+    if tch::Cuda::is_available() {
+        return;
+    }
+    let mut c = config("td3-tcl");
+    c.learner.device = "cuda".into();
+    let e = learner::device_from_config(&c.learner).unwrap_err();
+    assert!(matches!(e, LearnerError::CudaUnavailable));
+    assert!(e.to_string().contains("learner.device = \"cpu\""));
+}
