@@ -101,7 +101,7 @@ impl LearnerCmd {
         let device = learner::device_from_config(&cfg.learner)?;
         let mut l = Learner::new(&cfg, &spec, device, cfg.run.seed)?;
         if let Some(dir) = &self.checkpoint_dir {
-            if dir.join("manifest.toml").exists() {
+            if dir.join(learner::checkpoint::MANIFEST_FILE).exists() {
                 l.load_checkpoint(dir).with_context(|| format!("restore the learner from {}", dir.display()))?;
                 eprintln!("learner: restored at {} updates from {}", l.updates(), dir.display());
             }

@@ -4,11 +4,17 @@ use learner::lstm::{reset_steps, Lstm};
 use learner::params::GroupBuilder;
 use std::time::Instant;
 use tch::{Device, Kind, Tensor};
+fn cpu() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
 fn time<F: FnMut()>(name: &str, n: usize, mut f: F) {
     f();
     let s = Instant::now();
+    let c = cpu();
     for _ in 0..n { f(); }
-    println!("{name}: {:.2} ms", s.elapsed().as_secs_f64() * 1e3 / n as f64);
+    println!("{name}: {:.2} ms wall, {:.2} ms cpu", s.elapsed().as_secs_f64() * 1e3 / n as f64, (cpu() - c) * 1e3 / n as f64);
 }
 fn main() {
     let threads: i32 = std::env::args().nth(1).map(|s| s.parse().unwrap()).unwrap_or(1);
@@ -21,6 +27,7 @@ fn main() {
     let valid = Tensor::ones([n, t], o);
     let _ = valid.narrow(1, 20, 1).fill_(0.0);
     let first = Tensor::zeros([n, t], o);
+    if std::env::var("ONLY_NCE").is_ok() { for _ in 0..10 { let _ = info_nce_loss(&q, &w, &k, &valid, &first); } return; }
     time("info_nce fwd", 5, || { let _ = info_nce_loss(&q, &w, &k, &valid, &first); });
     time("info_nce fwd+bwd", 5, || { let l = info_nce_loss(&q, &w, &k, &valid, &first); let _ = Tensor::run_backward(&[l.loss], &[&q, &k, &w], false, false); });
     let mut b = GroupBuilder::new("x", Device::Cpu, 0);

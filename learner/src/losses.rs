@@ -45,31 +45,70 @@ fn future(x: &Tensor, l1: i64) -> Tensor {
 /// of every window m of the batch (N-1 negatives). Keys of invalid steps are
 /// no candidates; a pair enters the loss only if both steps are valid and
 /// no episode starts in (t, t+l] (it does not cross an episode end).
+///
+/// The returned loss is differentiable in q, W and k like an autograd loss.
+/// Internally the scores are processed one offset l at a time (`[L1, N, N]`
+/// instead of `[L2, L1, N, N]` at once, so the working set stays in cache),
+/// the key mask enters the score GEMM as an extra column (0 or -1e9), and
+/// the gradients follow from the softmax P in closed form:
+/// `d(qW)_n = w_n (P k - k_n)` and `dk_m = sum_n w_n P_nm (qW)_n - w_m (qW)_m`
+/// with pair weights w; they reach q, W and k through the graph of `q W`
+/// and `k`.
 pub fn info_nce_loss(q: &Tensor, w: &Tensor, k: &Tensor, valid: &Tensor, first: &Tensor) -> InfoNce {
-    let (n, l1) = (q.size()[0], q.size()[1]);
+    let l1 = q.size()[1];
     let tq = k.size()[1];
     assert!(tq > l1, "keys must extend past the queries");
+    let l2 = tq - l1;
     let dev = q.device();
-    // Scores [L2, L1, N, N]: (q_t W)_n . k_{t+l, m}.
-    let qw = q.matmul(w).transpose(0, 1); // [L1, N, dk]
-    let keys = future(k, l1).transpose(-1, -2); // [L2, L1, dk, N]
-    let logits = qw.unsqueeze(0).matmul(&keys);
-    let key_valid = future(valid, l1); // [L2, L1, N]
-    let logits = logits.masked_fill(&key_valid.unsqueeze(2).eq(0.0), MASKED_LOGIT);
-    let log_p = logits.log_softmax(-1, Kind::Float).diagonal(0, -2, -1); // [L2, L1, N]
-    // Pair validity: both ends valid, same episode.
+    let (pair, _) = info_nce_pairs(valid, first, l1);
+    let pairs = pair.sum(Kind::Float);
+    let weight = (&pair / pairs.clamp_min(1.0)).unsqueeze(-1); // [L2, L1, N, 1]
+    let (qw_grad, k_grad, loss_sum, hits) = tch::no_grad(|| {
+        let qw = q.detach().matmul(&w.detach()).transpose(0, 1).contiguous(); // [L1, N, dk]
+        let dk = qw.size()[2];
+        let ones = Tensor::ones([l1, qw.size()[1], 1], (Kind::Float, dev));
+        let qw_aug = Tensor::cat(&[qw.shallow_clone(), ones], 2);
+        // Keys, time-major, with the mask bias column: [Tq, N, dk + 1].
+        let bias = (valid.transpose(0, 1).unsqueeze(-1) - 1.0) * (-MASKED_LOGIT);
+        let keys_tm = Tensor::cat(&[k.detach().transpose(0, 1), bias], 2).contiguous();
+        let mut qw_grad = qw.zeros_like();
+        let k_grad = Tensor::zeros([tq, qw.size()[1], dk], (Kind::Float, dev));
+        let mut loss_sum = Tensor::zeros([], (Kind::Float, dev));
+        let mut hits = Tensor::zeros([], (Kind::Float, dev));
+        for l in 1..=l2 {
+            let keys = keys_tm.narrow(0, l, l1); // keys[t, m] = (k[m, t + l], bias)
+            let keys_k = keys.narrow(2, 0, dk);
+            let s = qw_aug.bmm(&keys.transpose(1, 2)); // [L1, N, N], masked keys at -1e9
+            let (pair_l, w_l) = (pair.get(l - 1), weight.get(l - 1));
+            let pos = s.diagonal(0, 1, 2);
+            hits += (pos.ge_tensor(&s.amax([-1], false)).to_kind(Kind::Float) * &pair_l).sum(Kind::Float);
+            let mut p = s.log_softmax(-1, Kind::Float);
+            loss_sum -= (p.diagonal(0, 1, 2) * &pair_l).sum(Kind::Float);
+            let _ = p.exp_();
+            let _ = qw_grad.g_add_(&((p.bmm(&keys_k) - &keys_k) * &w_l));
+            let wqw = &qw * &w_l;
+            let _ = k_grad.narrow(0, l, l1).g_add_(&(p.transpose(1, 2).bmm(&wqw) - wqw));
+        }
+        (qw_grad, k_grad.transpose(0, 1), loss_sum, hits)
+    });
+    let loss_value = loss_sum / pairs.clamp_min(1.0);
+    let accuracy = hits / pairs.clamp_min(1.0);
+    // Value = loss_value; gradient = qw_grad through q W, k_grad into k.
+    let through_qw = (q.matmul(w).transpose(0, 1) * qw_grad).sum(Kind::Float);
+    let through_k = (k * k_grad).sum(Kind::Float);
+    let loss = loss_value + (&through_qw - through_qw.detach()) + (&through_k - through_k.detach());
+    InfoNce { loss, accuracy, pairs }
+}
+
+/// The (query, positive) pairs of (5) that enter the loss, `[L2, L1, N]`
+/// (0/1), and which candidate keys are valid, `[L2, L1, N]`:
+/// `pair[l-1, t, n]` for query (n, t) and positive (n, t+l).
+pub fn info_nce_pairs(valid: &Tensor, first: &Tensor, l1: i64) -> (Tensor, Tensor) {
     let episode = first.cumsum(1, Kind::Float);
+    let key_valid = future(valid, l1);
     let q_valid = valid.narrow(1, 0, l1).transpose(0, 1).unsqueeze(0);
     let same = future(&episode, l1).eq_tensor(&episode.narrow(1, 0, l1).transpose(0, 1).unsqueeze(0));
-    let pair = key_valid * q_valid * same.to_kind(Kind::Float);
-    let pairs = pair.sum(Kind::Float);
-    let loss = -(log_p * &pair).sum(Kind::Float) / pairs.clamp_min(1.0);
-    let hits = tch::no_grad(|| {
-        let idx = Tensor::arange(n, (Kind::Int64, dev));
-        logits.argmax(-1, false).eq_tensor(&idx).to_kind(Kind::Float)
-    });
-    let accuracy = (hits * &pair).sum(Kind::Float) / pairs.clamp_min(1.0);
-    InfoNce { loss, accuracy, pairs }
+    (&key_valid * q_valid * same.to_kind(Kind::Float), key_valid)
 }
 
 /// Equation (6), the regulariser L_R: squared distance of the query and key
@@ -169,6 +208,40 @@ mod tests {
             }
         }
         (total / count, hits / count)
+    }
+
+    /// (5) written plainly with autograd over all offsets at once.
+    fn info_nce_autograd(q: &Tensor, w: &Tensor, k: &Tensor, valid: &Tensor, first: &Tensor) -> Tensor {
+        let l1 = q.size()[1];
+        let (pair, key_valid) = info_nce_pairs(valid, first, l1);
+        let qw = q.matmul(w).transpose(0, 1);
+        let logits = qw.unsqueeze(0).matmul(&future(k, l1).transpose(-1, -2));
+        let logits = logits.masked_fill(&key_valid.unsqueeze(2).eq(0.0), MASKED_LOGIT);
+        let log_p = logits.log_softmax(-1, Kind::Float).diagonal(0, -2, -1);
+        -(log_p * &pair).sum(Kind::Float) / pair.sum(Kind::Float).clamp_min(1.0)
+    }
+
+    #[test]
+    fn info_nce_gradients_equal_autograd_of_the_plain_formula() {
+        tch::manual_seed(9);
+        let (n, l1, l2, d) = (5, 3, 4, 6);
+        let o = (Kind::Float, Device::Cpu);
+        let q = Tensor::randn([n, l1, d], o).set_requires_grad(true);
+        let w = Tensor::randn([d, d], o).set_requires_grad(true);
+        let k = Tensor::randn([n, l1 + l2, d], o).set_requires_grad(true);
+        let valid = Tensor::ones([n, l1 + l2], o);
+        let first = Tensor::zeros([n, l1 + l2], o);
+        let _ = valid.get(0).get(4).fill_(0.0);
+        let _ = first.get(2).get(2).fill_(1.0);
+        let fused = info_nce_loss(&q, &w, &k, &valid, &first).loss;
+        let plain = info_nce_autograd(&q, &w, &k, &valid, &first);
+        assert!((fused.double_value(&[]) - plain.double_value(&[])).abs() < 1e-5);
+        let gf = Tensor::run_backward(&[fused], &[&q, &w, &k], false, false);
+        let gp = Tensor::run_backward(&[plain], &[&q, &w, &k], false, false);
+        for (a, b) in gf.iter().zip(&gp) {
+            let d = (a - b).abs().max().double_value(&[]);
+            assert!(d < 1e-5, "{d}");
+        }
     }
 
     #[test]

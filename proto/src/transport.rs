@@ -155,6 +155,27 @@ impl Transport {
         self.node.try_cleanup_dead_nodes().cleanups
     }
 
+    /// Nodes of `run_id` on this machine (alive or dead): none may remain
+    /// after a run stopped cleanly.
+    pub fn run_nodes(run_id: &str) -> usize {
+        use iceoryx2::node::NodeView;
+        iceoryx2::prelude::set_log_level(LogLevel::Error);
+        let prefix = format!("tcl/{run_id}/");
+        let mut n = 0;
+        let _ = Node::<ipc::Service>::list(iceoryx2::config::Config::global_config(), |state| {
+            let name = match &state {
+                NodeState::Alive(v) => v.details().as_ref().map(|d| d.name().as_str().to_string()),
+                NodeState::Dead(v) => v.details().as_ref().map(|d| d.name().as_str().to_string()),
+                _ => None,
+            };
+            if name.is_some_and(|s| s.starts_with(&prefix)) {
+                n += 1;
+            }
+            CallbackProgression::Continue
+        });
+        n
+    }
+
     /// Nodes of this machine whose process died without cleaning up.
     pub fn dead_nodes(&self) -> usize {
         let mut n = 0;

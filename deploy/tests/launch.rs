@@ -1,0 +1,177 @@
+//! `tcl launch` end to end: real processes (replay, learner, 2 actors), real
+//! shared memory, small networks so it runs in seconds on 2 cores.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const TCL: &str = env!("CARGO_BIN_EXE_tcl");
+
+struct Proc(Child);
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn small_config(dir: &Path, name: &str, total: u64) -> PathBuf {
+    let text = format!(
+        "[run]\nname = \"{name}\"\nruns_dir = \"{}\"\n\
+         [env]\nactors = 2\n\
+         [actor]\nstart_steps = 200\ntotal_env_steps = {total}\neval_every = 400\neval_episodes = 1\n\
+         [replay]\nmin_size = 100\ncheckpoint_every_s = 0.5\nspi_tolerance = 2000\n\
+         [learner]\nbatch_size = 8\nl1 = 4\nl2 = 4\nhidden = 32\nz_dim = 16\nlstm_hidden = 16\nd_q = 16\nd_k = 16\n\
+         threads = 1\nupdates_per_step = 0.25\nsnapshot_every = 10\ncheckpoint_every = 50\n\
+         [metrics]\nenabled = false\n",
+        dir.display()
+    );
+    let p = dir.join(format!("{name}.toml"));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("tcl-launch-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn launch(args: &[&str]) -> Proc {
+    Proc(Command::new(TCL).arg("launch").args(args).arg("--quiet").stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap())
+}
+
+/// The run directory the launcher created under `dir`.
+fn run_dir(dir: &Path, name: &str) -> Option<PathBuf> {
+    std::fs::read_dir(dir).ok()?.filter_map(|e| e.ok()).map(|e| e.path()).find(|p| p.is_dir() && p.file_name().unwrap().to_string_lossy().starts_with(name))
+}
+
+/// Last row of metrics.csv as (env_steps, version).
+fn progress(run: &Path) -> Option<(u64, u64)> {
+    let text = std::fs::read_to_string(run.join("metrics.csv")).ok()?;
+    let last = text.lines().filter(|l| !l.starts_with("time_s")).last()?;
+    let c: Vec<&str> = last.split(',').collect();
+    Some((c[1].parse().ok()?, c[6].parse().ok()?))
+}
+
+fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
+    let end = Instant::now() + timeout;
+    while !f() {
+        assert!(Instant::now() < end, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Pids of processes whose command line mentions `needle`.
+fn pids_with(needle: &str, also: &str) -> Vec<i32> {
+    let mut v = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else { continue };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else { continue };
+        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+        if cmd.contains(needle) && cmd.contains(also) && !cmd.contains(" launch ") {
+            v.push(pid);
+        }
+    }
+    v
+}
+
+fn kill(pid: i32, sig: i32) {
+    unsafe { libc::kill(pid, sig) };
+}
+
+fn run_id_of(run: &Path) -> String {
+    let text = std::fs::read_to_string(run.join("progress.toml")).unwrap();
+    text.lines().find_map(|l| l.strip_prefix("run_id = ")).unwrap().trim_matches('"').to_string()
+}
+
+fn adopted_versions(run: &Path, actor: u32) -> Vec<u64> {
+    let text = std::fs::read_to_string(run.join("logs").join(format!("actor-{actor}.out"))).unwrap_or_default();
+    text.lines().filter_map(|l| l.strip_prefix("adopted version=")).filter_map(|l| l.split_whitespace().next()?.parse().ok()).collect()
+}
+
+#[test]
+fn launch_trains_stops_on_sigint_and_resumes() {
+    let dir = temp_dir("smoke");
+    let cfg = small_config(&dir, "smoke", 3000);
+    let mut l = launch(&[cfg.to_str().unwrap()]);
+    let end = Instant::now() + Duration::from_secs(60);
+    let run = loop {
+        if let Some(r) = run_dir(&dir, "smoke") {
+            break r;
+        }
+        assert!(Instant::now() < end, "no run directory");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    // All processes up, transitions flowing, snapshots adopted with rising versions.
+    let cmd_key = run.to_string_lossy().into_owned();
+    wait_for("all processes", Duration::from_secs(30), || {
+        pids_with(&cmd_key, " replay ").len() == 1 && pids_with(&cmd_key, " learner ").len() == 1 && pids_with(&cmd_key, " actor ").len() == 2
+    });
+    wait_for("training progress", Duration::from_secs(120), || progress(&run).is_some_and(|(s, v)| s >= 600 && v >= 3));
+    wait_for("rising adopted versions", Duration::from_secs(60), || {
+        let v = adopted_versions(&run, 0);
+        v.len() >= 2 && v.windows(2).all(|w| w[0] < w[1])
+    });
+    let run_id = run_id_of(&run);
+    assert!(proto::transport::Transport::run_nodes(&run_id) >= 2, "run nodes not visible");
+    // SIGINT: every child gone, checkpoints written, no shared memory left.
+    kill(l.0.id() as i32, libc::SIGINT);
+    let st = l.0.wait().unwrap();
+    assert!(st.success(), "launcher exit {st}");
+    assert!(pids_with(&cmd_key, "--run-id").is_empty(), "children left behind");
+    assert_eq!(proto::transport::Transport::run_nodes(&run_id), 0, "iceoryx2 nodes of the run left behind");
+    for f in ["checkpoints/replay.ckpt", "checkpoints/learner.toml", "checkpoints/acting.bin", "config.toml", "metrics.csv", "eval.csv", "progress.toml", "logs/replay.log"] {
+        assert!(run.join(f).exists(), "{f} missing");
+    }
+    let (steps_at_stop, _) = progress(&run).unwrap();
+    // --resume continues to the total and ends with curves and an eval.
+    let out = Command::new(TCL).args(["launch", "--resume", run.to_str().unwrap(), "--quiet"]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "resume failed: {}", String::from_utf8_lossy(&out.stderr));
+    let replay_log = std::fs::read_to_string(run.join("logs/replay.log")).unwrap();
+    assert!(replay_log.contains("restored"), "replay did not restore: {replay_log}");
+    let learner_log = std::fs::read_to_string(run.join("logs/learner.log")).unwrap();
+    assert!(learner_log.contains("learner: restored"), "learner did not restore: {learner_log}");
+    let (steps, _) = progress(&run).unwrap();
+    assert!(steps >= 3000 && steps > steps_at_stop, "resumed run ended at {steps}");
+    assert!(stdout.contains("curves: ") && stdout.contains("eval: return"), "{stdout}");
+    assert!(run.join("curves.png").exists());
+}
+
+#[test]
+fn killed_actor_and_replay_are_restarted_and_training_goes_on() {
+    let dir = temp_dir("fault");
+    let cfg = small_config(&dir, "fault", 100_000);
+    let mut l = launch(&[cfg.to_str().unwrap()]);
+    let end = Instant::now() + Duration::from_secs(60);
+    let run = loop {
+        if let Some(r) = run_dir(&dir, "fault") {
+            break r;
+        }
+        assert!(Instant::now() < end, "no run directory");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let key = run.to_string_lossy().into_owned();
+    wait_for("progress", Duration::from_secs(120), || progress(&run).is_some_and(|(s, v)| s >= 600 && v >= 2));
+    // kill -9 an actor: restarted, training continues.
+    let victim = pids_with(&key, "--actor 1");
+    assert_eq!(victim.len(), 1);
+    kill(victim[0], libc::SIGKILL);
+    wait_for("actor restart", Duration::from_secs(30), || pids_with(&key, "--actor 1").iter().any(|p| *p != victim[0]));
+    let (s0, _) = progress(&run).unwrap();
+    wait_for("progress after the actor crash", Duration::from_secs(60), || progress(&run).is_some_and(|(s, _)| s > s0 + 200));
+    // kill -9 the replay: restarted from its checkpoint.
+    wait_for("a replay checkpoint", Duration::from_secs(30), || run.join("checkpoints/replay.ckpt").exists());
+    let replay = pids_with(&key, " replay ");
+    assert_eq!(replay.len(), 1);
+    kill(replay[0], libc::SIGKILL);
+    wait_for("replay restart", Duration::from_secs(30), || pids_with(&key, " replay ").iter().any(|p| *p != replay[0]));
+    wait_for("replay restored", Duration::from_secs(30), || std::fs::read_to_string(run.join("logs/replay.log")).unwrap_or_default().contains("restored"));
+    let (s1, v1) = progress(&run).unwrap();
+    wait_for("progress after the replay crash", Duration::from_secs(90), || progress(&run).is_some_and(|(s, v)| s > s1 + 200 && v > v1));
+    kill(l.0.id() as i32, libc::SIGINT);
+    assert!(l.0.wait().unwrap().success());
+    assert!(pids_with(&key, "--run-id").is_empty(), "children left behind");
+}
