@@ -200,6 +200,12 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     }
     let (tx, rx) = mpsc::channel::<(Role, String)>();
     let mut status = Status::default();
+    let m = LaunchMetrics::default();
+    if cfg.metrics.enabled {
+        let mut registry = prometheus_client::registry::Registry::default();
+        m.register(&mut registry);
+        serve::serve_metrics(registry, cfg.metrics.base_port)?;
+    }
     let new_files = resumed.is_none();
     let mut metrics_csv = csv_file(&run.metrics_csv(), "time_s,env_steps,episodes,mean_return,updates,updates_per_s,version,policy_lag", new_files)?;
     let mut eval_csv = csv_file(&run.eval_csv(), "time_s,env_steps,version,mean_return,std_return,success,episodes", new_files)?;
@@ -222,6 +228,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
                         p.finished = true;
                     } else {
                         p.restarts += 1;
+                        m.restarts.get_or_create(&RoleLabel { role: p.role.name() }).inc();
                         p.next_start = Instant::now() + backoff(p.restarts);
                         eprintln!("\ntcl launch: {} exited ({st}); restart {} in {:?} (log: {})", p.role.name(), p.restarts, backoff(p.restarts), run.logs().join(format!("{}.log", p.role.name())).display());
                         if let Role::Actor(i) = p.role {
@@ -276,6 +283,11 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             let t = start.elapsed().as_secs_f64() + base.wall_s;
             writeln!(metrics_csv, "{t:.1},{steps},{},{:.3},{},{:.2},{},{}", status.episodes + base.episodes, status.mean_return(), status.updates, status.updates_rate, status.version, status.lag())?;
             metrics_csv.flush()?;
+            m.env_steps.set(steps as i64);
+            m.episodes.set((status.episodes + base.episodes) as i64);
+            m.mean_return.set(status.mean_return());
+            m.updates.set(status.updates as i64);
+            m.policy_lag.set(status.lag() as i64);
             run.save_progress(&Progress { run_id: run_id.clone(), env_steps: steps, episodes: status.episodes + base.episodes, updates: status.updates, wall_s: t })?;
         }
         let line = format!(
@@ -329,6 +341,34 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         eprintln!("tcl launch: stopped; checkpoints in {}; continue with `tcl launch --resume {}`", run.checkpoints().display(), run.root.display());
     }
     Ok(run.root.clone())
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, prometheus_client::encoding::EncodeLabelSet)]
+struct RoleLabel {
+    role: String,
+}
+
+/// The launcher's view of the run, on /metrics at metrics.base_port.
+#[derive(Default)]
+struct LaunchMetrics {
+    env_steps: prometheus_client::metrics::gauge::Gauge,
+    episodes: prometheus_client::metrics::gauge::Gauge,
+    mean_return: prometheus_client::metrics::gauge::Gauge<f64, std::sync::atomic::AtomicU64>,
+    updates: prometheus_client::metrics::gauge::Gauge,
+    policy_lag: prometheus_client::metrics::gauge::Gauge,
+    restarts: prometheus_client::metrics::family::Family<RoleLabel, prometheus_client::metrics::counter::Counter>,
+}
+
+impl LaunchMetrics {
+    fn register(&self, r: &mut prometheus_client::registry::Registry) {
+        let r = r.sub_registry_with_prefix("tcl_run");
+        r.register("env_steps", "Env steps of all actors", self.env_steps.clone());
+        r.register("episodes", "Episodes finished", self.episodes.clone());
+        r.register("mean_return", "Mean return of the last 20 episodes", self.mean_return.clone());
+        r.register("updates", "Learner updates", self.updates.clone());
+        r.register("policy_lag", "Newest snapshot version minus the oldest adopted one", self.policy_lag.clone());
+        r.register("restarts", "Child restarts by role", self.restarts.clone());
+    }
 }
 
 fn set_arg(args: &mut [String], key: &str, value: &str) {

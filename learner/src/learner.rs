@@ -313,11 +313,16 @@ impl Learner {
         let resets = reset_steps(&keep);
         let prev_a = &batch.prev_action * keep.unsqueeze(-1);
 
+        let prof = std::env::var("LP").is_ok();
+        let mut tick = std::time::Instant::now();
+        let mut lap = |what: &str| { if prof { eprintln!("  {what}: {:.1} ms", tick.elapsed().as_secs_f64() * 1e3); } tick = std::time::Instant::now(); };
+        lap("prep");
         let fwd = match arch {
             Arch::Tcl => self.forward_tcl(&batch, &keep, &resets, &prev_a),
             Arch::Lstm => self.forward_lstm(&batch, &keep, &resets, &prev_a, actor_on),
             Arch::Fc => self.forward_fc(&batch, &keep),
         };
+        lap("forward");
         let mut step_mask = train(&batch.mask);
         if let Some(k) = &fwd.known {
             step_mask = step_mask * k;
@@ -341,6 +346,7 @@ impl Learner {
             losses::td_target(&r, &term, self.cfg.gamma, &next_q)
         });
         let l_critic = losses::critic_loss(&q1, &q2, &y, &crit_mask);
+        lap("critic+target");
 
         // --- (5)-(7): TCL.
         let nan = || Tensor::from(f32::NAN).to_device(self.device);
@@ -357,6 +363,7 @@ impl Learner {
             _ => (None, nan(), nan(), nan()),
         };
 
+        lap("tcl");
         // --- (3): actor, every policy_delay updates.
         let (l_actor, bc_lambda) = match (&fwd.actor_feat, actor_on) {
             (Some(feat), true) => {
@@ -372,6 +379,7 @@ impl Learner {
             _ => (None, nan()),
         };
 
+        lap("actor");
         // --- One backward pass of the summed losses.
         let mut total: Option<Tensor> = None;
         let mut add = |l: &Tensor| total = Some(match total.take() { Some(t) => t + l, None => l.shallow_clone() });
@@ -387,6 +395,7 @@ impl Learner {
         let total = total.expect("at least one loss");
         let grads = self.backward(&total, &fwd.manual)?;
 
+        lap("backward");
         // --- Optimiser steps and EMA.
         let stepped = [
             arch == Arch::Tcl && (tcl_on || losses.critic),
@@ -414,6 +423,7 @@ impl Learner {
             self.update_targets();
         }
 
+        lap("adam+ema");
         let scalars = Tensor::stack(
             &[
                 l_critic.detach(),

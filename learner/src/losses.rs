@@ -75,19 +75,31 @@ pub fn info_nce_loss(q: &Tensor, w: &Tensor, k: &Tensor, valid: &Tensor, first: 
         let k_grad = Tensor::zeros([tq, qw.size()[1], dk], (Kind::Float, dev));
         let mut loss_sum = Tensor::zeros([], (Kind::Float, dev));
         let mut hits = Tensor::zeros([], (Kind::Float, dev));
+        // Work buffers reused across offsets.
+        let n = qw.size()[1];
+        let s = Tensor::empty([l1, n, n], (Kind::Float, dev));
+        let p = Tensor::empty([l1, n, n], (Kind::Float, dev));
+        let row_max = Tensor::empty([l1, n], (Kind::Float, dev));
+        let mut tmp = Tensor::empty([l1, n, dk], (Kind::Float, dev));
+        let wqw = Tensor::empty([l1, n, dk], (Kind::Float, dev));
         for l in 1..=l2 {
             let keys = keys_tm.narrow(0, l, l1); // keys[t, m] = (k[m, t + l], bias)
             let keys_k = keys.narrow(2, 0, dk);
-            let s = qw_aug.bmm(&keys.transpose(1, 2)); // [L1, N, N], masked keys at -1e9
+            let _ = qw_aug.bmm_out(&s, &keys.transpose(1, 2)); // [L1, N, N], masked keys at -1e9
             let (pair_l, w_l) = (pair.get(l - 1), weight.get(l - 1));
-            let pos = s.diagonal(0, 1, 2);
-            hits += (pos.ge_tensor(&s.amax([-1], false)).to_kind(Kind::Float) * &pair_l).sum(Kind::Float);
-            let mut p = s.log_softmax(-1, Kind::Float);
+            let _ = s.amax_out(&row_max, [-1], false);
+            hits += (s.diagonal(0, 1, 2).ge_tensor(&row_max).to_kind(Kind::Float) * &pair_l).sum(Kind::Float);
+            let _ = s.internal_log_softmax_out(&p, -1, false);
             loss_sum -= (p.diagonal(0, 1, 2) * &pair_l).sum(Kind::Float);
-            let _ = p.exp_();
-            let _ = qw_grad.g_add_(&((p.bmm(&keys_k) - &keys_k) * &w_l));
-            let wqw = &qw * &w_l;
-            let _ = k_grad.narrow(0, l, l1).g_add_(&(p.transpose(1, 2).bmm(&wqw) - wqw));
+            let _ = p.shallow_clone().exp_();
+            let _ = p.bmm_out(&tmp, &keys_k);
+            tmp -= &keys_k;
+            tmp *= &w_l;
+            qw_grad += &tmp;
+            let _ = qw.mul_out(&wqw, &w_l);
+            let mut kg = k_grad.narrow(0, l, l1);
+            let _ = kg.baddbmm_(&p.transpose(1, 2), &wqw);
+            kg -= &wqw;
         }
         (qw_grad, k_grad.transpose(0, 1), loss_sum, hits)
     });
