@@ -41,7 +41,7 @@ impl ActorCmd {
         let cfg = Config::from_file(&self.config)?;
         let stop = serve::stop_flag();
         tch::set_num_threads(cfg.actor.threads as i32);
-        let actors = cfg.env.actors as u64;
+        let actors = cfg.env.actors.max(1) as u64;
         let envs_n = cfg.env.envs_per_actor;
         let mut envs: Vec<Box<dyn actor::Env>> =
             (0..envs_n).map(|_| actor::make_env(&cfg.env.task, &Default::default())).collect::<Result<_, _>>()?;

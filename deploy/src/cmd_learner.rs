@@ -131,7 +131,8 @@ impl LearnerCmd {
         let mut out = std::io::stdout();
         let (mut last_report, mut last_updates) = (Instant::now(), l.updates());
         let mut last_stats = None;
-        while !stop.load(Ordering::Relaxed) {
+        let max_updates = cfg.learner.max_updates;
+        while !stop.load(Ordering::Relaxed) && (max_updates == 0 || l.updates() < max_updates) {
             let wait = Instant::now();
             let got = rx.recv_with(Duration::from_millis(50), |_, p| batch_from(&layout, p))?;
             let Some(batch) = got else {

@@ -179,9 +179,9 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     let config = run.config().to_string_lossy().into_owned();
     let ckpt = run.checkpoints().to_string_lossy().into_owned();
     let remaining = if cfg.actor.total_env_steps == 0 { 0 } else { cfg.actor.total_env_steps.saturating_sub(base.env_steps).max(1) };
-    let per_actor = remaining.div_ceil(cfg.env.actors as u64);
+    let per_actor = remaining.div_ceil(cfg.env.actors.max(1) as u64);
     let start_left = cfg.actor.start_steps.saturating_sub(base.env_steps);
-    let per_actor_start = start_left.div_ceil(cfg.env.actors as u64);
+    let per_actor_start = start_left.div_ceil(cfg.env.actors.max(1) as u64);
     let common = |sub: &str| vec![sub.to_string(), "--config".into(), config.clone(), "--run-id".into(), run_id.clone()];
     let mut procs = vec![
         Supervised { role: Role::Replay, args: [common("replay"), vec!["--checkpoint".into(), run.replay_checkpoint().to_string_lossy().into()]].concat(), child: None, restarts: 0, next_start: Instant::now(), finished: false },
@@ -224,7 +224,8 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             if let Some(c) = p.child.as_mut() {
                 if let Some(st) = c.try_wait()? {
                     p.child = None;
-                    if st.success() && matches!(p.role, Role::Actor(_)) {
+                    let done_role = matches!(p.role, Role::Actor(_)) || (p.role == Role::Learner && cfg.learner.max_updates > 0);
+                    if st.success() && done_role {
                         p.finished = true;
                     } else {
                         p.restarts += 1;
@@ -308,8 +309,9 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             last_line = Instant::now();
             eprintln!("{line}");
         }
-        let actors_done = procs.iter().filter(|p| matches!(p.role, Role::Actor(_))).all(|p| p.finished);
-        if actors_done && cfg.actor.total_env_steps > 0 {
+        let actors_done = cfg.env.actors > 0 && procs.iter().filter(|p| matches!(p.role, Role::Actor(_))).all(|p| p.finished);
+        let learner_done = procs.iter().any(|p| p.role == Role::Learner && p.finished);
+        if (actors_done && cfg.actor.total_env_steps > 0) || learner_done {
             // Give the learner a moment to publish its last stats, then stop.
             let t = *done_at.get_or_insert_with(Instant::now);
             if t.elapsed() > Duration::from_millis(500) {

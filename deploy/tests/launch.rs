@@ -138,6 +138,43 @@ fn launch_trains_stops_on_sigint_and_resumes() {
     assert!(steps >= 3000 && steps > steps_at_stop, "resumed run ended at {steps}");
     assert!(stdout.contains("curves: ") && stdout.contains("eval: return"), "{stdout}");
     assert!(run.join("curves.png").exists());
+
+    // Offline: the run's buffer as a dataset, TD3+BC+TCL with no actors.
+    let dataset = dir.join("smoke.tclr");
+    let out = Command::new(TCL).args(["replay", "export"]).arg(run.join("checkpoints/replay.ckpt")).arg(&dataset).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let info = Command::new(TCL).args(["replay", "info"]).arg(&dataset).output().unwrap();
+    let info = String::from_utf8_lossy(&info.stdout);
+    assert!(info.contains("complete episodes"), "{info}");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("actors = 2", "actors = 0").replace("name = \"smoke\"", "name = \"offline\"")
+        + &format!("\n[replay]\ndataset = \"{}\"\n", dataset.display());
+    let text = text.replace("[learner]\n", "[learner]\nalgo = \"td3-bc-tcl\"\nmax_updates = 60\n");
+    // Sections must stay unique: merge the appended [replay] keys into the first one.
+    let text = merge_sections(&text);
+    let offline = dir.join("offline.toml");
+    std::fs::write(&offline, text).unwrap();
+    let out = Command::new(TCL).args(["launch", offline.to_str().unwrap(), "--quiet"]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "offline run failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("eval: return") && stdout.contains("60 updates"), "{stdout}");
+}
+
+/// Joins repeated `[section]` blocks of a TOML text into the first one.
+fn merge_sections(text: &str) -> String {
+    let mut order: Vec<String> = Vec::new();
+    let mut body: std::collections::HashMap<String, String> = Default::default();
+    let mut cur = String::new();
+    for line in text.lines() {
+        if line.starts_with('[') {
+            cur = line.to_string();
+            if !order.contains(&cur) {
+                order.push(cur.clone());
+            }
+            continue;
+        }
+        body.entry(cur.clone()).or_default().push_str(&format!("{line}\n"));
+    }
+    order.iter().map(|s| format!("{s}\n{}", body.get(s).cloned().unwrap_or_default())).collect()
 }
 
 #[test]

@@ -184,8 +184,8 @@ section! {
     Env = "env" {
         /// Task name (`tcl env list`).
         task: String = "pendulum-p", Rule::OneOf(TASKS);
-        /// Number of actor processes.
-        actors: usize = 2usize, Rule::Range(1.0, 256.0);
+        /// Number of actor processes (0 = offline: learn from replay.dataset only).
+        actors: usize = 2usize, Rule::Range(0.0, 256.0);
         /// Environment instances per actor process (batched inference).
         envs_per_actor: usize = 1usize, Rule::Range(1.0, 1024.0);
     }
@@ -226,6 +226,8 @@ section! {
         prefetch: usize = 4usize, Rule::Range(1.0, 64.0);
         /// Seconds between buffer checkpoints; 0 = never.
         checkpoint_every_s: f64 = 60.0, Rule::Range(0.0, 1e7);
+        /// Dataset file (`tcl replay export`) preloaded into an empty replay; empty = none.
+        dataset: String = "", Rule::Any;
     }
 }
 
@@ -284,6 +286,8 @@ section! {
         snapshot_source: String = "ema", Rule::OneOf(&["ema", "online"]);
         /// Checkpoint the learner every this many updates; 0 = only at shutdown.
         checkpoint_every: usize = 5000usize, Rule::Range(0.0, 1e12);
+        /// Stop after this many updates (required offline); 0 = until stopped.
+        max_updates: u64 = 0u64, Rule::Range(0.0, 1e12);
     }
 }
 
@@ -359,6 +363,13 @@ impl Config {
                 allowed: format!(
                     ">= learner.l1 + learner.l2 + replay.burn_in = {window} (one window must fit)"
                 ),
+            });
+        }
+        if self.env.actors == 0 && (self.replay.dataset.is_empty() || self.learner.max_updates == 0) {
+            return Err(ConfigError::Invalid {
+                key: "env.actors".into(),
+                value: "0".into(),
+                allowed: "0 only for offline runs, which need replay.dataset and learner.max_updates > 0".into(),
             });
         }
         if self.replay.min_size > self.replay.capacity {
@@ -447,6 +458,13 @@ mod tests {
         assert!(e.contains("replay.min_size") && e.contains("16"), "{e}");
         let e = parse("[replay]\ncapacity = 100\nmin_size = 200\n").unwrap_err().to_string();
         assert!(e.contains("replay.capacity"), "{e}");
+    }
+
+    #[test]
+    fn offline_needs_a_dataset_and_an_update_budget() {
+        let e = parse("[env]\nactors = 0\n").unwrap_err().to_string();
+        assert!(e.contains("env.actors") && e.contains("replay.dataset"), "{e}");
+        parse("[env]\nactors = 0\n[replay]\ndataset = \"d.tclr\"\n[learner]\nmax_updates = 10\nalgo = \"td3-bc-tcl\"\n").unwrap();
     }
 
     #[test]

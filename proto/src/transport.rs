@@ -80,8 +80,8 @@ pub struct Sizing {
 impl Sizing {
     pub fn from_config(cfg: &Config) -> Sizing {
         let t = &cfg.transport;
-        let max_publishers = cfg.env.actors + t.spare_publishers;
-        let max_param_subscribers = cfg.env.actors + t.spare_subscribers;
+        let max_publishers = (cfg.env.actors + t.spare_publishers).max(1);
+        let max_param_subscribers = (cfg.env.actors + t.spare_subscribers).max(1);
         Sizing {
             max_publishers,
             max_param_subscribers,

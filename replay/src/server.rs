@@ -31,6 +31,11 @@ pub struct ServerOptions {
     pub updates_per_step: f64,
     /// Checkpoint file: restored from when present, written periodically and at stop.
     pub checkpoint: Option<PathBuf>,
+    /// Dataset preloaded when there is no checkpoint yet (offline RL).
+    pub dataset: Option<PathBuf>,
+    /// No actors: the rate limiter is off, batches are served as fast as
+    /// the learner takes them.
+    pub offline: bool,
     pub seed: u64,
     /// Stored in checkpoints (task, run).
     pub note: String,
@@ -72,19 +77,32 @@ impl Replay {
         let t = r.burn_in + opts.window;
         let layout = BatchLayout { n: opts.batch_size, t, obs_dim: opts.dims.obs, act_dim: opts.dims.act };
         let per_batch = (opts.batch_size * t) as f64;
-        let spi = if r.samples_per_insert > 0.0 { r.samples_per_insert } else { opts.updates_per_step * per_batch };
+        let spi = if opts.offline {
+            0.0
+        } else if r.samples_per_insert > 0.0 {
+            r.samples_per_insert
+        } else {
+            opts.updates_per_step * per_batch
+        };
         let mut limiter = RateLimiter::new(spi, r.min_size, r.spi_tolerance, per_batch as u64)?;
         let mut rng = Rng::seed_stream(opts.seed, 0x7e91a7);
         let mut restored = 0;
-        let store = match &opts.checkpoint {
-            Some(p) if p.exists() => {
+        let resume = opts.checkpoint.as_ref().filter(|p| p.exists());
+        let store = match (resume, &opts.dataset) {
+            (Some(p), _) => {
                 let c = checkpoint::load(p, Some(opts.dims), Some(r.capacity))?;
                 limiter.restore(c.limiter);
                 rng = Rng::from_state(c.rng);
                 restored = c.store.len();
                 c.store
             }
-            _ => SequenceStore::new(r.capacity, opts.dims),
+            (None, Some(d)) => {
+                // A dataset brings transitions, not the limiter or RNG of the run that made it.
+                let c = checkpoint::load(d, Some(opts.dims), Some(r.capacity))?;
+                restored = c.store.len();
+                c.store
+            }
+            (None, None) => SequenceStore::new(r.capacity, opts.dims),
         };
         Ok((Replay { store, limiter, rng, layout, burn_in: r.burn_in }, restored))
     }
@@ -106,7 +124,8 @@ const LOG_FIRST_REJECTS: u64 = 10;
 pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool) -> Result<Summary, ServerError> {
     let (mut replay, restored) = Replay::open(opts)?;
     if restored > 0 {
-        eprintln!("replay: restored {restored} transitions from {}", opts.checkpoint.as_ref().unwrap().display());
+        let from = opts.checkpoint.as_ref().filter(|p| p.exists()).or(opts.dataset.as_ref()).unwrap();
+        eprintln!("replay: restored {restored} transitions from {}", from.display());
     }
     let t = Transport::open(&opts.run_id, "replay", opts.sizing)?;
     let rx = t.transition_receiver((opts.dims.obs as u32, opts.dims.act as u32))?;

@@ -269,6 +269,35 @@ impl SequenceStore {
         self.flags[slot] & flags::FINAL_OBS == 0
     }
 
+    /// Returns of the complete episodes stored (first step to its
+    /// terminated/truncated step), oldest first.
+    pub fn episode_returns(&self) -> Vec<f64> {
+        let mut out = Vec::new();
+        for i in 0..self.len() {
+            let mut cur = self.slot_of_age(i);
+            if self.flags[cur] & flags::FIRST == 0 {
+                continue;
+            }
+            let mut ret = 0.0;
+            loop {
+                let f = self.flags[cur];
+                if f & flags::FINAL_OBS != 0 {
+                    break;
+                }
+                ret += self.reward[cur] as f64;
+                if f & (flags::TERMINATED | flags::TRUNCATED) != 0 {
+                    out.push(ret);
+                    break;
+                }
+                match self.next[cur] {
+                    NONE => break,
+                    n => cur = n as usize,
+                }
+            }
+        }
+        out
+    }
+
     /// Number of slots a window may start at.
     pub fn valid_starts(&self) -> usize {
         (0..self.len()).filter(|&i| self.is_start(self.slot_of_age(i))).count()
@@ -339,6 +368,16 @@ pub(crate) mod tests {
         assert_eq!(s.prev[oldest], NONE);
         assert_eq!(s.next[oldest] as usize, s.slot_of_age(1));
         assert_eq!(s.memory_bytes(), 4 * SequenceStore::bytes_per_transition(s.dims()));
+    }
+
+    #[test]
+    fn episode_returns_sum_complete_episodes_only() {
+        let mut s = SequenceStore::new(100, Dims { obs: 3, act: 1 });
+        for step in 0..=3 {
+            insert_step(&mut s, 0, 0, 0, step, 3); // rewards 0, 1, 2 then final
+        }
+        insert_step(&mut s, 0, 0, 1, 0, 3); // unfinished episode
+        assert_eq!(s.episode_returns(), vec![3.0]);
     }
 
     #[test]
