@@ -1,5 +1,6 @@
 //! `tcl`: the command line of TCL-RL.
 
+mod bench_replay;
 mod bench_transport;
 mod cmd_actor;
 mod cmd_config;
@@ -57,6 +58,8 @@ enum BenchCmd {
         #[arg(long, default_value_t = 3.0)]
         seconds: f64,
     },
+    /// Sequence store inserts/s and sampled batches/s.
+    Replay(bench_replay::ReplayBench),
     /// A process of the transport benchmark (started by it).
     #[command(hide = true)]
     TransportWorker(bench_transport::Worker),
@@ -75,6 +78,7 @@ fn main() {
         Cmd::Plot(c) => c.run(),
         Cmd::Bench(BenchCmd::Transport(b)) => b.run(),
         Cmd::Bench(BenchCmd::Env { seconds }) => bench_env(seconds),
+        Cmd::Bench(BenchCmd::Replay(b)) => b.run(),
         Cmd::Bench(BenchCmd::TransportWorker(w)) => w.run(),
     };
     if let Err(e) = result {

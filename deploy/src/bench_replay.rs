@@ -1,0 +1,85 @@
+//! `tcl bench replay`: the sequence store's insert rate and the sampler's
+//! batch rate at pen-touch sizes (obs 51, action 24), N windows of T steps.
+
+use anyhow::Result;
+use proto::rng::Rng;
+use proto::wire::{flags, BatchLayout, TransitionHeader};
+use replay::{sample, Dims, SequenceStore};
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct ReplayBench {
+    /// Store capacity in transitions.
+    #[arg(long, default_value_t = 1_000_000)]
+    capacity: usize,
+    #[arg(long, default_value_t = 51)]
+    obs: usize,
+    #[arg(long, default_value_t = 24)]
+    act: usize,
+    /// Windows per batch.
+    #[arg(long, default_value_t = 256)]
+    n: usize,
+    /// Steps per window (L1 + L2).
+    #[arg(long, default_value_t = 32)]
+    t: usize,
+    /// Batches sampled.
+    #[arg(long, default_value_t = 200)]
+    batches: usize,
+}
+
+impl ReplayBench {
+    pub fn run(self) -> Result<()> {
+        let dims = Dims { obs: self.obs, act: self.act };
+        let mut store = SequenceStore::new(self.capacity, dims);
+        let (obs, act) = (vec![0.5f32; self.obs], vec![0.1f32; self.act]);
+        // 4 actors x 1 env, 100-step episodes with final-observation frames, interleaved.
+        let total = self.capacity as u64 + self.capacity as u64 / 2; // wraps: eviction is measured too
+        let start = Instant::now();
+        let mut steps = [0u64; 4];
+        let mut episodes = [0u64; 4];
+        for k in 0..total {
+            let a = (k % 4) as usize;
+            let step = steps[a];
+            let f = match step {
+                0 => flags::FIRST,
+                99 => flags::TRUNCATED,
+                100 => flags::FINAL_OBS,
+                _ => 0,
+            };
+            let h = TransitionHeader { actor: a as u32, sender: 1 + a as u64, episode: episodes[a], step, flags: f, reward: 1.0, ..Default::default() };
+            store.insert(&h, &obs, &act);
+            if step == 100 {
+                steps[a] = 0;
+                episodes[a] += 1;
+            } else {
+                steps[a] += 1;
+            }
+        }
+        let ins = start.elapsed().as_secs_f64();
+        let layout = BatchLayout { n: self.n, t: self.t, obs_dim: self.obs, act_dim: self.act };
+        let mut out = vec![0.0f32; layout.len()];
+        let mut rng = Rng::seed_from(1);
+        let start = Instant::now();
+        for _ in 0..self.batches {
+            sample::sample_batch(&store, &mut rng, &layout, &mut out);
+        }
+        let smp = start.elapsed().as_secs_f64();
+        println!("# tcl bench replay: obs {} + action {}, capacity {}", self.obs, self.act, self.capacity);
+        println!("- inserts: {:.0}/s ({} transitions incl. {} evictions, {:.2} s)", total as f64 / ins, total, total - self.capacity as u64, ins);
+        println!(
+            "- sampling: {:.1} batches/s of N={} x T={} ({:.0} window steps/s, {:.2} MiB per batch)",
+            self.batches as f64 / smp,
+            self.n,
+            self.t,
+            (self.batches * self.n * self.t) as f64 / smp,
+            layout.len() as f64 * 4.0 / (1 << 20) as f64
+        );
+        println!(
+            "- memory: {:.1} MiB for {} transitions ({} bytes each)",
+            store.memory_bytes() as f64 / (1 << 20) as f64,
+            self.capacity,
+            SequenceStore::bytes_per_transition(dims)
+        );
+        Ok(())
+    }
+}
