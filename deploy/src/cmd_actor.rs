@@ -96,6 +96,8 @@ impl ActorCmd {
             let _ = out.flush();
         })
         .with_context(|| format!("actor {}", self.actor))?;
+        // Steps since the last episode end count too (the launcher reads this).
+        println!("done steps={steps}");
         let stalls = tx.stalls();
         // The replay may be pacing inserts (rate limiter): wait as long as
         // it makes progress, or until stopped.

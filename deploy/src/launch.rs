@@ -264,6 +264,10 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
                 (Role::Actor(i), "adopted") => {
                     status.actor_version.insert(i, num(&kv, "version") as u64);
                 }
+                (Role::Actor(i), "done") => {
+                    let e = status.actor_steps.entry(i).or_insert(0);
+                    *e = (*e).max(num(&kv, "steps") as u64);
+                }
                 (Role::Actor(_), "eval") => {
                     let row = (status.env_steps(base.env_steps), num(&kv, "mean"), num(&kv, "std"), num(&kv, "success"));
                     writeln!(eval_csv, "{:.1},{},{},{},{},{},{}", start.elapsed().as_secs_f64() + base.wall_s, row.0, num(&kv, "version"), row.1, row.2, row.3, num(&kv, "episodes"))?;

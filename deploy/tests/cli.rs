@@ -1,8 +1,9 @@
 //! The `tcl` binary's config commands: errors name the key, show round-trips.
 
-use std::process::Command;
+mod common;
 
-const TCL: &str = env!("CARGO_BIN_EXE_tcl");
+use common::TCL;
+use std::process::Command;
 
 fn tcl(args: &[&str]) -> (bool, String, String) {
     let out = Command::new(TCL).args(args).output().expect("run tcl");

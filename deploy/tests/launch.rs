@@ -1,19 +1,12 @@
 //! `tcl launch` end to end: real processes (replay, learner, 2 actors), real
 //! shared memory, small networks so it runs in seconds on 2 cores.
 
+mod common;
+
+use common::{kill, wait_for, wait_some, Proc, TCL};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
-
-const TCL: &str = env!("CARGO_BIN_EXE_tcl");
-
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
+use std::process::{Command, Stdio};
+use std::time::Duration;
 
 fn small_config(dir: &Path, name: &str, total: u64) -> PathBuf {
     let text = format!(
@@ -55,14 +48,6 @@ fn progress(run: &Path) -> Option<(u64, u64)> {
     Some((c[1].parse().ok()?, c[6].parse().ok()?))
 }
 
-fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
-    let end = Instant::now() + timeout;
-    while !f() {
-        assert!(Instant::now() < end, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(100));
-    }
-}
-
 /// Pids of processes whose command line mentions `needle`.
 fn pids_with(needle: &str, also: &str) -> Vec<i32> {
     let mut v = Vec::new();
@@ -75,10 +60,6 @@ fn pids_with(needle: &str, also: &str) -> Vec<i32> {
         }
     }
     v
-}
-
-fn kill(pid: i32, sig: i32) {
-    unsafe { libc::kill(pid, sig) };
 }
 
 fn run_id_of(run: &Path) -> String {
@@ -96,14 +77,7 @@ fn launch_trains_stops_on_sigint_and_resumes() {
     let dir = temp_dir("smoke");
     let cfg = small_config(&dir, "smoke", 3000);
     let mut l = launch(&[cfg.to_str().unwrap()]);
-    let end = Instant::now() + Duration::from_secs(60);
-    let run = loop {
-        if let Some(r) = run_dir(&dir, "smoke") {
-            break r;
-        }
-        assert!(Instant::now() < end, "no run directory");
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let run = wait_some("the run directory", Duration::from_secs(60), || run_dir(&dir, "smoke"));
     // All processes up, transitions flowing, snapshots adopted with rising versions.
     let cmd_key = run.to_string_lossy().into_owned();
     wait_for("all processes", Duration::from_secs(30), || {
@@ -182,14 +156,7 @@ fn killed_actor_and_replay_are_restarted_and_training_goes_on() {
     let dir = temp_dir("fault");
     let cfg = small_config(&dir, "fault", 100_000);
     let mut l = launch(&[cfg.to_str().unwrap()]);
-    let end = Instant::now() + Duration::from_secs(60);
-    let run = loop {
-        if let Some(r) = run_dir(&dir, "fault") {
-            break r;
-        }
-        assert!(Instant::now() < end, "no run directory");
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let run = wait_some("the run directory", Duration::from_secs(60), || run_dir(&dir, "fault"));
     let key = run.to_string_lossy().into_owned();
     wait_for("progress", Duration::from_secs(120), || progress(&run).is_some_and(|(s, v)| s >= 600 && v >= 2));
     // kill -9 an actor: restarted, training continues.

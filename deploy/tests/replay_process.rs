@@ -2,23 +2,16 @@
 //! actor over shared memory), serve batches to it (acting as the learner),
 //! survive kill -9 through its checkpoint, stop cleanly on SIGTERM.
 
+mod common;
+
+use common::{kill, wait_for, Proc, TCL};
 use proto::transport::{Sizing, Transport};
 use proto::wire::{flags, BatchLayout, TransitionHeader};
 use proto::Config;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
+use std::process::Command;
 use std::time::{Duration, Instant};
-
-const TCL: &str = env!("CARGO_BIN_EXE_tcl");
-
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
@@ -30,14 +23,6 @@ fn scrape(port: u16, metric: &str) -> Option<f64> {
     let mut body = String::new();
     s.read_to_string(&mut body).ok()?;
     body.lines().find(|l| l.starts_with(metric) && l[metric.len()..].starts_with(' ')).and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
-}
-
-fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
-    let end = Instant::now() + timeout;
-    while !f() {
-        assert!(Instant::now() < end, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 fn config(dir: &Path) -> (PathBuf, Config) {
@@ -127,7 +112,7 @@ fn replay_process_serves_batches_and_survives_kill_9() {
     wait_for("a newer checkpoint", Duration::from_secs(10), || {
         std::fs::metadata(&ckpt).and_then(|m| m.modified()).map(|m| m > stamp + Duration::from_millis(50)).unwrap_or(false)
     });
-    unsafe { libc::kill(replay.0.id() as i32, libc::SIGKILL) };
+    kill(replay.0.id() as i32, libc::SIGKILL);
     replay.0.wait().unwrap();
 
     // Restart from the checkpoint: nothing older than the interval is lost.
@@ -146,7 +131,7 @@ fn replay_process_serves_batches_and_survives_kill_9() {
     }
     // SIGTERM: clean exit with a final checkpoint holding everything.
     std::fs::remove_file(&ckpt).unwrap();
-    unsafe { libc::kill(replay.0.id() as i32, libc::SIGTERM) };
+    kill(replay.0.id() as i32, libc::SIGTERM);
     let st = replay.0.wait().unwrap();
     assert!(st.success(), "replay exit {st}");
     let r = replay::checkpoint::load(&ckpt, None, None).unwrap();

@@ -105,6 +105,14 @@ pub struct Transport {
     sizing: Sizing,
 }
 
+fn notifier(name: &str, ev: &EventService) -> Result<iceoryx2::port::notifier::Notifier<ipc::Service>, TransportError> {
+    ev.notifier_builder().create().map_err(|e| TransportError::Port { service: name.to_owned(), msg: err_string(e) })
+}
+
+fn listener(name: &str, ev: &EventService) -> Result<iceoryx2::port::listener::Listener<ipc::Service>, TransportError> {
+    ev.listener_builder().create().map_err(|e| TransportError::Port { service: name.to_owned(), msg: err_string(e) })
+}
+
 /// A signal (e.g. the SIGTERM that stops a process) ends a wait early; the
 /// caller then sees its stop flag. Not an error.
 fn interrupted_is_wakeup(e: iceoryx2::port::listener::ListenerWaitError) -> Result<u64, iceoryx2::port::listener::ListenerWaitError> {
@@ -307,10 +315,7 @@ impl Transport {
             .create()
             .map_err(|e| TransportError::Port { service: service.clone(), msg: err_string(e) })?;
         let (ev_name, ev) = self.batches_ready()?;
-        let notifier = ev
-            .notifier_builder()
-            .create()
-            .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        let notifier = notifier(&ev_name, &ev)?;
         let (cname, csvc) = self.board_service("batches.credits", 4)?;
         let credits = Self::board_subscriber(&cname, &csvc)?;
         Ok(BatchSender {
@@ -338,17 +343,11 @@ impl Transport {
             .create()
             .map_err(|e| TransportError::Port { service: service.clone(), msg: err_string(e) })?;
         let (ev_name, ev) = self.batches_ready()?;
-        let listener = ev
-            .listener_builder()
-            .create()
-            .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        let listener = listener(&ev_name, &ev)?;
         let (cname, csvc) = self.board_service("batches.credits", 4)?;
         let credits = Self::board_publisher(&cname, &csvc, 2)?;
         let (wname, wev) = self.transitions_ready()?;
-        let wake_replay = wev
-            .notifier_builder()
-            .create()
-            .map_err(|e| TransportError::Port { service: wname, msg: err_string(e) })?;
+        let wake_replay = notifier(&wname, &wev)?;
         let r = BatchReceiver { subscriber, listener, credits, wake_replay, service, layout, id: random_u64(), consumed: 0, _svc: svc, _csvc: csvc };
         // Announce this learner so the replay forgets batches sent to an old one.
         r.give_credit()?;
@@ -415,10 +414,7 @@ impl Transport {
             .create()
             .map_err(|e| TransportError::Port { service: service.clone(), msg: err_string(e) })?;
         let (ev_name, ev) = self.transitions_ready()?;
-        let notifier = ev
-            .notifier_builder()
-            .create()
-            .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        let notifier = notifier(&ev_name, &ev)?;
         let (ack_name, ack_svc) = self.acks_service()?;
         let acks = Self::board_subscriber(&ack_name, &ack_svc)?;
         Ok(TransitionSender {
@@ -448,10 +444,7 @@ impl Transport {
             .create()
             .map_err(|e| TransportError::Port { service: service.clone(), msg: err_string(e) })?;
         let (ev_name, ev) = self.transitions_ready()?;
-        let listener = ev
-            .listener_builder()
-            .create()
-            .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        let listener = listener(&ev_name, &ev)?;
         let (ack_name, ack_svc) = self.acks_service()?;
         let acks = Self::board_publisher(&ack_name, &ack_svc, 2 * self.sizing.max_publishers)?;
         Ok(TransitionReceiver {
@@ -482,10 +475,7 @@ impl Transport {
             .create()
             .map_err(|e| TransportError::Port { service: service.clone(), msg: err_string(e) })?;
         let (ev_name, ev) = self.params_ready()?;
-        let notifier = ev
-            .notifier_builder()
-            .create()
-            .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        let notifier = notifier(&ev_name, &ev)?;
         Ok(ParamsPublisher { publisher, notifier, service, len, layout_hash, _svc: svc })
     }
 
@@ -499,10 +489,7 @@ impl Transport {
             .create()
             .map_err(|e| TransportError::Port { service: service.clone(), msg: err_string(e) })?;
         let (ev_name, ev) = self.params_ready()?;
-        let listener = ev
-            .listener_builder()
-            .create()
-            .map_err(|e| TransportError::Port { service: ev_name, msg: err_string(e) })?;
+        let listener = listener(&ev_name, &ev)?;
         Ok(ParamsSubscriber { subscriber, listener, service, len, layout_hash, version: 0, _svc: svc })
     }
 }
