@@ -6,13 +6,16 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="$root/.venv"
-stamp="$venv/.tcl-setup-v2"
+# The stamp holds the set-up version; bump it when the lists below change.
+version=3
+stamp="$venv/.tcl-setup-done"
 pins=(torch==2.15.0 mujoco==3.17.0)
 assets=(gymnasium-robotics==1.4.2 dm-control==1.0.50)
-extras=(numpy gymnasium==1.4.0 box2d==2.3.10 pygame==2.6.1 safetensors)
+extras=(numpy gymnasium==1.4.0 box2d==2.3.10 pygame==2.6.1 safetensors
+        imageio packaging pettingzoo dm-env dm-tree lxml scipy pyparsing protobuf)
 debs=(libegl1 libegl-mesa0 libgl1-mesa-dri cmake fonts-dejavu-core)
 
-if [ -f "$stamp" ] && [ -e "$venv/mujoco-link/libmujoco.so" ] && [ -e "$venv/libtorch/lib/libtorch_cpu.so" ]; then
+if [ "$(cat "$stamp" 2>/dev/null)" = "$version" ] && [ -e "$venv/mujoco-link/libmujoco.so" ] && [ -e "$venv/libtorch/lib/libtorch_cpu.so" ]; then
   exit 0
 fi
 
@@ -44,5 +47,5 @@ ln -sf "$mjdir/libmujoco.so.3.17.0" "$venv/mujoco-link/libmujoco.so.3.17.0"
 # libtorch: tch's build reads LIBTORCH=.venv/libtorch (see .cargo/config.toml).
 tdir="$("$py" -c 'import torch, os; assert torch.__version__.startswith("2.15.0"), torch.__version__; print(os.path.dirname(torch.__file__))')"
 ln -sfn "$tdir" "$venv/libtorch"
-touch "$stamp"
+echo "$version" > "$stamp"
 say "done"

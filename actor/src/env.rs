@@ -67,6 +67,28 @@ pub struct EnvOptions {
     /// Control steps per env step, the action held and the rewards summed
     /// (the `quadruped` tasks only; default 2, DMC Vision's action repeat).
     pub action_repeat: Option<u32>,
+    /// The longest wait for a step's reply from a driver process (the
+    /// `exec:` tasks only; the simulated tasks step in-process and ignore
+    /// it). Past it the episode ends as truncated and the driver is told to
+    /// stop. Default: [`crate::exec::STEP_TIMEOUT_PERIODS`] control periods
+    /// of the driver's spec, at least [`crate::exec::MIN_STEP_TIMEOUT`].
+    pub step_timeout: Option<std::time::Duration>,
+    /// The longest wait for a driver's hello and for its reset replies
+    /// (`exec:` tasks only, ignored by the others; default 30 s for the
+    /// hello, 60 s for a reset).
+    pub reset_timeout: Option<std::time::Duration>,
+}
+
+impl EnvOptions {
+    /// The options a run config asks for (`[env]` section).
+    pub fn from_config(env: &proto::config::Env) -> EnvOptions {
+        EnvOptions {
+            max_episode_steps: (env.max_episode_steps > 0).then_some(env.max_episode_steps),
+            object: (!env.object.is_empty()).then(|| env.object.clone()),
+            action_repeat: (env.action_repeat > 0).then_some(env.action_repeat),
+            ..Default::default()
+        }
+    }
 }
 
 /// An environment. Seeded and deterministic: the same seed and actions give

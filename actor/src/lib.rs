@@ -17,6 +17,7 @@
 pub mod acting;
 pub mod bench;
 pub mod env;
+pub mod exec;
 pub mod lunar_lander;
 pub mod mujoco;
 pub mod pendulum;
@@ -107,6 +108,10 @@ pub fn tasks() -> Vec<TaskInfo> {
 
 /// Builds the environment registered as `task`.
 pub fn make_env(task: &str, options: &EnvOptions) -> Result<Box<dyn Env>, EnvError> {
+    // `exec:<command line>`: a driver process behind the plug-in boundary.
+    if task.starts_with(exec::TASK_PREFIX) {
+        return boxed(exec::make(task, options));
+    }
     match REGISTRY.iter().find(|r| r.info.name == task) {
         Some(r) => (r.make)(options),
         None => Err(EnvError::UnknownTask { task: task.into(), known: REGISTRY.iter().map(|r| r.info.name.to_string()).collect() }),

@@ -19,7 +19,7 @@ pub fn venv_dir() -> PathBuf {
 pub fn venv_python() -> Option<PathBuf> {
     let dir = venv_dir();
     let python = dir.join("bin").join("python");
-    (python.exists() && dir.join(".tcl-setup-v1").exists()).then_some(python)
+    (python.exists() && dir.join(".tcl-setup-done").exists()).then_some(python)
 }
 
 /// A reference script in `actor/py/`.

@@ -1,7 +1,7 @@
 //! The quadruped tasks' bad environments, as typed errors that say what to
 //! install: missing dm_control assets name the path and `scripts/setup.sh`;
-//! a machine without a usable EGL renderer gets an error naming the Debian
-//! packages (simulated by pointing libglvnd at no EGL vendor, which is what
+//! on a machine without a usable EGL renderer the pixel task's first reset
+//! fails with an error naming the Debian packages (simulated by pointing libglvnd at no EGL vendor, which is what
 //! a machine without `libegl-mesa0` looks like), while the state task still
 //! works. One test, alone in its binary: it changes the process environment.
 
@@ -26,11 +26,15 @@ fn missing_assets_and_a_missing_renderer_say_what_to_install() {
     }
     // No EGL vendor library: libEGL finds no implementation.
     std::env::set_var("__EGL_VENDOR_LIBRARY_FILENAMES", "/nonexistent/egl_vendor.json");
-    let err = make_env("quadruped-walk-pixels", &EnvOptions::default()).err().expect("no renderer without an EGL vendor");
+    // The spec needs no renderer; the first reset starts it and fails.
+    let mut pixels = make_env("quadruped-walk-pixels", &EnvOptions::default()).unwrap();
+    assert_eq!(pixels.spec().obs_dim(), 3 * 64 * 64);
+    let err = pixels.reset(0).expect_err("no renderer without an EGL vendor");
     assert!(matches!(err, EnvError::Unavailable { .. }), "{err:?}");
     let msg = err.to_string();
     assert!(msg.contains("libegl1 libegl-mesa0 libgl1-mesa-dri"), "{msg}");
     eprintln!("renderer unavailable: {msg}");
+    assert!(matches!(pixels.step(&[0.0; 12]), Err(EnvError::NeedsReset { .. })), "no episode started");
     let mut state = make_env("quadruped-walk", &EnvOptions::default()).unwrap();
     state.reset(0).unwrap();
     state.step(&[0.0; 12]).unwrap();

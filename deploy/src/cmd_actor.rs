@@ -44,7 +44,7 @@ impl ActorCmd {
         let actors = cfg.env.actors.max(1) as u64;
         let envs_n = cfg.env.envs_per_actor;
         let mut envs: Vec<Box<dyn actor::Env>> =
-            (0..envs_n).map(|_| actor::make_env(&cfg.env.task, &Default::default())).collect::<Result<_, _>>()?;
+            (0..envs_n).map(|_| actor::make_env(&cfg.env.task, &actor::EnvOptions::from_config(&cfg.env))).collect::<Result<_, _>>()?;
         let spec = envs[0].spec().clone();
         tch::manual_seed(cfg.run.seed as i64 + self.actor as i64);
         let mut policy = TorchPolicy::new(&cfg, &spec, envs_n)?;
@@ -52,7 +52,7 @@ impl ActorCmd {
         let tx = t.transition_sender(self.actor, spec.obs_dim() + spec.action_dim)?;
         let mut params = t.params_subscriber(policy.param_len(), policy.layout_hash())?;
         eprintln!("actor {}: {} x {}, policy of {} floats, layout {:#018x}", self.actor, envs_n, cfg.env.task, policy.param_len(), policy.layout_hash());
-        let mut eval_env = if self.eval { Some(actor::make_env(&cfg.env.task, &Default::default())?) } else { None };
+        let mut eval_env = if self.eval { Some(actor::make_env(&cfg.env.task, &actor::EnvOptions::from_config(&cfg.env))?) } else { None };
         let mut eval_policy = if self.eval { Some(TorchPolicy::new(&cfg, &spec, 1)?) } else { None };
         let eval = match (eval_env.as_mut(), eval_policy.as_mut()) {
             (Some(env), Some(p)) => Some(Evaluator { env, policy: p as &mut dyn Policy }),

@@ -97,7 +97,7 @@ impl LearnerCmd {
         let cfg = Config::from_file(&self.config)?;
         let stop = serve::stop_flag();
         tch::set_num_threads(cfg.learner.threads as i32);
-        let spec = actor::make_env(&cfg.env.task, &Default::default())?.spec().clone();
+        let spec = actor::make_env(&cfg.env.task, &actor::EnvOptions::from_config(&cfg.env))?.spec().clone();
         let device = learner::device_from_config(&cfg.learner)?;
         let mut l = Learner::new(&cfg, &spec, device, cfg.run.seed)?;
         if let Some(dir) = &self.checkpoint_dir {

@@ -30,7 +30,7 @@ pub struct ReplayCmd {
 
 /// Observation and action sizes of the config's task.
 pub fn task_dims(cfg: &Config) -> Result<Dims> {
-    let env = actor::make_env(&cfg.env.task, &Default::default())?;
+    let env = actor::make_env(&cfg.env.task, &actor::EnvOptions::from_config(&cfg.env))?;
     let spec = env.spec();
     Ok(Dims { obs: spec.obs_dim(), act: spec.action_dim })
 }

@@ -19,6 +19,9 @@ pub struct EvalCmd {
     /// (e.g. an unseen object), without retraining.
     #[arg(long)]
     task: Option<String>,
+    /// Put another object in the hand (pen tasks: cylinder-small, cylinder-long, cylinder-heavy, hammer).
+    #[arg(long)]
+    object: Option<String>,
     /// Config of the run (only needed for a snapshot file outside its run directory).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -45,10 +48,14 @@ fn locate(target: &Path, config: Option<&Path>) -> Result<(Config, PathBuf)> {
 }
 
 /// Runs `episodes` deterministic episodes of the snapshot's policy.
-pub fn evaluate(target: &Path, config: Option<&Path>, task: Option<&str>, episodes: usize, seed: u64) -> Result<(EvalResult, u64, u64)> {
+pub fn evaluate(target: &Path, config: Option<&Path>, task: Option<&str>, object: Option<&str>, episodes: usize, seed: u64) -> Result<(EvalResult, u64, u64)> {
     let (cfg, snap) = locate(target, config)?;
     let task = task.unwrap_or(&cfg.env.task).to_string();
-    let mut env = actor::make_env(&task, &Default::default())?;
+    let mut opts = actor::EnvOptions::from_config(&cfg.env);
+    if let Some(o) = object {
+        opts.object = Some(o.to_string());
+    }
+    let mut env = actor::make_env(&task, &opts)?;
     let spec = env.spec().clone();
     let mut policy = TorchPolicy::new(&cfg, &spec, 1).with_context(|| format!("task {task} does not fit the run's networks"))?;
     let (hash, version, updates, params) = load_acting(&snap)?;
@@ -77,7 +84,7 @@ fn describe(r: &EvalResult, version: u64, updates: u64) -> String {
 
 impl EvalCmd {
     pub fn run(self) -> Result<()> {
-        let (r, v, u) = evaluate(&self.target, self.config.as_deref(), self.task.as_deref(), self.episodes, self.seed)?;
+        let (r, v, u) = evaluate(&self.target, self.config.as_deref(), self.task.as_deref(), self.object.as_deref(), self.episodes, self.seed)?;
         println!("{}", describe(&r, v, u));
         Ok(())
     }
@@ -92,7 +99,7 @@ pub fn finish(root: &Path) -> Result<()> {
         Err(e) => println!("curves: none ({e})"),
     }
     if run.checkpoints().join("acting.bin").exists() {
-        let (r, v, u) = evaluate(root, None, None, cfg.actor.eval_episodes.max(10), 1_000_000)?;
+        let (r, v, u) = evaluate(root, None, None, None, cfg.actor.eval_episodes.max(10), 1_000_000)?;
         println!("eval: {}", describe(&r, v, u));
     } else {
         println!("eval: no acting snapshot in {} yet", run.checkpoints().display());

@@ -7,7 +7,7 @@ window), autograd for everything, torch.optim.Adam per group, EMA by lerp_.
 
     python bench/reference.py --obs 51 --act 24 --threads 2 [--batch 256 --l1 16 --l2 16]
 
-prints one JSON line: {"ms": mean milliseconds per update, ...}.
+prints one JSON line: {"wall_ms": .., "cpu_ms": .. (mean per update), ...}.
 """
 
 import argparse
@@ -206,11 +206,12 @@ def main():
     batches = [synthetic_batch(a.batch, a.l1 + a.l2, a.obs, a.act, 200, i) for i in range(4)]
     for i in range(a.warmup):
         algo.update(batches[i % 4])
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for i in range(a.iters):
         algo.update(batches[i % 4])
-    ms = (time.perf_counter() - start) * 1e3 / a.iters
-    print(json.dumps({"ms": ms, "threads": a.threads, "obs": a.obs, "act": a.act, "torch": torch.__version__}))
+    wall_ms = (time.perf_counter() - start) * 1e3 / a.iters
+    cpu_ms = (time.process_time() - cpu) * 1e3 / a.iters
+    print(json.dumps({"wall_ms": wall_ms, "cpu_ms": cpu_ms, "threads": a.threads, "obs": a.obs, "act": a.act, "torch": torch.__version__}))
 
 
 if __name__ == "__main__":

@@ -27,6 +27,8 @@ fn main() {
     let valid = Tensor::ones([n, t], o);
     let _ = valid.narrow(1, 20, 1).fill_(0.0);
     let first = Tensor::zeros([n, t], o);
+    time("noise 7936x24", 10, || { let _ = learner::rng::SplitMix64::new(1, 2).normal(&[7936, 24], Device::Cpu); });
+    time("uniform only", 10, || { let _ = learner::rng::SplitMix64::new(1, 2).uniform(7936 * 24, -1.0, 1.0); });
     if std::env::var("ONLY_NCE").is_ok() { for _ in 0..10 { let _ = info_nce_loss(&q, &w, &k, &valid, &first); } return; }
     time("info_nce fwd", 5, || { let _ = info_nce_loss(&q, &w, &k, &valid, &first); });
     time("info_nce fwd+bwd", 5, || { let l = info_nce_loss(&q, &w, &k, &valid, &first); let _ = Tensor::run_backward(&[l.loss], &[&q, &k, &w], false, false); });
@@ -47,3 +49,5 @@ fn main() {
     let a = Tensor::randn([8192, 256], o); let bm = Tensor::randn([256, 256], o);
     time("gemm 8192x256x256", 10, || { let _ = a.mm(&bm); });
 }
+#[allow(dead_code)]
+fn noise_cost() {}

@@ -54,9 +54,27 @@ pub fn synthetic_batch(n: i64, t: i64, obs: i64, act: i64, episode_len: i64, see
     }
 }
 
-/// Mean milliseconds per update over `iters` updates (after `warmup`) of a
-/// learner for `cfg` on `spec`, on CPU with `cfg.learner.threads` threads.
-pub fn update_ms(cfg: &Config, spec: &EnvSpec, warmup: usize, iters: usize) -> Result<f64> {
+/// Seconds of CPU time this process has used (all threads).
+pub fn process_cpu_s() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// Timing of a run of updates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UpdateTiming {
+    /// Mean wall-clock milliseconds per update.
+    pub wall_ms: f64,
+    /// Mean process CPU milliseconds per update (all threads; includes
+    /// OpenMP spin-waiting).
+    pub cpu_ms: f64,
+}
+
+/// Mean time per update over `iters` updates (after `warmup`) of a learner
+/// for `cfg` on `spec`, on CPU with `cfg.learner.threads` threads.
+pub fn update_ms(cfg: &Config, spec: &EnvSpec, warmup: usize, iters: usize) -> Result<UpdateTiming> {
     let mut learner = Learner::new(cfg, spec, Device::Cpu, 0)?;
     let t = learner.window();
     let batches: Vec<Batch> = (0..4)
@@ -66,8 +84,10 @@ pub fn update_ms(cfg: &Config, spec: &EnvSpec, warmup: usize, iters: usize) -> R
         learner.update(&batches[i % batches.len()])?;
     }
     let start = Instant::now();
+    let cpu = process_cpu_s();
     for i in 0..iters {
         learner.update(&batches[i % batches.len()])?;
     }
-    Ok(start.elapsed().as_secs_f64() * 1e3 / iters.max(1) as f64)
+    let per = |x: f64| x * 1e3 / iters.max(1) as f64;
+    Ok(UpdateTiming { wall_ms: per(start.elapsed().as_secs_f64()), cpu_ms: per(process_cpu_s() - cpu) })
 }

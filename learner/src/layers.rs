@@ -1,7 +1,5 @@
 //! Feed-forward building blocks: a linear layer, an MLP, the tanh policy
-//! head and a critic whose first layer is split into a feature part and an
-//! action part (so the feature part can be shared between the critic loss
-//! and the actor loss of one update).
+//! head and the twin critics.
 //!
 //! Weights are stored `[in, out]` so a layer is one `addmm` (bias fused).
 //! Every forward also has a `_detached` form that uses the weights without
@@ -122,61 +120,27 @@ impl Policy {
     }
 }
 
-/// One critic Q(features, a): `relu(feat Wf + b + a Wa)`, then a hidden
-/// layer, then a scalar.
+/// One critic Q(features, a): an MLP on `[features, a]` through two
+/// hidden layers to a scalar.
 #[derive(Debug)]
 pub struct Critic {
-    pub feat_in: Linear,
-    pub act_in: Tensor,
-    pub hidden: Linear,
-    pub out: Linear,
+    pub mlp: Mlp,
 }
 
 impl Critic {
     pub fn new(b: &mut GroupBuilder, name: &str, feat: i64, act: i64, hidden: i64) -> Self {
-        let feat_in = Linear::new(b, &format!("{name}.l0"), feat, hidden);
-        let bound = fan_in_bound(feat + act);
-        let act_in = b.param(&format!("{name}.l0.wa"), &[act, hidden], Init::Uniform(bound));
-        let hidden_l = Linear::new(b, &format!("{name}.l1"), hidden, hidden);
-        let out = Linear::new(b, &format!("{name}.l2"), hidden, 1);
-        Self { feat_in, act_in, hidden: hidden_l, out }
+        Self { mlp: Mlp::new(b, name, &[feat + act, hidden, hidden, 1]) }
     }
 
-    /// The feature part of the first layer, `feat Wf + b`: computed once per
-    /// update and shared by the critic and actor losses.
-    pub fn feature_part(&self, feat: &Tensor) -> Tensor {
-        self.feat_in.forward(feat)
-    }
-
-    /// Q from a precomputed feature part (`[.., hidden]`) and actions;
-    /// returns `[..]`.
-    pub fn from_feature_part(&self, pre: &Tensor, a: &Tensor) -> Tensor {
-        let size = a.size();
-        let rows: i64 = size[..size.len() - 1].iter().product();
-        let h = pre
-            .reshape([rows, self.feat_in.out])
-            .addmm(&a.reshape([rows, *size.last().unwrap()]), &self.act_in)
-            .relu();
-        let h = self.hidden.forward(&h).relu();
-        self.out.forward(&h).view(&size[..size.len() - 1])
-    }
-
-    /// Q from a precomputed (detached) feature part with every weight cut
-    /// from the graph: gradients reach only `a`.
-    pub fn from_feature_part_detached(&self, pre: &Tensor, a: &Tensor) -> Tensor {
-        let size = a.size();
-        let rows: i64 = size[..size.len() - 1].iter().product();
-        let h = pre
-            .reshape([rows, self.feat_in.out])
-            .addmm(&a.reshape([rows, *size.last().unwrap()]), &self.act_in.detach())
-            .relu();
-        let h = self.hidden.forward_detached(&h).relu();
-        self.out.forward_detached(&h).view(&size[..size.len() - 1])
-    }
-
-    /// Q(feat, a).
+    /// Q(feat, a), `[..]`.
     pub fn forward(&self, feat: &Tensor, a: &Tensor) -> Tensor {
-        self.from_feature_part(&self.feature_part(feat), a)
+        self.mlp.forward(&Tensor::cat(&[feat, a], -1)).squeeze_dim(-1)
+    }
+
+    /// Q(feat, a) with every weight cut from the graph: gradients reach
+    /// only the inputs.
+    pub fn forward_detached(&self, feat: &Tensor, a: &Tensor) -> Tensor {
+        self.mlp.forward_detached(&Tensor::cat(&[feat, a], -1)).squeeze_dim(-1)
     }
 }
 

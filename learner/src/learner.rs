@@ -314,8 +314,8 @@ impl Learner {
         let prev_a = &batch.prev_action * keep.unsqueeze(-1);
 
         let prof = std::env::var("LP").is_ok();
-        let mut tick = std::time::Instant::now();
-        let mut lap = |what: &str| { if prof { eprintln!("  {what}: {:.1} ms", tick.elapsed().as_secs_f64() * 1e3); } tick = std::time::Instant::now(); };
+        let mut tick = crate::bench::process_cpu_s();
+        let mut lap = |what: &str| { let now = crate::bench::process_cpu_s(); if prof { eprintln!("  {what}: {:.1} ms", (now - tick) * 1e3); } tick = now; };
         lap("prep");
         let fwd = match arch {
             Arch::Tcl => self.forward_tcl(&batch, &keep, &resets, &prev_a),
@@ -331,9 +331,9 @@ impl Learner {
 
         // --- (1)-(2): critics.
         let a_data = train(&batch.action).narrow(1, 0, tq - 1);
-        let pre1 = self.online.critic.q1.feature_part(&fwd.critic_feat);
-        let q1 = self.online.critic.q1.from_feature_part(&pre1.narrow(1, 0, tq - 1), &a_data);
-        let q2 = self.online.critic.q2.forward(&fwd.critic_feat.narrow(1, 0, tq - 1), &a_data);
+        let crit_in = fwd.critic_feat.narrow(1, 0, tq - 1);
+        let q1 = self.online.critic.q1.forward(&crit_in, &a_data);
+        let q2 = self.online.critic.q2.forward(&crit_in, &a_data);
         let y = tch::no_grad(|| {
             let next_a = self.target.pi.forward(&fwd.actor_feat_t.narrow(1, 1, tq - 1));
             let mut rng = SplitMix64::new(self.seed, NOISE_STREAM.wrapping_add(self.updates));
@@ -368,7 +368,7 @@ impl Learner {
         let (l_actor, bc_lambda) = match (&fwd.actor_feat, actor_on) {
             (Some(feat), true) => {
                 let a_pi = self.online.pi.forward(feat);
-                let q_pi = self.online.critic.q1.from_feature_part_detached(&pre1.detach(), &a_pi);
+                let q_pi = self.online.critic.q1.forward_detached(&fwd.critic_feat.detach(), &a_pi);
                 if self.algo.behaviour_cloning() {
                     let (l, lambda) = losses::td3_bc_actor_loss(&q_pi, &a_pi, &train(&batch.action), &self.half, &step_mask, self.cfg.bc_alpha);
                     (Some(l), lambda)

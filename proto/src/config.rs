@@ -26,6 +26,8 @@ pub enum Rule {
     OneOf(&'static [&'static str]),
     /// A run or file name: 1..=64 of `[A-Za-z0-9_.-]`, or empty where noted.
     Name,
+    /// A registered task, or `exec:<driver command>` (a hardware plug-in).
+    Task,
     /// Any value of the key's type.
     Any,
 }
@@ -36,6 +38,7 @@ impl fmt::Display for Rule {
             Rule::Range(lo, hi) => write!(f, "[{lo}, {hi}]"),
             Rule::OneOf(v) => write!(f, "one of {}", v.join(" | ")),
             Rule::Name => write!(f, "empty or 1-64 chars of [A-Za-z0-9_.-]"),
+            Rule::Task => write!(f, "one of {} | exec:<driver command>", TASKS.join(" | ")),
             Rule::Any => write!(f, "any"),
         }
     }
@@ -73,6 +76,7 @@ impl Checked for String {
         match rule {
             Rule::OneOf(v) => v.contains(&self.as_str()),
             Rule::Name => is_name(self) || self.is_empty(),
+            Rule::Task => TASKS.contains(&self.as_str()) || self.strip_prefix("exec:").is_some_and(|c| !c.trim().is_empty()),
             Rule::Any => true,
             Rule::Range(..) => false,
         }
@@ -183,11 +187,17 @@ section! {
     /// The task and how many copies of it are stepped.
     Env = "env" {
         /// Task name (`tcl env list`).
-        task: String = "pendulum-p", Rule::OneOf(TASKS);
+        task: String = "pendulum-p", Rule::Task;
         /// Number of actor processes (0 = offline: learn from replay.dataset only).
         actors: usize = 2usize, Rule::Range(0.0, 256.0);
         /// Environment instances per actor process (batched inference).
         envs_per_actor: usize = 1usize, Rule::Range(1.0, 1024.0);
+        /// Object in the hand for the pen tasks (pen, cylinder-small, cylinder-long, cylinder-heavy, hammer); empty = pen.
+        object: String = "", Rule::OneOf(&["", "pen", "cylinder-small", "cylinder-long", "cylinder-heavy", "hammer"]);
+        /// Control steps per env step for the quadruped tasks; 0 = the task's default (2).
+        action_repeat: u32 = 0u32, Rule::Range(0.0, 100.0);
+        /// Episode limit override; 0 = the task's own.
+        max_episode_steps: u32 = 0u32, Rule::Range(0.0, 1e9);
     }
 }
 

@@ -54,9 +54,15 @@
 //! row from the top, then green, then blue), what a CNN takes without a
 //! transpose. With probability 0.5 per frame (the reset frame included,
 //! drawn from the seed) the frame is blanked: all zeros, and then not
-//! rendered at all. The renderer uses the visual settings for speed:
+//! rendered at all. The renderer (a thread of its own, see [`render`])
+//! starts at the first reset, so reading the spec needs no OpenGL; where
+//! none is available that reset fails with [`EnvError::Unavailable`]
+//! naming the Debian packages. It uses the visual settings for speed:
 //! `shadowsize 0`, `offsamples 0`, offscreen buffer 64x64, floor
-//! reflectance 0 (STACK.md: 21 fps stock, ~300 fps so).
+//! reflectance 0 (STACK.md: 21 fps stock, ~300 fps so; ~525 frames/s
+//! measured here on llvmpipe). With the same edits, dm_control's own
+//! `physics.render(64, 64, camera_id=2)` gives the same pixels
+//! (`tests/quadruped_pixels.rs`).
 //!
 //! Info scalars: `upright`, `move`, `forward_velocity` (of the last control
 //! step), and for the pixel task `blanked`. Privileged state: `qpos` (23)
@@ -304,7 +310,7 @@ impl Quadruped {
             return Err(EnvError::BadOption { task: task.into(), option: "object", reason: "only the pen tasks take an object".into() });
         }
         let repeat = options.action_repeat.unwrap_or(DEFAULT_ACTION_REPEAT);
-        if repeat == 0 || CONTROL_STEPS % repeat != 0 {
+        if repeat == 0 || !CONTROL_STEPS.is_multiple_of(repeat) {
             return Err(EnvError::BadOption {
                 task: task.into(),
                 option: "action_repeat",
@@ -322,18 +328,7 @@ impl Quadruped {
             });
         }
         let spec = env::apply_episode_limit(spec(variant, &model, repeat), options)?;
-        let camera = match variant {
-            Variant::State => None,
-            Variant::Pixels => {
-                let mut visual = MjModel::clone(&model);
-                fast_visuals(&mut visual);
-                let cam = super::id_of(task, &visual, MjtObjBase::mjOBJ_CAMERA, CAMERA)?;
-                Some(Camera::start(visual, cam, IMAGE_SIZE, IMAGE_SIZE).map_err(|e| match e {
-                    render::RenderError::Unavailable(_) => EnvError::Unavailable { task: task.into(), message: e.to_string() },
-                    render::RenderError::Failed(_) => EnvError::Backend { task: task.into(), message: e.to_string() },
-                })?)
-            }
-        };
+        super::id_of(task, &model, MjtObjBase::mjOBJ_CAMERA, CAMERA)?;
         let clock = EpisodeClock::new(spec.max_episode_steps);
         Ok(Quadruped {
             spec,
@@ -342,7 +337,7 @@ impl Quadruped {
             layout,
             repeat,
             substeps,
-            camera,
+            camera: None,
             blank: Rng::seed_from(0),
             initial: Vec::new(),
             clock,
@@ -455,7 +450,26 @@ impl Quadruped {
         self.sim.ncon()
     }
 
+    /// Starts the pixel task's renderer (on the first reset, so that a
+    /// process that only reads the spec needs no OpenGL).
+    fn ensure_camera(&mut self) -> Result<(), EnvError> {
+        if self.variant != Variant::Pixels || self.camera.is_some() {
+            return Ok(());
+        }
+        let task = self.spec.name.clone();
+        let mut visual = MjModel::clone(self.sim.model());
+        fast_visuals(&mut visual);
+        let cam = super::id_of(&task, &visual, MjtObjBase::mjOBJ_CAMERA, CAMERA)?;
+        let camera = Camera::start(visual, cam, IMAGE_SIZE, IMAGE_SIZE).map_err(|e| match e {
+            render::RenderError::Unavailable(_) => EnvError::Unavailable { task, message: e.to_string() },
+            render::RenderError::Failed(_) => EnvError::Backend { task, message: e.to_string() },
+        })?;
+        self.camera = Some(camera);
+        Ok(())
+    }
+
     fn start(&mut self, seed: u64) -> Result<Reset, EnvError> {
+        self.ensure_camera()?;
         // dm_control's outer reset_context exit.
         super::forward_without_actuation(&mut self.sim);
         let mut initial = Vec::with_capacity(self.spec.init_state_dim());
