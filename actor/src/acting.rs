@@ -63,6 +63,8 @@ pub enum Event {
     Episode { env: usize, ret: f64, length: u64, steps: u64, version: u64 },
     Eval { steps: u64, version: u64, mean: f64, std: f64, success: f64, episodes: usize },
     Adopted { version: u64, steps: u64 },
+    /// The watchdog expired: drivers were told to stop; acting waits.
+    Paused { steps: u64 },
 }
 
 impl std::fmt::Display for Event {
@@ -76,6 +78,7 @@ impl std::fmt::Display for Event {
                 "eval steps={steps} version={version} mean={mean:.4} std={std:.4} success={success:.4} episodes={episodes}"
             ),
             Event::Adopted { version, steps } => write!(f, "adopted version={version} steps={steps}"),
+            Event::Paused { steps } => write!(f, "paused steps={steps} reason=no-fresh-snapshot"),
         }
     }
 }
@@ -133,6 +136,14 @@ fn adopt(params: &mut ParamsSubscriber, policies: &mut [&mut dyn Policy]) -> Res
     Ok(adopted.map(|(h, ())| h.version))
 }
 
+/// Safety for hardware actors: when no fresh snapshot arrived for the
+/// watchdog's timeout (or the learner is gone), every driver is told to stop
+/// and the actor pauses until a snapshot arrives.
+pub struct Safety<'a> {
+    pub watchdog: &'a mut crate::exec::Watchdog,
+    pub handles: &'a [crate::exec::ExecHandle],
+}
+
 /// Evaluation: its own env instance and its own policy copy (one slot), so
 /// the training envs and their recurrent states are not disturbed.
 pub struct Evaluator<'a> {
@@ -147,6 +158,7 @@ pub fn run(
     opts: &ActingOptions,
     envs: &mut [Box<dyn Env>],
     mut eval: Option<Evaluator<'_>>,
+    mut safety: Option<Safety<'_>>,
     policy: &mut dyn Policy,
     tx: &TransitionSender,
     params: &mut ParamsSubscriber,
@@ -175,6 +187,24 @@ pub fn run(
         if let Some(v) = adopted {
             version = v;
             report(&Event::Adopted { version, steps });
+        }
+        if let Some(s) = safety.as_mut() {
+            if adopted.is_some() {
+                s.watchdog.feed();
+            }
+            match s.watchdog.poll() {
+                crate::exec::WatchState::Fresh => {}
+                state => {
+                    if state == crate::exec::WatchState::JustExpired {
+                        for h in s.handles {
+                            h.safe_stop("no fresh policy snapshot (learner slow or gone)");
+                        }
+                        report(&Event::Paused { steps });
+                    }
+                    params.wait(std::time::Duration::from_millis(100))?;
+                    continue;
+                }
+            }
         }
         if version == 0 && steps >= opts.start_steps {
             // Past the random phase an actor needs a policy: sleep until the

@@ -57,7 +57,7 @@ fn transitions_are_tagged_flagged_and_complete() {
     let opts = ActingOptions { actor: 1, seed: 3, start_steps: 100, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1 };
     let mut events = Vec::new();
     let stop = AtomicBool::new(false);
-    let steps = acting::run(&opts, &mut envs, None, &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
+    let steps = acting::run(&opts, &mut envs, None, None, &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
     assert_eq!(steps, 1000);
     let mut frames = Vec::new();
     rx.drain(usize::MAX, |f| frames.push((*f.header, f.obs.to_vec(), f.action.to_vec())), |e| panic!("{e}")).unwrap();
@@ -109,7 +109,7 @@ fn snapshot_of_another_network_is_refused() {
     publisher.maintain().unwrap(); // a late subscriber gets the history
     let mut envs: Vec<Box<dyn actor::Env>> = vec![actor::make_env("pendulum-p", &Default::default()).unwrap()];
     let opts = ActingOptions { actor: 0, seed: 3, start_steps: 0, expl_noise: 0.1, max_steps: 10, eval_every: 0, eval_episodes: 1 };
-    let err = acting::run(&opts, &mut envs, None, &mut policy, &tx, &mut params, &AtomicBool::new(false), |_| {}).unwrap_err();
+    let err = acting::run(&opts, &mut envs, None, None, &mut policy, &tx, &mut params, &AtomicBool::new(false), |_| {}).unwrap_err();
     assert!(matches!(err, acting::ActingError::Params(ParamsError::LayoutMismatch { .. })), "{err}");
 }
 

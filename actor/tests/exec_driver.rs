@@ -150,7 +150,7 @@ fn actions_are_clamped_before_sending_and_bad_ones_never_sent() {
 #[test]
 fn step_timeout_truncates_sends_safe_stop_and_drops_the_late_reply() {
     let log = temp_log("hang");
-    let opts = ExecOptions { step_timeout: Some(Duration::from_millis(300)), ..fast() };
+    let opts = ExecOptions { step_timeout: Some(Duration::from_millis(500)), ..fast() };
     let mut env = spawn(&["--hang-after", "3", "--late-reply", "--log", log.to_str().unwrap()], opts);
     env.reset_to(0, &[1.0, 0.0]).unwrap();
     let mut last = None;
@@ -162,14 +162,14 @@ fn step_timeout_truncates_sends_safe_stop_and_drops_the_late_reply() {
     let t = Instant::now();
     let s = env.step(&[0.1]).unwrap();
     let waited = t.elapsed();
-    assert!(waited >= Duration::from_millis(300) && waited < Duration::from_secs(5), "{waited:?}");
+    assert!(waited >= Duration::from_millis(500) && waited < Duration::from_secs(5), "{waited:?}");
     let last = last.unwrap();
     assert!(s.truncated && !s.terminated);
     assert_eq!((s.obs, s.reward, s.info), (last.obs, 0.0, last.info), "the last observation, no reward");
     assert!(matches!(env.step(&[0.1]), Err(EnvError::NeedsReset { .. })), "the episode is over");
     let st = env.stats();
-    assert_eq!((st.step_timeouts, st.safe_stops, st.failures), (1, 1, 0));
-    assert!(env.last_failure().unwrap().contains("step 4: no reply within 300 ms"), "{:?}", env.last_failure());
+    assert_eq!((st.step_timeouts, st.safe_stops, st.failures, st.cut_steps, st.steps), (1, 1, 0, 1, 3));
+    assert!(env.last_failure().unwrap().contains("step 4: no reply within 500 ms"), "{:?}", env.last_failure());
     // The driver is still up; the next reset drops its late step reply.
     let pid = env.pid();
     env.reset_to(0, &[1.0, 0.0]).unwrap();
@@ -178,7 +178,7 @@ fn step_timeout_truncates_sends_safe_stop_and_drops_the_late_reply() {
     assert!(!env.step(&[0.1]).unwrap().done());
     assert_eq!(types(&log), ["_start", "reset", "step", "step", "step", "step", "safe_stop", "reset", "step"]);
     let (_, stop) = &logged(&log)[6];
-    assert_eq!(stop.get("reason"), Some(&Json::Str("step 4: no reply within 300 ms".into())));
+    assert_eq!(stop.get("reason"), Some(&Json::Str("step 4: no reply within 500 ms".into())));
     std::fs::remove_file(&log).ok();
 }
 
@@ -299,13 +299,14 @@ fn a_driver_error_ends_the_episode_and_keeps_the_driver() {
 fn a_safe_stop_from_the_watchdog_ends_the_episode_at_the_next_step() {
     let log = temp_log("stop");
     let mut env = spawn(&["--log", log.to_str().unwrap()], fast());
-    let handle = env.safe_stop_handle();
+    let handle = env.handle();
     let mut dog = Watchdog::new(Duration::from_millis(50));
     env.reset(3).unwrap();
     assert!(!env.step(&[0.0]).unwrap().done());
     std::thread::sleep(Duration::from_millis(80)); // no snapshot arrived
     assert_eq!(dog.poll(), WatchState::JustExpired);
-    std::thread::spawn(move || handle.safe_stop("no fresh snapshot for 50 ms")).join().unwrap();
+    let h = handle.clone();
+    std::thread::spawn(move || h.safe_stop("no fresh snapshot for 50 ms")).join().unwrap();
     assert_eq!(dog.poll(), WatchState::Expired, "reported once");
     let s = env.step(&[1.0]).unwrap();
     assert!(s.truncated, "the stopped episode ends");
@@ -315,6 +316,8 @@ fn a_safe_stop_from_the_watchdog_ends_the_episode_at_the_next_step() {
     assert!(!env.step(&[0.0]).unwrap().done(), "the reset resumes");
     env.safe_stop("operator");
     assert!(env.step(&[0.0]).unwrap().truncated);
+    let st = handle.stats();
+    assert_eq!((st.safe_stops, st.cut_steps, st.steps), (2, 2, 2), "the handle sees the counters");
     drop(env);
     assert_eq!(types(&log), ["_start", "reset", "step", "safe_stop", "reset", "step", "safe_stop", "close"], "stopped steps are not sent");
     std::fs::remove_file(&log).ok();

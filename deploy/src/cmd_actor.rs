@@ -31,6 +31,10 @@ pub struct ActorCmd {
     /// Run evaluation episodes every actor.eval_every env steps (of the whole run).
     #[arg(long)]
     eval: bool,
+    /// Step a hardware robot through a driver process instead of env.task
+    /// (`exec:<command line>`, see PLUGIN.md); its layout must match env.task's.
+    #[arg(long)]
+    env: Option<String>,
     /// Port of /metrics (default: metrics.base_port + 3 + actor; 0 = off).
     #[arg(long)]
     metrics_port: Option<u16>,
@@ -41,19 +45,49 @@ impl ActorCmd {
         let cfg = Config::from_file(&self.config)?;
         let stop = serve::stop_flag();
         tch::set_num_threads(cfg.actor.threads as i32);
-        let actors = cfg.env.actors.max(1) as u64;
-        let envs_n = cfg.env.envs_per_actor;
-        let mut envs: Vec<Box<dyn actor::Env>> =
-            (0..envs_n).map(|_| actor::make_env(&cfg.env.task, &actor::EnvOptions::from_config(&cfg.env))).collect::<Result<_, _>>()?;
-        let spec = envs[0].spec().clone();
+        let actors = (cfg.env.actors + cfg.env.exec_actors.len()).max(1) as u64;
+        let mut env_opts = actor::EnvOptions::from_config(&cfg.env);
+        if cfg.actor.step_timeout_s > 0.0 {
+            env_opts.step_timeout = Some(Duration::from_secs_f64(cfg.actor.step_timeout_s));
+        }
+        // The networks follow env.task's layout; a driver must match it.
+        let spec = actor::make_env(&cfg.env.task, &env_opts)?.spec().clone();
+        let (mut envs, mut handles): (Vec<Box<dyn actor::Env>>, Vec<actor::exec::ExecHandle>) = (Vec::new(), Vec::new());
+        match self.env.as_deref().and_then(|t| t.strip_prefix(actor::exec::TASK_PREFIX)) {
+            Some(cmd) => {
+                // One robot per actor process, and no second driver for evaluation.
+                let e = actor::exec::ExecEnv::spawn(cmd, actor::exec::ExecOptions::from_env_options(self.env.as_deref().unwrap(), &env_opts)?)?;
+                actor::exec::check_layout(actor::Env::spec(&e), &spec)?;
+                handles.push(e.handle());
+                envs.push(Box::new(e));
+            }
+            None if self.env.is_some() => anyhow::bail!("--env must be exec:<driver command>, got {:?}", self.env.unwrap()),
+            None => {
+                for _ in 0..cfg.env.envs_per_actor {
+                    envs.push(actor::make_env(&cfg.env.task, &env_opts)?);
+                }
+            }
+        }
+        let envs_n = envs.len();
+        let hardware = !handles.is_empty();
         tch::manual_seed(cfg.run.seed as i64 + self.actor as i64);
         let mut policy = TorchPolicy::new(&cfg, &spec, envs_n)?;
         let t = Transport::open(&self.run_id, &format!("actor-{}", self.actor), Sizing::from_config(&cfg))?;
         let tx = t.transition_sender(self.actor, spec.obs_dim() + spec.action_dim)?;
         let mut params = t.params_subscriber(policy.param_len(), policy.layout_hash())?;
-        eprintln!("actor {}: {} x {}, policy of {} floats, layout {:#018x}", self.actor, envs_n, cfg.env.task, policy.param_len(), policy.layout_hash());
-        let mut eval_env = if self.eval { Some(actor::make_env(&cfg.env.task, &actor::EnvOptions::from_config(&cfg.env))?) } else { None };
-        let mut eval_policy = if self.eval { Some(TorchPolicy::new(&cfg, &spec, 1)?) } else { None };
+        eprintln!(
+            "actor {}: {} x {}, policy of {} floats, layout {:#018x}",
+            self.actor,
+            envs_n,
+            self.env.as_deref().unwrap_or(&cfg.env.task),
+            policy.param_len(),
+            policy.layout_hash()
+        );
+        let eval_here = self.eval && !hardware;
+        let mut eval_env = if eval_here { Some(actor::make_env(&cfg.env.task, &env_opts)?) } else { None };
+        let mut eval_policy = if eval_here { Some(TorchPolicy::new(&cfg, &spec, 1)?) } else { None };
+        let mut watchdog = actor::exec::Watchdog::new(Duration::from_secs_f64(cfg.actor.watchdog_s));
+        let safety = hardware.then(|| actor::acting::Safety { watchdog: &mut watchdog, handles: &handles });
         let eval = match (eval_env.as_mut(), eval_policy.as_mut()) {
             (Some(env), Some(p)) => Some(Evaluator { env, policy: p as &mut dyn Policy }),
             _ => None,
@@ -80,7 +114,7 @@ impl ActorCmd {
         let port = self.metrics_port.unwrap_or(if cfg.metrics.enabled { cfg.metrics.base_port + 3 + self.actor as u16 } else { 0 });
         serve::serve_metrics(registry, port)?;
         let mut out = std::io::stdout();
-        let steps = acting::run(&opts, &mut envs, eval, &mut policy, &tx, &mut params, stop, |e| {
+        let steps = acting::run(&opts, &mut envs, eval, safety, &mut policy, &tx, &mut params, stop, |e| {
             match e {
                 Event::Episode { ret, steps, .. } => {
                     episodes_c.inc();
@@ -90,7 +124,7 @@ impl ActorCmd {
                 Event::Adopted { version, .. } => {
                     version_g.set(*version as i64);
                 }
-                Event::Eval { .. } => {}
+                Event::Eval { .. } | Event::Paused { .. } => {}
             }
             let _ = writeln!(out, "{e}");
             let _ = out.flush();

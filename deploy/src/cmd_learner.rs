@@ -33,6 +33,9 @@ pub struct LearnerCmd {
 
 type GaugeF = Gauge<f64, AtomicU64>;
 
+/// Longest time between two published snapshots, also while idle.
+const HEARTBEAT: Duration = Duration::from_secs(2);
+
 /// The learner's Prometheus metrics.
 #[derive(Default)]
 struct Metrics {
@@ -132,21 +135,30 @@ impl LearnerCmd {
         let (mut last_report, mut last_updates) = (Instant::now(), l.updates());
         let mut last_stats = None;
         let max_updates = cfg.learner.max_updates;
+        let mut last_publish = Instant::now();
         while !stop.load(Ordering::Relaxed) && (max_updates == 0 || l.updates() < max_updates) {
             let wait = Instant::now();
             let got = rx.recv_with(Duration::from_millis(50), |_, p| batch_from(&layout, p))?;
             let Some(batch) = got else {
                 m.batch_wait_seconds.inc_by(wait.elapsed().as_secs_f64());
                 publisher.maintain()?;
+                if last_publish.elapsed() >= HEARTBEAT {
+                    // Idle (waiting for data): a new version of the same
+                    // weights tells hardware actors' watchdogs the learner lives.
+                    version += 1;
+                    publisher.publish(version, l.updates(), &l.acting_snapshot(source))?;
+                    last_publish = Instant::now();
+                }
                 continue;
             };
             m.batch_wait_seconds.inc_by(wait.elapsed().as_secs_f64());
             let stats = l.update(&batch?.to_device(device))?;
             m.updates.inc();
             last_stats = Some(stats);
-            if l.updates() % cfg.learner.snapshot_every as u64 == 0 {
+            if l.updates() % cfg.learner.snapshot_every as u64 == 0 || last_publish.elapsed() >= HEARTBEAT {
                 version += 1;
                 publisher.publish(version, l.updates(), &l.acting_snapshot(source))?;
+                last_publish = Instant::now();
                 m.version.set(version as i64);
             }
             if cfg.learner.checkpoint_every > 0 && l.updates() % cfg.learner.checkpoint_every as u64 == 0 {

@@ -103,7 +103,7 @@ impl ReplayCmd {
             updates_per_step: cfg.learner.updates_per_step,
             checkpoint: self.checkpoint.clone(),
             dataset: (!cfg.replay.dataset.is_empty()).then(|| PathBuf::from(&cfg.replay.dataset)),
-            offline: cfg.env.actors == 0,
+            offline: cfg.env.actors == 0 && cfg.env.exec_actors.is_empty(),
             seed: cfg.run.seed,
             note: format!("task={} run={run_id}", cfg.env.task),
         };

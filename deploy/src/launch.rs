@@ -179,9 +179,10 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     let config = run.config().to_string_lossy().into_owned();
     let ckpt = run.checkpoints().to_string_lossy().into_owned();
     let remaining = if cfg.actor.total_env_steps == 0 { 0 } else { cfg.actor.total_env_steps.saturating_sub(base.env_steps).max(1) };
-    let per_actor = remaining.div_ceil(cfg.env.actors.max(1) as u64);
+    let all_actors = (cfg.env.actors + cfg.env.exec_actors.len()).max(1) as u64;
+    let per_actor = remaining.div_ceil(all_actors);
     let start_left = cfg.actor.start_steps.saturating_sub(base.env_steps);
-    let per_actor_start = start_left.div_ceil(cfg.env.actors.max(1) as u64);
+    let per_actor_start = start_left.div_ceil(all_actors);
     let common = |sub: &str| vec![sub.to_string(), "--config".into(), config.clone(), "--run-id".into(), run_id.clone()];
     let mut procs = vec![
         Supervised { role: Role::Replay, args: [common("replay"), vec!["--checkpoint".into(), run.replay_checkpoint().to_string_lossy().into()]].concat(), child: None, restarts: 0, next_start: Instant::now(), finished: false },
@@ -196,6 +197,17 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         if i == 0 {
             a.push("--eval".into());
         }
+        procs.push(Supervised { role: Role::Actor(i), args: a, child: None, restarts: 0, next_start: Instant::now(), finished: false });
+    }
+    // Hardware actors (PLUGIN.md) take the ids after the native ones.
+    for (k, cmd) in cfg.env.exec_actors.iter().enumerate() {
+        let i = (cfg.env.actors + k) as u32;
+        let a = [
+            common("actor"),
+            vec!["--actor".into(), i.to_string(), "--max-steps".into(), per_actor.to_string(), "--start-steps".into(), per_actor_start.to_string()],
+            vec!["--env".into(), format!("{}{cmd}", actor::exec::TASK_PREFIX)],
+        ]
+        .concat();
         procs.push(Supervised { role: Role::Actor(i), args: a, child: None, restarts: 0, next_start: Instant::now(), finished: false });
     }
     let (tx, rx) = mpsc::channel::<(Role, String)>();
@@ -213,7 +225,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     let mut last_row = Instant::now();
     let mut last_line = Instant::now();
     let tty = std::io::stderr().is_terminal() && !quiet;
-    eprintln!("tcl launch: run {} (id {run_id}), {} actors, task {}", run.root.display(), cfg.env.actors, cfg.env.task);
+    eprintln!("tcl launch: run {} (id {run_id}), {} actors + {} hardware, task {}", run.root.display(), cfg.env.actors, cfg.env.exec_actors.len(), cfg.env.task);
     let mut done_at: Option<Instant> = None;
     while !stop.load(Ordering::Relaxed) {
         // Start or restart what is not running.
@@ -313,7 +325,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             last_line = Instant::now();
             eprintln!("{line}");
         }
-        let actors_done = cfg.env.actors > 0 && procs.iter().filter(|p| matches!(p.role, Role::Actor(_))).all(|p| p.finished);
+        let actors_done = cfg.env.actors + cfg.env.exec_actors.len() > 0 && procs.iter().filter(|p| matches!(p.role, Role::Actor(_))).all(|p| p.finished);
         let learner_done = procs.iter().any(|p| p.role == Role::Learner && p.finished);
         if (actors_done && cfg.actor.total_env_steps > 0) || learner_done {
             // Give the learner a moment to publish its last stats, then stop.

@@ -179,3 +179,26 @@ fn killed_actor_and_replay_are_restarted_and_training_goes_on() {
     assert!(l.0.wait().unwrap().success());
     assert!(pids_with(&key, "--run-id").is_empty(), "children left behind");
 }
+
+#[test]
+fn a_hardware_actor_trains_beside_a_native_one() {
+    let dir = temp_dir("exec");
+    let cfg = small_config(&dir, "exec", 1200);
+    let driver = Path::new(env!("CARGO_MANIFEST_DIR")).join("../actor/py/robot_driver.py");
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("actors = 2\n", &format!("actors = 1\nexec_actors = [\"python3 {}\"]\n", driver.display()));
+    std::fs::write(&cfg, text).unwrap();
+    let out = Command::new(TCL).args(["launch", cfg.to_str().unwrap(), "--quiet"]).output().unwrap();
+    assert!(out.status.success(), "launch failed: {}", String::from_utf8_lossy(&out.stderr));
+    let run = run_dir(&dir, "exec").unwrap();
+    let exec_out = std::fs::read_to_string(run.join("logs/actor-1.out")).unwrap();
+    assert!(exec_out.lines().filter(|l| l.starts_with("episode")).count() >= 2, "{exec_out}");
+    assert!(adopted_versions(&run, 1).len() >= 2, "the hardware actor did not adopt snapshots");
+    let log = std::fs::read_to_string(run.join("logs/actor-1.log")).unwrap();
+    assert!(log.contains("exec:python3"), "{log}");
+    // Transitions of both actors reached the replay: two streams in its final checkpoint.
+    let info = Command::new(TCL).args(["replay", "info"]).arg(run.join("checkpoints/replay.ckpt")).output().unwrap();
+    let info = String::from_utf8_lossy(&info.stdout);
+    assert!(info.contains("streams: 2"), "{info}");
+}

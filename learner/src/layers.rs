@@ -73,7 +73,8 @@ impl Mlp {
         for (i, l) in self.layers.iter().enumerate() {
             h = if detached { l.forward_detached(&h) } else { l.forward(&h) };
             if i < last {
-                h = h.relu();
+                // In place: addmm does not keep its output for backward.
+                h = h.relu_();
             }
         }
         h

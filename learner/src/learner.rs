@@ -123,6 +123,25 @@ pub fn device_from_config(cfg: &LearnerConfig) -> Result<Device> {
     }
 }
 
+/// Makes glibc's allocator keep freed blocks of up to 32 MiB for reuse
+/// instead of mapping fresh pages for every large tensor (an update
+/// allocates and frees many 1-16 MiB tensors; with the defaults a good part
+/// of them are page-faulted in anew each time). Process-wide and idempotent;
+/// [`Learner::new`] calls it. glibc only (a no-op elsewhere).
+pub fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // SAFETY: mallopt only changes allocator parameters.
+            unsafe {
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+                libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+            }
+        });
+    }
+}
+
 /// Adam state of each group.
 pub(crate) struct Optimizers {
     pub encoder: Option<Adam>,
@@ -208,6 +227,7 @@ impl Learner {
             return Err(LearnerError::CudaUnavailable);
         }
         tch::set_num_threads(lc.threads as i32);
+        tune_allocator();
         tch::manual_seed((seed & 0x7fff_ffff_ffff_ffff) as i64);
         let (mid, half) = nets::action_box(spec, device);
         let low = Tensor::from_slice(&spec.action_low).to_device(device);
@@ -477,17 +497,24 @@ impl Learner {
 
     /// TD3+TCL: z = f(o), q = h(z, a_prev), k = g(o, r) online and target.
     fn forward_tcl(&self, batch: &Batch, keep: &Tensor, resets: &[bool], prev_a: &Tensor) -> Forward {
+        let prof = std::env::var("LP2").is_ok();
+        let mut tick = crate::bench::process_cpu_s();
+        let mut lap = |what: &str| { let now = crate::bench::process_cpu_s(); if prof { eprintln!("    {what}: {:.1} ms", (now - tick) * 1e3); } tick = now; };
         let (b, tq) = (self.burn_in, batch.t() - self.burn_in);
         let train = |x: &Tensor| x.narrow(1, b, tq);
         let Trunk::Tcl { f, h } = &self.online.trunk else { unreachable!("TCL trunk") };
         let g = self.online.g.as_ref().expect("TCL has g");
         let z = f.forward(&batch.obs);
         let z_leaf = z.detach().set_requires_grad(true);
+        lap("f");
         let (hs, trace) = h.lstm.forward(&Tensor::cat(&[z.detach(), prev_a.shallow_clone()], 2), keep, resets);
+        lap("lstm");
         let hs_leaf = hs.narrow(1, b, tq).detach().set_requires_grad(true);
         let q = h.head.forward(&hs_leaf);
+        lap("head");
         let key_in = Tensor::cat(&[train(&batch.obs), train(&batch.reward).unsqueeze(-1)], 2);
         let k = g.forward(&key_in);
+        lap("g");
         let (z_t, q_t, k_t) = tch::no_grad(|| {
             let Trunk::Tcl { f: ft, h: ht } = &self.target.trunk else { unreachable!("TCL trunk") };
             let z_t = ft.forward(&batch.obs);
@@ -496,6 +523,7 @@ impl Learner {
             let k_t = self.target.g.as_ref().expect("TCL has g").forward(&key_in);
             (z_t, q_t, k_t)
         });
+        lap("targets");
         let feat = Tensor::cat(&[train(&z_leaf), q.shallow_clone()], 2);
         let ratio = self.cfg.critic_lr / self.cfg.encoder_lr;
         let critic_feat = if ratio != 1.0 && ratio.is_finite() { scale_grad(&feat, ratio) } else { feat.shallow_clone() };

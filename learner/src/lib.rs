@@ -28,5 +28,5 @@ pub use acting::{ActState, ActingNet};
 pub use batch::{Batch, BatchSlices};
 pub use checkpoint::Manifest;
 pub use error::{LearnerError, Result};
-pub use learner::{device_from_config, Learner, Losses, SnapshotSource, UpdateStats};
+pub use learner::{device_from_config, tune_allocator, Learner, Losses, SnapshotSource, UpdateStats};
 pub use nets::{Algo, Arch};

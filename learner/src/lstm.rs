@@ -84,8 +84,10 @@ impl Lstm {
         let w_hh = self.w_hh.detach();
         // Input projections of all steps at once.
         let gates = self.b.detach().addmm(&x_tm.view([t_len * n, self.input]), &w_ih).view([t_len, n, 4 * hd]);
-        let h = Tensor::zeros([t_len + 1, n, hd], opts);
-        let c = Tensor::zeros([t_len + 1, n, hd], opts);
+        let h = Tensor::empty([t_len + 1, n, hd], opts);
+        let c = Tensor::empty([t_len + 1, n, hd], opts);
+        let _ = h.get(0).zero_();
+        let _ = c.get(0).zero_();
         let tanh_c = Tensor::empty([t_len, n, hd], opts);
         for t in 0..t_len {
             let (mut hp, mut cp) = (h.get(t), c.get(t));

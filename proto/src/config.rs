@@ -26,8 +26,8 @@ pub enum Rule {
     OneOf(&'static [&'static str]),
     /// A run or file name: 1..=64 of `[A-Za-z0-9_.-]`, or empty where noted.
     Name,
-    /// A registered task, or `exec:<driver command>` (a hardware plug-in).
-    Task,
+    /// Non-empty string(s).
+    NonEmpty,
     /// Any value of the key's type.
     Any,
 }
@@ -38,7 +38,7 @@ impl fmt::Display for Rule {
             Rule::Range(lo, hi) => write!(f, "[{lo}, {hi}]"),
             Rule::OneOf(v) => write!(f, "one of {}", v.join(" | ")),
             Rule::Name => write!(f, "empty or 1-64 chars of [A-Za-z0-9_.-]"),
-            Rule::Task => write!(f, "one of {} | exec:<driver command>", TASKS.join(" | ")),
+            Rule::NonEmpty => write!(f, "non-empty driver command lines"),
             Rule::Any => write!(f, "any"),
         }
     }
@@ -65,6 +65,16 @@ macro_rules! checked_number {
 }
 checked_number!(usize, u64, u32, u16, f64, f32);
 
+impl Checked for Vec<String> {
+    fn satisfies(&self, rule: &Rule) -> bool {
+        match rule {
+            Rule::Any => true,
+            Rule::NonEmpty => self.iter().all(|c| !c.trim().is_empty()),
+            _ => false,
+        }
+    }
+}
+
 impl Checked for bool {
     fn satisfies(&self, rule: &Rule) -> bool {
         matches!(rule, Rule::Any)
@@ -76,7 +86,7 @@ impl Checked for String {
         match rule {
             Rule::OneOf(v) => v.contains(&self.as_str()),
             Rule::Name => is_name(self) || self.is_empty(),
-            Rule::Task => TASKS.contains(&self.as_str()) || self.strip_prefix("exec:").is_some_and(|c| !c.trim().is_empty()),
+            Rule::NonEmpty => !self.trim().is_empty(),
             Rule::Any => true,
             Rule::Range(..) => false,
         }
@@ -187,11 +197,13 @@ section! {
     /// The task and how many copies of it are stepped.
     Env = "env" {
         /// Task name (`tcl env list`).
-        task: String = "pendulum-p", Rule::Task;
+        task: String = "pendulum-p", Rule::OneOf(TASKS);
         /// Number of actor processes (0 = offline: learn from replay.dataset only).
         actors: usize = 2usize, Rule::Range(0.0, 256.0);
         /// Environment instances per actor process (batched inference).
         envs_per_actor: usize = 1usize, Rule::Range(1.0, 1024.0);
+        /// Hardware actors beside the native ones: driver command lines (PLUGIN.md); each must match the task's layout.
+        exec_actors: Vec<String> = Vec::<String>::new(), Rule::NonEmpty;
         /// Object in the hand for the pen tasks (pen, cylinder-small, cylinder-long, cylinder-heavy, hammer); empty = pen.
         object: String = "", Rule::OneOf(&["", "pen", "cylinder-small", "cylinder-long", "cylinder-heavy", "hammer"]);
         /// Control steps per env step for the quadruped tasks; 0 = the task's default (2).
@@ -214,6 +226,10 @@ section! {
         eval_every: u64 = 1000u64, Rule::Range(0.0, 1e12);
         /// Episodes per evaluation.
         eval_episodes: usize = 5usize, Rule::Range(1.0, 10000.0);
+        /// Hardware actors: seconds without a fresh snapshot before the robot is safe-stopped and acting pauses.
+        watchdog_s: f64 = 10.0, Rule::Range(0.1, 1e6);
+        /// Hardware actors: seconds a step may wait for the driver; 0 = 10 control periods (at least 0.25 s).
+        step_timeout_s: f64 = 0.0, Rule::Range(0.0, 1e4);
         /// Torch threads for inference in each actor.
         threads: usize = 1usize, Rule::Range(1.0, 256.0);
     }
@@ -375,7 +391,7 @@ impl Config {
                 ),
             });
         }
-        if self.env.actors == 0 && (self.replay.dataset.is_empty() || self.learner.max_updates == 0) {
+        if self.env.actors == 0 && self.env.exec_actors.is_empty() && (self.replay.dataset.is_empty() || self.learner.max_updates == 0) {
             return Err(ConfigError::Invalid {
                 key: "env.actors".into(),
                 value: "0".into(),

@@ -80,8 +80,9 @@ pub struct Sizing {
 impl Sizing {
     pub fn from_config(cfg: &Config) -> Sizing {
         let t = &cfg.transport;
-        let max_publishers = (cfg.env.actors + t.spare_publishers).max(1);
-        let max_param_subscribers = (cfg.env.actors + t.spare_subscribers).max(1);
+        let actors = cfg.env.actors + cfg.env.exec_actors.len();
+        let max_publishers = (actors + t.spare_publishers).max(1);
+        let max_param_subscribers = (actors + t.spare_subscribers).max(1);
         Sizing {
             max_publishers,
             max_param_subscribers,

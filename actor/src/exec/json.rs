@@ -25,6 +25,9 @@ pub enum Json {
     Obj(Vec<(String, Json)>),
 }
 
+const NON_FINITE: &str =
+    "NaN and Infinity are not JSON (a Python driver should use json.dumps(..., allow_nan=False) and never send non-finite values)";
+
 /// How deep arrays and objects may nest (the protocol needs 4).
 const MAX_DEPTH: usize = 64;
 
@@ -95,6 +98,10 @@ impl Parser<'_> {
         }
     }
 
+    fn peek_any(&self, lits: &[&str]) -> bool {
+        lits.iter().any(|l| self.s[self.i..].starts_with(l.as_bytes()))
+    }
+
     fn value(&mut self, depth: usize) -> Result<Json, String> {
         if depth > MAX_DEPTH {
             return Err(self.err("nested too deeply"));
@@ -104,13 +111,12 @@ impl Parser<'_> {
             Some(b'{') => self.object(depth),
             Some(b'[') => self.array(depth),
             Some(b'"') => self.string().map(Json::Str),
+            Some(b'-') if self.peek_any(&["-Infinity"]) => Err(self.err(NON_FINITE)),
             Some(b'-' | b'0'..=b'9') => self.number(),
             Some(_) if self.eat("true") => Ok(Json::Bool(true)),
             Some(_) if self.eat("false") => Ok(Json::Bool(false)),
             Some(_) if self.eat("null") => Ok(Json::Null),
-            Some(_) if self.eat("NaN") || self.eat("Infinity") || self.eat("-Infinity") => Err(self.err(
-                "NaN and Infinity are not JSON (a Python driver should use json.dumps(..., allow_nan=False) and never send non-finite values)",
-            )),
+            Some(_) if self.peek_any(&["NaN", "Infinity"]) => Err(self.err(NON_FINITE)),
             Some(&c) => Err(self.err(&format!("unexpected character {:?}, expected a value", c as char))),
         }
     }
@@ -327,7 +333,7 @@ mod tests {
     #[test]
     fn numbers_round_trip_exactly() {
         // Python's repr of doubles that hold f32 values, and awkward doubles.
-        for x in [0.10000000149011612f64, -3.1415927410125732, 1e-300, 2.2250738585072014e-308, 123456789.123456789, 0.1 + 0.2] {
+        for x in [0.10000000149011612f64, -3.1415927410125732, 1e-300, 2.2250738585072014e-308, 123_456_789.123_456_79, 0.1 + 0.2] {
             let mut s = String::new();
             write_f64(&mut s, x);
             let Json::Num(t) = Json::parse(&s).unwrap() else { panic!() };

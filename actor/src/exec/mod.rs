@@ -20,7 +20,7 @@
 //!   restarts in a row without a completed step the env gives up with an
 //!   error naming the command, the last failure and the driver's last
 //!   stderr lines;
-//! - [`SafeStopHandle`] (from any thread) and [`ExecEnv::safe_stop`] send
+//! - [`ExecHandle::safe_stop`] (from any thread) and [`ExecEnv::safe_stop`] send
 //!   `safe_stop` and end the current episode at its next step; the
 //!   [`Watchdog`] tells the actor process when to use them (no fresh
 //!   parameter snapshot for T seconds, or the learner gone).
@@ -155,15 +155,58 @@ pub struct ExecStats {
     pub stale_replies: u64,
     /// `safe_stop` messages sent.
     pub safe_stops: u64,
+    /// Steps that ended the episode without a reply from the driver
+    /// (timeout, failure, driver error, pending safe-stop): their
+    /// observation is the previous one repeated and their reward is 0, and
+    /// their action may not have been carried out. An acting loop that
+    /// compares this counter before and after a step knows which steps
+    /// were cut.
+    pub cut_steps: u64,
 }
 
-/// State shared with [`SafeStopHandle`]s.
+/// The counters behind [`ExecStats`], shared with [`ExecHandle`]s.
+#[derive(Default)]
+struct Counters {
+    starts: AtomicU64,
+    restarts: AtomicU64,
+    steps: AtomicU64,
+    step_timeouts: AtomicU64,
+    failures: AtomicU64,
+    driver_errors: AtomicU64,
+    stale_replies: AtomicU64,
+    safe_stops: AtomicU64,
+    cut_steps: AtomicU64,
+}
+
+fn bump(c: &AtomicU64) {
+    c.fetch_add(1, Ordering::Relaxed);
+}
+
+impl Counters {
+    fn snapshot(&self) -> ExecStats {
+        let g = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        ExecStats {
+            starts: g(&self.starts),
+            restarts: g(&self.restarts),
+            steps: g(&self.steps),
+            step_timeouts: g(&self.step_timeouts),
+            failures: g(&self.failures),
+            driver_errors: g(&self.driver_errors),
+            stale_replies: g(&self.stale_replies),
+            safe_stops: g(&self.safe_stops),
+            cut_steps: g(&self.cut_steps),
+        }
+    }
+}
+
+/// State shared with [`ExecHandle`]s.
+#[derive(Default)]
 struct Shared {
     /// The live driver's stdin writer (`None` between drivers).
     link: Mutex<Option<mpsc::Sender<Vec<u8>>>>,
     /// A safe-stop was requested; the episode ends at the next step.
     stop_requested: AtomicBool,
-    safe_stops: AtomicU64,
+    counters: Counters,
 }
 
 impl Shared {
@@ -175,28 +218,37 @@ impl Shared {
     fn safe_stop(&self, reason: &str) {
         self.stop_requested.store(true, Ordering::SeqCst);
         if self.send(&protocol::safe_stop_request(reason)) {
-            self.safe_stops.fetch_add(1, Ordering::Relaxed);
+            bump(&self.counters.safe_stops);
         }
     }
 }
 
-/// Sends `safe_stop` to an [`ExecEnv`]'s driver from anywhere (another
-/// thread, a signal-watching loop) without borrowing the env, and makes
-/// the env end the current episode (truncated) at its next step, without
-/// sending that step's action. The next reset resumes.
+/// A handle on an [`ExecEnv`] usable from anywhere (another thread, the
+/// acting loop that only holds a `Box<dyn Env>`) without borrowing the env:
+/// it sends `safe_stop` and reads the counters.
 #[derive(Clone)]
-pub struct SafeStopHandle(Arc<Shared>);
+pub struct ExecHandle(Arc<Shared>);
 
-impl SafeStopHandle {
-    /// Stop moving now; `reason` is passed to the driver for its log.
+impl ExecHandle {
+    /// Tells the driver to stop moving now (`reason` goes to its log) and
+    /// makes the env end the current episode (truncated) at its next step,
+    /// without sending that step's action. The next reset resumes.
     pub fn safe_stop(&self, reason: &str) {
         self.0.safe_stop(reason);
     }
+
+    /// The env's counters now.
+    pub fn stats(&self) -> ExecStats {
+        self.0.counters.snapshot()
+    }
 }
 
-impl std::fmt::Debug for SafeStopHandle {
+impl std::fmt::Debug for ExecHandle {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SafeStopHandle").field("stop_requested", &self.0.stop_requested.load(Ordering::Relaxed)).finish()
+        f.debug_struct("ExecHandle")
+            .field("stop_requested", &self.0.stop_requested.load(Ordering::Relaxed))
+            .field("stats", &self.stats())
+            .finish()
     }
 }
 
@@ -256,7 +308,6 @@ pub struct ExecEnv {
     restarts_in_row: u32,
     gave_up: Option<String>,
     last_failure: Option<String>,
-    stats: ExecStats,
 }
 
 impl std::fmt::Debug for ExecEnv {
@@ -275,6 +326,34 @@ pub fn make(task: &str, options: &EnvOptions) -> Result<ExecEnv, EnvError> {
     let line = task.strip_prefix(TASK_PREFIX).unwrap_or(task);
     let opts = ExecOptions::from_env_options(task, options)?;
     ExecEnv::spawn(line, opts)
+}
+
+/// Checks that a driver's spec fits the task the learner trains on: the
+/// same observation layout (field sizes in order) and the same number of
+/// action components, so the learner's networks and the replay's records
+/// fit both. Names, bounds and limits may differ (a real sensor's range is
+/// not the simulator's).
+pub fn check_layout(driver: &EnvSpec, trained: &EnvSpec) -> Result<(), EnvError> {
+    let sizes = |s: &EnvSpec| s.obs.iter().map(|f| format!("{}:{}", f.name, f.size)).collect::<Vec<_>>().join(", ");
+    let same_obs = driver.obs.len() == trained.obs.len() && driver.obs.iter().zip(&trained.obs).all(|(a, b)| a.size == b.size);
+    if !same_obs || driver.action_dim != trained.action_dim {
+        return Err(EnvError::BadOption {
+            task: driver.name.clone(),
+            option: "env",
+            reason: format!(
+                "the driver's layout does not fit the trained task '{}': observation [{}] ({} values) and {} actions, \
+                 but the task has [{}] ({} values) and {} actions",
+                trained.name,
+                sizes(driver),
+                driver.obs_dim(),
+                driver.action_dim,
+                sizes(trained),
+                trained.obs_dim(),
+                trained.action_dim
+            ),
+        });
+    }
+    Ok(())
 }
 
 fn backend(task: &str, message: String) -> EnvError {
@@ -327,7 +406,7 @@ impl ExecEnv {
             step_timeout: MIN_STEP_TIMEOUT,
             driver_name: None,
             driver: None,
-            shared: Arc::new(Shared { link: Mutex::new(None), stop_requested: AtomicBool::new(false), safe_stops: AtomicU64::new(0) }),
+            shared: Arc::new(Shared::default()),
             tail: Arc::new(Mutex::new(VecDeque::new())),
             sink,
             next_id: 1,
@@ -339,7 +418,6 @@ impl ExecEnv {
             restarts_in_row: 0,
             gave_up: None,
             last_failure: None,
-            stats: ExecStats::default(),
             spec: placeholder,
             opts,
         };
@@ -355,7 +433,7 @@ impl ExecEnv {
         };
         let spec = env.apply_options(hello.spec);
         env.step_timeout = env.opts.step_timeout.unwrap_or_else(|| {
-            Duration::from_secs_f64(spec.control_period_s * STEP_TIMEOUT_PERIODS).max(MIN_STEP_TIMEOUT)
+            Duration::try_from_secs_f64(spec.control_period_s * STEP_TIMEOUT_PERIODS).unwrap_or(Duration::MAX).max(MIN_STEP_TIMEOUT)
         });
         env.clock = EpisodeClock::new(spec.max_episode_steps);
         env.last_obs = vec![0.0; spec.obs_dim()];
@@ -395,7 +473,7 @@ impl ExecEnv {
     }
 
     pub fn stats(&self) -> ExecStats {
-        ExecStats { safe_stops: self.shared.safe_stops.load(Ordering::Relaxed), ..self.stats }
+        self.shared.counters.snapshot()
     }
 
     /// The last failure, timeout or driver error, as logged.
@@ -408,9 +486,10 @@ impl ExecEnv {
         self.tail.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned().collect()
     }
 
-    /// A handle that sends `safe_stop` from anywhere (see [`SafeStopHandle`]).
-    pub fn safe_stop_handle(&self) -> SafeStopHandle {
-        SafeStopHandle(self.shared.clone())
+    /// A handle that sends `safe_stop` and reads the counters from
+    /// anywhere (see [`ExecHandle`]).
+    pub fn handle(&self) -> ExecHandle {
+        ExecHandle(self.shared.clone())
     }
 
     /// Tells the driver to stop moving now and ends the current episode at
@@ -442,7 +521,7 @@ impl ExecEnv {
         // driver's own children too.
         std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
         let mut child = cmd.spawn().map_err(StartError::Spawn)?;
-        self.stats.starts += 1;
+        bump(&self.shared.counters.starts);
         let pid = child.id();
         let stdin = child.stdin.take().expect("piped stdin");
         let stdout = child.stdout.take().expect("piped stdout");
@@ -463,7 +542,7 @@ impl ExecEnv {
     }
 
     fn await_hello(&mut self, d: &mut Driver) -> Result<protocol::Hello, String> {
-        let deadline = Instant::now() + self.opts.hello_timeout;
+        let deadline = deadline_after(self.opts.hello_timeout);
         let cmd = &self.command;
         let body = match recv(d, deadline) {
             Got::Frame(b) => b,
@@ -517,7 +596,7 @@ impl ExecEnv {
     }
 
     fn fail_driver(&mut self, what: String) {
-        self.stats.failures += 1;
+        bump(&self.shared.counters.failures);
         let pid = self.pid().map(|p| p.to_string()).unwrap_or_else(|| "-".into());
         eprintln!(
             "exec driver `{}` (pid {pid}) failed: {what}; the episode ends (truncated) and the driver is restarted at the next reset",
@@ -539,7 +618,7 @@ impl ExecEnv {
     /// Sends a request and waits for the reply with its id (dropping late
     /// replies to earlier requests).
     fn request(&mut self, body: &str, id: u64, kind: &str, context: &str, timeout: Duration) -> Wait {
-        let deadline = Instant::now() + timeout;
+        let deadline = deadline_after(timeout);
         self.shared.send(body);
         let Some(d) = self.driver.as_mut() else { return Wait::Failed("no driver is running".into()) };
         loop {
@@ -553,7 +632,7 @@ impl ExecEnv {
                         Err(e) => return Wait::Failed(e.to_string()),
                     };
                     if env.id.is_some_and(|i| i < id) {
-                        self.stats.stale_replies += 1;
+                        bump(&self.shared.counters.stale_replies);
                         continue;
                     }
                     if env.kind == "error" && env.id.is_none_or(|i| i == id) {
@@ -579,12 +658,8 @@ impl ExecEnv {
     /// Ends the episode as truncated, repeating the last observation.
     fn cut_episode(&mut self) -> Step {
         self.open = false;
+        bump(&self.shared.counters.cut_steps);
         Step { obs: self.last_obs.clone(), reward: 0.0, terminated: false, truncated: true, info: self.last_info.clone() }
-    }
-
-    fn backoff(&self) -> Duration {
-        let k = self.restarts_in_row.saturating_sub(1).min(30);
-        self.opts.restart_backoff.saturating_mul(1 << k).min(self.opts.restart_backoff_max)
     }
 
     /// Restarts the driver if it is not running (with backoff, giving up
@@ -606,8 +681,8 @@ impl ExecEnv {
                 return Err(backend(&self.spec.name, msg));
             }
             self.restarts_in_row += 1;
-            self.stats.restarts += 1;
-            let wait = self.backoff();
+            bump(&self.shared.counters.restarts);
+            let wait = backoff(&self.opts, self.restarts_in_row);
             eprintln!("exec driver `{}`: restart {} in a row in {wait:?}", self.command, self.restarts_in_row);
             std::thread::sleep(wait);
             match self.start_driver() {
@@ -626,7 +701,7 @@ impl ExecEnv {
                 }
                 Err(StartError::Spawn(e)) => self.last_failure = Some(format!("could not start the driver: {e}")),
                 Err(StartError::Other(msg)) => {
-                    self.stats.failures += 1;
+                    bump(&self.shared.counters.failures);
                     self.last_failure = Some(msg);
                 }
             }
@@ -655,18 +730,23 @@ impl ExecEnv {
                     Err(e) => self.fail_driver(e.to_string()),
                 },
                 Wait::DriverError(m) => {
-                    self.stats.driver_errors += 1;
+                    bump(&self.shared.counters.driver_errors);
                     self.last_failure = Some(format!("reset: the driver reported: {m}"));
                     return Err(backend(&self.spec.name, format!("driver `{}` could not reset: {m}", self.command)));
                 }
                 Wait::Timeout => {
-                    self.shared.safe_stop("reset timed out");
                     self.fail_driver(format!("reset reply: none within {timeout:?}"));
                 }
                 Wait::Failed(m) => self.fail_driver(m),
             }
         }
     }
+}
+
+/// The wait before restart number `k` of a row (1-based): the initial
+/// backoff, doubled for each further restart, at most the maximum.
+fn backoff(opts: &ExecOptions, k: u32) -> Duration {
+    opts.restart_backoff.saturating_mul(1 << k.saturating_sub(1).min(30)).min(opts.restart_backoff_max)
 }
 
 enum StartError {
@@ -679,6 +759,13 @@ enum Got {
     Bad(FrameError),
     Eof,
     Timeout,
+}
+
+/// `now + d`, saturating far in the future (a timeout of `Duration::MAX`
+/// means "wait for ever").
+fn deadline_after(d: Duration) -> Instant {
+    let now = Instant::now();
+    now.checked_add(d).unwrap_or_else(|| now + Duration::from_secs(100 * 365 * 24 * 3600))
 }
 
 fn recv(d: &mut Driver, deadline: Instant) -> Got {
@@ -701,7 +788,7 @@ fn exit_note(child: &mut Child) -> String {
 }
 
 fn wait_exit(child: &mut Child, within: Duration) -> Option<ExitStatus> {
-    let deadline = Instant::now() + within;
+    let deadline = deadline_after(within);
     loop {
         match child.try_wait() {
             Ok(Some(s)) => return Some(s),
@@ -829,7 +916,7 @@ impl env::Env for ExecEnv {
             Wait::Reply(env) => match protocol::parse_step(&env, &self.spec) {
                 Ok(r) => {
                     self.restarts_in_row = 0;
-                    self.stats.steps += 1;
+                    bump(&self.shared.counters.steps);
                     let mut truncated = self.clock.tick(r.terminated) || r.truncated;
                     if self.shared.stop_requested.swap(false, Ordering::SeqCst) {
                         truncated = true; // stopped during the step: the episode is over
@@ -845,7 +932,7 @@ impl env::Env for ExecEnv {
                 }
             },
             Wait::Timeout => {
-                self.stats.step_timeouts += 1;
+                bump(&self.shared.counters.step_timeouts);
                 let what = format!("step {n}: no reply within {} ms", timeout.as_millis());
                 eprintln!("exec driver `{}`: {what}; sent safe_stop, the episode ends (truncated)", self.command);
                 self.shared.safe_stop(&what);
@@ -853,7 +940,7 @@ impl env::Env for ExecEnv {
                 Ok(self.cut_episode())
             }
             Wait::DriverError(m) => {
-                self.stats.driver_errors += 1;
+                bump(&self.shared.counters.driver_errors);
                 let what = format!("step {n}: the driver reported: {m}");
                 eprintln!("exec driver `{}`: {what}; sent safe_stop, the episode ends (truncated)", self.command);
                 self.shared.safe_stop(&what);
@@ -887,5 +974,44 @@ impl Drop for ExecEnv {
         if let Some(d) = self.driver.take() {
             self.shutdown(d);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pendulum::{spec, Variant};
+
+    #[test]
+    fn check_layout_compares_observation_sizes_and_action_dim() {
+        let p = spec(Variant::Partial);
+        let mut renamed = p.clone();
+        renamed.name = "real-pendulum".into();
+        renamed.obs[0].name = "c".into();
+        renamed.action_high = vec![1.0];
+        check_layout(&renamed, &p).unwrap();
+        let e = check_layout(&spec(Variant::Full), &p).unwrap_err().to_string();
+        assert!(e.contains("(3 values)") && e.contains("(2 values)") && e.contains("'pendulum-p'"), "{e}");
+        let mut merged = p.clone();
+        merged.obs = vec![proto::spec::ObsField::new("cs", 2, -1.0, 1.0)];
+        assert!(check_layout(&merged, &p).is_err(), "same total, other fields");
+    }
+
+    #[test]
+    fn options_from_env_options() {
+        let o = EnvOptions { step_timeout: Some(Duration::from_millis(40)), max_episode_steps: Some(9), ..Default::default() };
+        let x = ExecOptions::from_env_options("exec:x", &o).unwrap();
+        assert_eq!((x.step_timeout, x.max_episode_steps, x.reset_timeout), (Some(Duration::from_millis(40)), Some(9), Duration::from_secs(60)));
+        let bad = EnvOptions { step_timeout: Some(Duration::ZERO), ..Default::default() };
+        assert!(matches!(ExecOptions::from_env_options("exec:x", &bad), Err(EnvError::BadOption { option: "step_timeout", .. })));
+        let bad = EnvOptions { action_repeat: Some(2), ..Default::default() };
+        assert!(matches!(ExecOptions::from_env_options("exec:x", &bad), Err(EnvError::BadOption { option: "action_repeat", .. })));
+    }
+
+    #[test]
+    fn backoff_doubles_up_to_the_limit() {
+        let opts = ExecOptions { restart_backoff: Duration::from_millis(500), restart_backoff_max: Duration::from_secs(10), ..Default::default() };
+        let waits: Vec<_> = [1u32, 2, 3, 4, 5, 6, 7, 1000].iter().map(|&k| backoff(&opts, k).as_millis()).collect();
+        assert_eq!(waits, [500, 1000, 2000, 4000, 8000, 10000, 10000, 10000]);
     }
 }

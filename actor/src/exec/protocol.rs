@@ -562,7 +562,7 @@ mod tests {
             (ok.replace("[0.25]", "[]"), "step reply: field \"info.scalars\": expected 1 numbers (the spec's info names: torque), got 0"),
             (ok.replace(",\"privileged\":[0.0,1.0]", ""), "step reply: field \"info.privileged\": is missing (the spec declares 2 privileged values)"),
             (ok.replace("\"id\":2", "\"id\":\"2\""), "step reply: field \"id\": expected a non-negative integer, got \"2\""),
-            ("{\"type\":\"step\",\"obs\":[1.0,0.0],\"reward\":NaN}".to_string(), "step reply: invalid JSON at byte 41: NaN and Infinity are not JSON (a Python driver should use json.dumps(..., allow_nan=False) and never send non-finite values)"),
+            ("{\"type\":\"step\",\"obs\":[1.0,0.0],\"reward\":NaN}".to_string(), "step reply: invalid JSON at byte 40: NaN and Infinity are not JSON (a Python driver should use json.dumps(..., allow_nan=False) and never send non-finite values)"),
         ];
         for (body, want) in cases {
             assert_eq!(step(&body).unwrap_err().to_string(), want);

@@ -2,7 +2,7 @@
 //! parameter snapshot, it expires when none arrived for `timeout` (or at
 //! once when tripped, e.g. because the learner is gone). The actor process
 //! checks it between steps; on expiry it sends a safe-stop to every
-//! [`super::ExecEnv`] (through a [`super::SafeStopHandle`]) and pauses
+//! [`super::ExecEnv`] (through an [`super::ExecHandle`]) and pauses
 //! until the watchdog is fed again.
 
 use std::time::{Duration, Instant};
