@@ -333,16 +333,11 @@ impl Learner {
         let resets = reset_steps(&keep);
         let prev_a = &batch.prev_action * keep.unsqueeze(-1);
 
-        let prof = std::env::var("LP").is_ok();
-        let mut tick = crate::bench::process_cpu_s();
-        let mut lap = |what: &str| { let now = crate::bench::process_cpu_s(); if prof { eprintln!("  {what}: {:.1} ms", (now - tick) * 1e3); } tick = now; };
-        lap("prep");
         let fwd = match arch {
             Arch::Tcl => self.forward_tcl(&batch, &keep, &resets, &prev_a),
             Arch::Lstm => self.forward_lstm(&batch, &keep, &resets, &prev_a, actor_on),
             Arch::Fc => self.forward_fc(&batch, &keep),
         };
-        lap("forward");
         let mut step_mask = train(&batch.mask);
         if let Some(k) = &fwd.known {
             step_mask = step_mask * k;
@@ -366,7 +361,6 @@ impl Learner {
             losses::td_target(&r, &term, self.cfg.gamma, &next_q)
         });
         let l_critic = losses::critic_loss(&q1, &q2, &y, &crit_mask);
-        lap("critic+target");
 
         // --- (5)-(7): TCL.
         let nan = || Tensor::from(f32::NAN).to_device(self.device);
@@ -383,7 +377,6 @@ impl Learner {
             _ => (None, nan(), nan(), nan()),
         };
 
-        lap("tcl");
         // --- (3): actor, every policy_delay updates.
         let (l_actor, bc_lambda) = match (&fwd.actor_feat, actor_on) {
             (Some(feat), true) => {
@@ -399,7 +392,6 @@ impl Learner {
             _ => (None, nan()),
         };
 
-        lap("actor");
         // --- One backward pass of the summed losses.
         let mut total: Option<Tensor> = None;
         let mut add = |l: &Tensor| total = Some(match total.take() { Some(t) => t + l, None => l.shallow_clone() });
@@ -415,7 +407,6 @@ impl Learner {
         let total = total.expect("at least one loss");
         let grads = self.backward(&total, &fwd.manual)?;
 
-        lap("backward");
         // --- Optimiser steps and EMA.
         let stepped = [
             arch == Arch::Tcl && (tcl_on || losses.critic),
@@ -443,7 +434,6 @@ impl Learner {
             self.update_targets();
         }
 
-        lap("adam+ema");
         let scalars = Tensor::stack(
             &[
                 l_critic.detach(),
@@ -497,24 +487,18 @@ impl Learner {
 
     /// TD3+TCL: z = f(o), q = h(z, a_prev), k = g(o, r) online and target.
     fn forward_tcl(&self, batch: &Batch, keep: &Tensor, resets: &[bool], prev_a: &Tensor) -> Forward {
-        let prof = std::env::var("LP2").is_ok();
-        let mut tick = crate::bench::process_cpu_s();
-        let mut lap = |what: &str| { let now = crate::bench::process_cpu_s(); if prof { eprintln!("    {what}: {:.1} ms", (now - tick) * 1e3); } tick = now; };
+
         let (b, tq) = (self.burn_in, batch.t() - self.burn_in);
         let train = |x: &Tensor| x.narrow(1, b, tq);
         let Trunk::Tcl { f, h } = &self.online.trunk else { unreachable!("TCL trunk") };
         let g = self.online.g.as_ref().expect("TCL has g");
         let z = f.forward(&batch.obs);
         let z_leaf = z.detach().set_requires_grad(true);
-        lap("f");
         let (hs, trace) = h.lstm.forward(&Tensor::cat(&[z.detach(), prev_a.shallow_clone()], 2), keep, resets);
-        lap("lstm");
         let hs_leaf = hs.narrow(1, b, tq).detach().set_requires_grad(true);
         let q = h.head.forward(&hs_leaf);
-        lap("head");
         let key_in = Tensor::cat(&[train(&batch.obs), train(&batch.reward).unsqueeze(-1)], 2);
         let k = g.forward(&key_in);
-        lap("g");
         let (z_t, q_t, k_t) = tch::no_grad(|| {
             let Trunk::Tcl { f: ft, h: ht } = &self.target.trunk else { unreachable!("TCL trunk") };
             let z_t = ft.forward(&batch.obs);
@@ -523,7 +507,6 @@ impl Learner {
             let k_t = self.target.g.as_ref().expect("TCL has g").forward(&key_in);
             (z_t, q_t, k_t)
         });
-        lap("targets");
         let feat = Tensor::cat(&[train(&z_leaf), q.shallow_clone()], 2);
         let ratio = self.cfg.critic_lr / self.cfg.encoder_lr;
         let critic_feat = if ratio != 1.0 && ratio.is_finite() { scale_grad(&feat, ratio) } else { feat.shallow_clone() };
