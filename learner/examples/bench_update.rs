@@ -102,7 +102,9 @@ fn main() {
                     torch.push(reference(obs, act, threads, args.iters, &cfg.learner));
                 }
             }
-            for (clock, pick) in [("wall", (|t: &UpdateTiming| t.wall_ms) as fn(&UpdateTiming) -> f64), ("cpu", |t| t.cpu_ms)] {
+            for (clock, pick) in
+                [("wall", (|t: &UpdateTiming| t.wall_ms) as fn(&UpdateTiming) -> f64), ("cpu", |t| t.cpu_ms)]
+            {
                 let (rmin, rmed) = min_median(rust.iter().map(pick).collect());
                 if torch.is_empty() {
                     println!("{name:<11} {threads:>7} {clock:>5} {rmin:>10.1} / {rmed:>9.1} {:>22} {:>16}", "-", "-");

@@ -88,7 +88,11 @@ impl ActingNet {
     /// Rejects wrong lengths and non-finite values without changing the net.
     pub fn load_flat(&mut self, flat: &[f32]) -> Result<()> {
         if flat.len() != self.num_floats() {
-            return Err(LearnerError::SnapshotLength { expected: self.num_floats(), got: flat.len(), layout_hash: self.hash });
+            return Err(LearnerError::SnapshotLength {
+                expected: self.num_floats(),
+                got: flat.len(),
+                layout_hash: self.hash,
+            });
         }
         if let Some(index) = flat.iter().position(|v| !v.is_finite()) {
             return Err(LearnerError::SnapshotNotFinite { index, value: flat[index] });
@@ -98,19 +102,19 @@ impl ActingNet {
         Ok(())
     }
 
+    /// Widths of the state tensors (h, c).
+    fn state_widths(&self) -> (i64, i64) {
+        match self.algo.arch() {
+            Arch::Tcl | Arch::Lstm => (self.dims.lstm, self.dims.lstm),
+            Arch::Fc => ((nets::FRAME_STACK - 1) * self.dims.obs, 0),
+        }
+    }
+
     /// A zero state for `envs` environments.
     pub fn initial_state(&self, envs: i64) -> ActState {
         let opts = (Kind::Float, self.device);
-        match self.algo.arch() {
-            Arch::Tcl | Arch::Lstm => ActState {
-                h: Tensor::zeros([envs, self.dims.lstm], opts),
-                c: Tensor::zeros([envs, self.dims.lstm], opts),
-            },
-            Arch::Fc => ActState {
-                h: Tensor::zeros([envs, (nets::FRAME_STACK - 1) * self.dims.obs], opts),
-                c: Tensor::zeros([envs, 0], opts),
-            },
-        }
+        let (hw, cw) = self.state_widths();
+        ActState { h: Tensor::zeros([envs, hw], opts), c: Tensor::zeros([envs, cw], opts) }
     }
 
     /// One deterministic policy step for E envs: `obs [E, obs_dim]`,
@@ -118,19 +122,28 @@ impl ActingNet {
     /// episode on this step. Returns `a_t [E, act_dim]` in env units (within
     /// the action bounds; exploration noise is the actor's business) and the
     /// next state.
-    pub fn act_step(&self, obs: &Tensor, prev_action: &Tensor, first: &[bool], state: &ActState) -> Result<(Tensor, ActState)> {
+    pub fn act_step(
+        &self,
+        obs: &Tensor,
+        prev_action: &Tensor,
+        first: &[bool],
+        state: &ActState,
+    ) -> Result<(Tensor, ActState)> {
         let e = first.len() as i64;
         let check = |what: &'static str, x: &Tensor, want: [i64; 2]| -> Result<()> {
             if x.size() != want {
-                return Err(LearnerError::Acting { what, reason: format!("has shape {:?}, expected {want:?}", x.size()) });
+                return Err(LearnerError::Acting {
+                    what,
+                    reason: format!("has shape {:?}, expected {want:?}", x.size()),
+                });
             }
             Ok(())
         };
         check("obs", obs, [e, self.dims.obs])?;
         check("prev_action", prev_action, [e, self.dims.act])?;
-        let fresh = self.initial_state(e);
-        check("state.h", &state.h, [e, fresh.h.size()[1]])?;
-        check("state.c", &state.c, [e, fresh.c.size()[1]])?;
+        let (h_width, c_width) = self.state_widths();
+        check("state.h", &state.h, [e, h_width])?;
+        check("state.c", &state.c, [e, c_width])?;
         tch::no_grad(|| {
             let obs = obs.to_device(self.device).to_kind(Kind::Float);
             let keep: Vec<f32> = first.iter().map(|f| if *f { 0.0 } else { 1.0 }).collect();

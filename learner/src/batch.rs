@@ -123,7 +123,14 @@ impl Batch {
                 None => vec![n, t],
             };
             if x.size() != want {
-                return Err(LearnerError::batch(name, format!("has shape {:?}, expected {want:?} (N, T = burn_in + l1 + l2{})", x.size(), if dim.is_some() { ", dim" } else { "" })));
+                return Err(LearnerError::batch(
+                    name,
+                    format!(
+                        "has shape {:?}, expected {want:?} (N, T = burn_in + l1 + l2{})",
+                        x.size(),
+                        if dim.is_some() { ", dim" } else { "" }
+                    ),
+                ));
             }
             if x.kind() != Kind::Float {
                 return Err(LearnerError::batch(name, format!("has kind {:?}, expected Float (f32)", x.kind())));

@@ -78,7 +78,16 @@ pub fn update_ms(cfg: &Config, spec: &EnvSpec, warmup: usize, iters: usize) -> R
     let mut learner = Learner::new(cfg, spec, Device::Cpu, 0)?;
     let t = learner.window();
     let batches: Vec<Batch> = (0..4)
-        .map(|i| synthetic_batch(cfg.learner.batch_size as i64, t, spec.obs_dim() as i64, spec.action_dim as i64, 200, i as u64))
+        .map(|i| {
+            synthetic_batch(
+                cfg.learner.batch_size as i64,
+                t,
+                spec.obs_dim() as i64,
+                spec.action_dim as i64,
+                200,
+                i as u64,
+            )
+        })
         .collect();
     for i in 0..warmup {
         learner.update(&batches[i % batches.len()])?;

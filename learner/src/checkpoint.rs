@@ -75,17 +75,18 @@ impl Learner {
 
     fn manifest(&self) -> Manifest {
         let opts = [self.opt.encoder.as_ref(), Some(&self.opt.critic), Some(&self.opt.actor)];
-        let groups = [self.online_groups.encoder.as_ref(), Some(&self.online_groups.critic), Some(&self.online_groups.actor)]
-            .into_iter()
-            .zip(opts)
-            .filter_map(|(g, o)| Some((g?, o?)))
-            .map(|(g, o)| GroupManifest {
-                name: g.name().to_string(),
-                numel: g.numel(),
-                layout_hash: format!("{:016x}", layout_hash(&g.layout())),
-                adam_step: o.step,
-            })
-            .collect();
+        let groups =
+            [self.online_groups.encoder.as_ref(), Some(&self.online_groups.critic), Some(&self.online_groups.actor)]
+                .into_iter()
+                .zip(opts)
+                .filter_map(|(g, o)| Some((g?, o?)))
+                .map(|(g, o)| GroupManifest {
+                    name: g.name().to_string(),
+                    numel: g.numel(),
+                    layout_hash: format!("{:016x}", layout_hash(&g.layout())),
+                    adam_step: o.step,
+                })
+                .collect();
         Manifest {
             format: FORMAT,
             algo: self.algo.name().to_string(),
@@ -103,7 +104,8 @@ impl Learner {
     pub fn read_manifest(dir: &Path) -> Result<Manifest> {
         let path = dir.join(MANIFEST_FILE);
         let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-        let m: Manifest = toml::from_str(&text).map_err(|e| LearnerError::checkpoint(&path, format!("manifest does not parse: {e}")))?;
+        let m: Manifest = toml::from_str(&text)
+            .map_err(|e| LearnerError::checkpoint(&path, format!("manifest does not parse: {e}")))?;
         if m.format != FORMAT {
             return Err(LearnerError::checkpoint(&path, format!("format {} (this build reads {FORMAT})", m.format)));
         }
@@ -124,13 +126,22 @@ impl Learner {
             return Err(differ("algo", m.algo, mine.algo));
         }
         if (m.obs_dim, m.act_dim) != (mine.obs_dim, mine.act_dim) {
-            return Err(differ("(obs_dim, act_dim)", format!("{:?}", (m.obs_dim, m.act_dim)), format!("{:?}", (mine.obs_dim, mine.act_dim))));
+            return Err(differ(
+                "(obs_dim, act_dim)",
+                format!("{:?}", (m.obs_dim, m.act_dim)),
+                format!("{:?}", (mine.obs_dim, mine.act_dim)),
+            ));
         }
-        let names = |g: &[GroupManifest]| g.iter().map(|g| format!("{}:{}", g.name, g.layout_hash)).collect::<Vec<_>>().join(", ");
-        if m.groups.len() != mine.groups.len() || m.groups.iter().zip(&mine.groups).any(|(a, b)| a.name != b.name || a.layout_hash != b.layout_hash) {
+        let names = |g: &[GroupManifest]| {
+            g.iter().map(|g| format!("{}:{}", g.name, g.layout_hash)).collect::<Vec<_>>().join(", ")
+        };
+        if m.groups.len() != mine.groups.len()
+            || m.groups.iter().zip(&mine.groups).any(|(a, b)| a.name != b.name || a.layout_hash != b.layout_hash)
+        {
             return Err(differ("the network layout (group:hash)", names(&m.groups), names(&mine.groups)));
         }
-        let seed = u64::from_str_radix(&m.seed, 16).map_err(|e| LearnerError::checkpoint(&mpath, format!("seed {:?}: {e}", m.seed)))?;
+        let seed = u64::from_str_radix(&m.seed, 16)
+            .map_err(|e| LearnerError::checkpoint(&mpath, format!("seed {:?}: {e}", m.seed)))?;
         let tpath = dir.join(&m.tensors);
         let stored: HashMap<String, Tensor> = Tensor::read_safetensors(&tpath)
             .map_err(|e| LearnerError::checkpoint(&tpath, format!("cannot read tensors: {e}")))?
@@ -143,14 +154,25 @@ impl Learner {
                 return Err(LearnerError::checkpoint(&tpath, format!("tensor `{name}` is missing")));
             };
             if s.size() != t.size() || s.kind() != Kind::Float {
-                return Err(LearnerError::checkpoint(&tpath, format!("tensor `{name}` has shape {:?} kind {:?}, expected {:?} Float", s.size(), s.kind(), t.size())));
+                return Err(LearnerError::checkpoint(
+                    &tpath,
+                    format!(
+                        "tensor `{name}` has shape {:?} kind {:?}, expected {:?} Float",
+                        s.size(),
+                        s.kind(),
+                        t.size()
+                    ),
+                ));
             }
             if !bool::try_from(s.isfinite().all()).unwrap_or(false) {
                 return Err(LearnerError::checkpoint(&tpath, format!("tensor `{name}` holds NaN or Inf")));
             }
         }
         if stored.len() != wanted.len() {
-            return Err(LearnerError::checkpoint(&tpath, format!("holds {} tensors, expected {}", stored.len(), wanted.len())));
+            return Err(LearnerError::checkpoint(
+                &tpath,
+                format!("holds {} tensors, expected {}", stored.len(), wanted.len()),
+            ));
         }
         tch::no_grad(|| {
             for (name, t) in &wanted {

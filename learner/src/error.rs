@@ -28,6 +28,10 @@ pub enum LearnerError {
     #[error("batch field `{field}`: {reason}")]
     Batch { field: &'static str, reason: String },
 
+    /// An update produced NaN or Inf; nothing was changed.
+    #[error("update {update}: {what} is not finite; the update was rejected and no parameter changed (check rewards and learning rates)")]
+    NonFinite { what: String, update: u64 },
+
     /// Acting-network inputs or state of the wrong shape.
     #[error("act_step `{what}`: {reason}")]
     Acting { what: &'static str, reason: String },

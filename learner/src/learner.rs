@@ -27,6 +27,11 @@
 //! critic gradient in one Adam; the critic's part is scaled by
 //! `critic_lr / encoder_lr` (exact for plain SGD, 1 with the defaults), so
 //! one backward through the LSTM serves both losses.
+//!
+//! Inputs are checked ([`Batch::validate`]) and an update whose gradients
+//! are not finite is rejected before any parameter changes
+//! ([`LearnerError::NonFinite`]), so the networks and their snapshots stay
+//! finite.
 
 use crate::adam::Adam;
 use crate::batch::Batch;
@@ -220,7 +225,11 @@ impl Learner {
     /// ([`crate::rng`]).
     pub fn new(cfg: &Config, spec: &EnvSpec, device: Device, seed: u64) -> Result<Learner> {
         let lc = cfg.learner.clone();
-        lc.validate().map_err(|e| LearnerError::Config { key: "learner".into(), value: String::new(), reason: e.to_string() })?;
+        lc.validate().map_err(|e| LearnerError::Config {
+            key: "learner".into(),
+            value: String::new(),
+            reason: e.to_string(),
+        })?;
         let algo = Algo::parse(&lc.algo)?;
         let dims = Dims::new(&lc, spec)?;
         if device.is_cuda() && !tch::Cuda::is_available() {
@@ -316,7 +325,7 @@ impl Learner {
         batch.validate(t_len, self.dims.obs, self.dims.act)?;
         let batch = batch.to_device(self.device);
         let arch = self.algo.arch();
-        let delay_step = self.updates % self.cfg.policy_delay as u64 == 0;
+        let delay_step = self.updates.is_multiple_of(self.cfg.policy_delay as u64);
         let actor_on = delay_step && losses.actor;
         let tcl_on = losses.tcl && arch == Arch::Tcl;
         if !(losses.critic || actor_on || tcl_on) {
@@ -340,7 +349,11 @@ impl Learner {
         };
         let mut step_mask = train(&batch.mask);
         if let Some(k) = &fwd.known {
-            step_mask = step_mask * k;
+            // Not `*=`: step_mask is a view of the caller's batch.
+            #[allow(clippy::assign_op_pattern)]
+            {
+                step_mask = step_mask * k;
+            }
         }
         let crit_mask = step_mask.narrow(1, 0, tq - 1);
 
@@ -353,7 +366,8 @@ impl Learner {
             let next_a = self.target.pi.forward(&fwd.actor_feat_t.narrow(1, 1, tq - 1));
             let mut rng = SplitMix64::new(self.seed, NOISE_STREAM.wrapping_add(self.updates));
             let std_normal = rng.normal(&next_a.size(), self.device);
-            let eps = losses::target_policy_noise(&std_normal, self.cfg.target_noise, self.cfg.target_noise_clip, &self.half);
+            let eps =
+                losses::target_policy_noise(&std_normal, self.cfg.target_noise, self.cfg.target_noise_clip, &self.half);
             let next_a = (next_a + eps).maximum(&self.low).minimum(&self.high);
             let next_q = self.target.critic.min(&fwd.critic_feat_t.narrow(1, 1, tq - 1), &next_a);
             let r = train(&batch.reward).narrow(1, 0, tq - 1);
@@ -383,7 +397,14 @@ impl Learner {
                 let a_pi = self.online.pi.forward(feat);
                 let q_pi = self.online.critic.q1.forward_detached(&fwd.critic_feat.detach(), &a_pi);
                 if self.algo.behaviour_cloning() {
-                    let (l, lambda) = losses::td3_bc_actor_loss(&q_pi, &a_pi, &train(&batch.action), &self.half, &step_mask, self.cfg.bc_alpha);
+                    let (l, lambda) = losses::td3_bc_actor_loss(
+                        &q_pi,
+                        &a_pi,
+                        &train(&batch.action),
+                        &self.half,
+                        &step_mask,
+                        self.cfg.bc_alpha,
+                    );
                     (Some(l), lambda)
                 } else {
                     (Some(losses::actor_loss(&q_pi, &step_mask)), nan())
@@ -394,7 +415,12 @@ impl Learner {
 
         // --- One backward pass of the summed losses.
         let mut total: Option<Tensor> = None;
-        let mut add = |l: &Tensor| total = Some(match total.take() { Some(t) => t + l, None => l.shallow_clone() });
+        let mut add = |l: &Tensor| {
+            total = Some(match total.take() {
+                Some(t) => t + l,
+                None => l.shallow_clone(),
+            })
+        };
         if losses.critic {
             add(&l_critic);
         }
@@ -408,12 +434,11 @@ impl Learner {
         let grads = self.backward(&total, &fwd.manual)?;
 
         // --- Optimiser steps and EMA.
-        let stepped = [
-            arch == Arch::Tcl && (tcl_on || losses.critic),
-            losses.critic,
-            actor_on,
-        ];
+        let stepped = [arch == Arch::Tcl && (tcl_on || losses.critic), losses.critic, actor_on];
+        // All gradients first: a non-finite one rejects the whole update
+        // before anything changes.
         let mut norms = [f32::NAN; 3];
+        let mut steps: Vec<(usize, Tensor, Tensor)> = Vec::with_capacity(3);
         for (i, grads) in grads.into_iter().enumerate() {
             let Some(g) = grads else { continue };
             if !stepped[i] {
@@ -421,8 +446,16 @@ impl Learner {
             }
             let group = self.groups(false)[i].expect("group with gradients exists");
             let flat = group.flatten_grads(&g);
-            let param = group.flat().shallow_clone();
             norms[i] = flat.norm().double_value(&[]) as f32;
+            if !norms[i].is_finite() {
+                return Err(LearnerError::NonFinite {
+                    what: format!("gradient of the {} group (norm {})", group.name(), norms[i]),
+                    update: self.updates,
+                });
+            }
+            steps.push((i, group.flat().shallow_clone(), flat));
+        }
+        for (i, param, flat) in steps {
             let opt = match i {
                 ENC => self.opt.encoder.as_mut().expect("encoder optimiser"),
                 CRIT => &mut self.opt.critic,
@@ -480,14 +513,15 @@ impl Learner {
                 let n = o.prefix_numel(w);
                 let _ = t.flat().narrow(0, 0, n).lerp_(&o.flat().narrow(0, 0, n), self.cfg.encoder_tau);
             }
-            let _ = self.target_groups.critic.flat().shallow_clone().lerp_(self.online_groups.critic.flat(), self.cfg.tau);
-            let _ = self.target_groups.actor.flat().shallow_clone().lerp_(self.online_groups.actor.flat(), self.cfg.tau);
+            let _ =
+                self.target_groups.critic.flat().shallow_clone().lerp_(self.online_groups.critic.flat(), self.cfg.tau);
+            let _ =
+                self.target_groups.actor.flat().shallow_clone().lerp_(self.online_groups.actor.flat(), self.cfg.tau);
         })
     }
 
     /// TD3+TCL: z = f(o), q = h(z, a_prev), k = g(o, r) online and target.
     fn forward_tcl(&self, batch: &Batch, keep: &Tensor, resets: &[bool], prev_a: &Tensor) -> Forward {
-
         let (b, tq) = (self.burn_in, batch.t() - self.burn_in);
         let train = |x: &Tensor| x.narrow(1, b, tq);
         let Trunk::Tcl { f, h } = &self.online.trunk else { unreachable!("TCL trunk") };
@@ -497,19 +531,23 @@ impl Learner {
         let (hs, trace) = h.lstm.forward(&Tensor::cat(&[z.detach(), prev_a.shallow_clone()], 2), keep, resets);
         let hs_leaf = hs.narrow(1, b, tq).detach().set_requires_grad(true);
         let q = h.head.forward(&hs_leaf);
+        // k_t = g(o_t, r) with r the reward stored with step t (Algorithm 2
+        // samples o, a and r at the same indices).
         let key_in = Tensor::cat(&[train(&batch.obs), train(&batch.reward).unsqueeze(-1)], 2);
         let k = g.forward(&key_in);
         let (z_t, q_t, k_t) = tch::no_grad(|| {
             let Trunk::Tcl { f: ft, h: ht } = &self.target.trunk else { unreachable!("TCL trunk") };
             let z_t = ft.forward(&batch.obs);
-            let (hs_t, _) = ht.lstm.forward(&Tensor::cat(&[z_t.shallow_clone(), prev_a.shallow_clone()], 2), keep, resets);
+            let (hs_t, _) =
+                ht.lstm.forward(&Tensor::cat(&[z_t.shallow_clone(), prev_a.shallow_clone()], 2), keep, resets);
             let q_t = ht.head.forward(&hs_t.narrow(1, b, tq));
             let k_t = self.target.g.as_ref().expect("TCL has g").forward(&key_in);
             (z_t, q_t, k_t)
         });
         let feat = Tensor::cat(&[train(&z_leaf), q.shallow_clone()], 2);
         let ratio = self.cfg.critic_lr / self.cfg.encoder_lr;
-        let critic_feat = if ratio != 1.0 && ratio.is_finite() { scale_grad(&feat, ratio) } else { feat.shallow_clone() };
+        let critic_feat =
+            if ratio != 1.0 && ratio.is_finite() { scale_grad(&feat, ratio) } else { feat.shallow_clone() };
         let feat_t = Tensor::cat(&[train(&z_t), q_t.shallow_clone()], 2);
         Forward {
             critic_feat,
@@ -624,7 +662,8 @@ impl Learner {
                 put(ENC, "h.lstm.w_hh", lg.w_hh);
                 put(ENC, "h.lstm.b", lg.b);
                 let dz = or_zeros(&leaf_grads[0], z_leaf) + lg.x.expect("dx").narrow(2, 0, self.dims.z);
-                let f_params: Vec<Tensor> = f.layers.iter().flat_map(|l| [l.w.shallow_clone(), l.b.shallow_clone()]).collect();
+                let f_params: Vec<Tensor> =
+                    f.layers.iter().flat_map(|l| [l.w.shallow_clone(), l.b.shallow_clone()]).collect();
                 let surrogate = (z * dz).sum(Kind::Float);
                 let fg = Tensor::f_run_backward(&[surrogate], &f_params, false, false)?;
                 for (l, pair) in f.layers.iter().enumerate().zip(fg.chunks(2)) {
@@ -676,7 +715,9 @@ impl Learner {
             SnapshotSource::Online => &self.online_groups,
         };
         let flat = match &g.encoder {
-            Some(e) => Tensor::cat(&[e.flat().narrow(0, 0, e.prefix_numel(g.trunk_len)), g.actor.flat().shallow_clone()], 0),
+            Some(e) => {
+                Tensor::cat(&[e.flat().narrow(0, 0, e.prefix_numel(g.trunk_len)), g.actor.flat().shallow_clone()], 0)
+            }
             None => g.actor.flat().shallow_clone(),
         };
         Vec::<f32>::try_from(flat.to_device(Device::Cpu)).expect("f32 snapshot")

@@ -170,7 +170,14 @@ pub fn actor_loss(q_pi: &Tensor, mask: &Tensor) -> Tensor {
 /// TD3+BC's actor loss: `-lambda mean Q1(o, pi(o)) + mean |pi(o) - a|^2`
 /// with `lambda = bc_alpha / mean |Q1|` (not differentiated) and actions
 /// measured in half-ranges. Returns (loss, lambda).
-pub fn td3_bc_actor_loss(q_pi: &Tensor, pi: &Tensor, action: &Tensor, half: &Tensor, mask: &Tensor, bc_alpha: f64) -> (Tensor, Tensor) {
+pub fn td3_bc_actor_loss(
+    q_pi: &Tensor,
+    pi: &Tensor,
+    action: &Tensor,
+    half: &Tensor,
+    mask: &Tensor,
+    bc_alpha: f64,
+) -> (Tensor, Tensor) {
     let lambda = (bc_alpha / masked_mean(&q_pi.abs(), mask).clamp_min(1e-6)).detach();
     let bc = ((pi - action) / half).square().mean_dim(-1, false, Kind::Float);
     (-masked_mean(q_pi, mask) * &lambda + masked_mean(&bc, mask), lambda)
@@ -209,12 +216,14 @@ mod tests {
                     if !(ok(i, t) && ok(i, t + l) && !starts(i, t + 1, t + l)) {
                         continue;
                     }
-                    let cands: Vec<(i64, f64)> = (0..n).filter(|&m| ok(m, t + l)).map(|m| (m, score(i, t, m, t + l))).collect();
+                    let cands: Vec<(i64, f64)> =
+                        (0..n).filter(|&m| ok(m, t + l)).map(|m| (m, score(i, t, m, t + l))).collect();
                     let lse = cands.iter().map(|c| c.1.exp()).sum::<f64>().ln();
                     let pos = cands.iter().find(|c| c.0 == i).unwrap().1;
                     total += lse - pos;
                     count += 1.0;
-                    let best = cands.iter().cloned().fold((-1, f64::NEG_INFINITY), |a, c| if c.1 > a.1 { c } else { a });
+                    let best =
+                        cands.iter().cloned().fold((-1, f64::NEG_INFINITY), |a, c| if c.1 > a.1 { c } else { a });
                     hits += (best.0 == i) as i32 as f64;
                 }
             }
@@ -333,6 +342,22 @@ mod tests {
         let next = Tensor::from_slice(&[10.0f32, 10.0, 10.0]);
         let y = Vec::<f32>::try_from(td_target(&r, &term, 0.5, &next)).unwrap();
         assert_eq!(y, vec![6.0, 1.0, 6.0]);
+    }
+
+    #[test]
+    fn td3_bc_scales_q_by_alpha_over_mean_abs_q_and_adds_the_bc_term() {
+        let q = Tensor::from_slice(&[1.0f32, 3.0, 100.0]).set_requires_grad(true);
+        let mask = Tensor::from_slice(&[1.0f32, 1.0, 0.0]);
+        let pi = Tensor::from_slice(&[0.5f32, 0.0, 9.0]).view([3, 1]);
+        let a = Tensor::zeros([3, 1], (Kind::Float, Device::Cpu));
+        let half = Tensor::from_slice(&[0.5f32]);
+        let (loss, lambda) = td3_bc_actor_loss(&q, &pi, &a, &half, &mask, 2.5);
+        // lambda = 2.5 / mean|Q| = 2.5 / 2; loss = -lambda * 2 + mean((pi - a) / half)^2 = -2.5 + 0.5.
+        assert!((lambda.double_value(&[]) - 1.25).abs() < 1e-6);
+        assert!((loss.double_value(&[]) + 2.0).abs() < 1e-6);
+        // lambda is a constant for the gradient: dL/dQ = -lambda / 2 on valid rows.
+        let g = Vec::<f32>::try_from(Tensor::run_backward(&[loss], &[&q], false, false).remove(0)).unwrap();
+        assert_eq!(g, vec![-0.625, -0.625, 0.0]);
     }
 
     #[test]

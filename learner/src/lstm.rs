@@ -92,15 +92,16 @@ impl Lstm {
         for t in 0..t_len {
             let (mut hp, mut cp) = (h.get(t), c.get(t));
             if t > 0 && resets[t as usize] {
+                // New tensors, not `*=`: h and c keep the unmasked states.
                 let k = keep_tm.get(t);
-                hp = hp * &k;
-                cp = cp * &k;
+                (hp, cp) = (&hp * &k, &cp * &k);
             }
             let mut g = gates.get(t);
             let _ = g.addmm_(&hp, &w_hh);
             let _ = g.narrow(1, 0, 3 * hd).sigmoid_();
             let _ = g.narrow(1, 3 * hd, hd).tanh_();
-            let (gi, gf, go, gg) = (g.narrow(1, 0, hd), g.narrow(1, hd, hd), g.narrow(1, 2 * hd, hd), g.narrow(1, 3 * hd, hd));
+            let (gi, gf, go, gg) =
+                (g.narrow(1, 0, hd), g.narrow(1, hd, hd), g.narrow(1, 2 * hd, hd), g.narrow(1, 3 * hd, hd));
             let mut cn = c.get(t + 1);
             let _ = gf.mul_out(&cn, &cp);
             let _ = cn.addcmul_(&gi, &gg);
@@ -134,7 +135,8 @@ impl Lstm {
         for s in (0..steps).rev() {
             let t = s + stop;
             let g = tr.gates.get(t);
-            let (gi, gf, go, gg) = (g.narrow(1, 0, hd), g.narrow(1, hd, hd), g.narrow(1, 2 * hd, hd), g.narrow(1, 3 * hd, hd));
+            let (gi, gf, go, gg) =
+                (g.narrow(1, 0, hd), g.narrow(1, hd, hd), g.narrow(1, 2 * hd, hd), g.narrow(1, 3 * hd, hd));
             let reset = t > 0 && tr.resets[t as usize];
             let keep = tr.keep.get(t);
             let cp = if reset { tr.c.get(t) * &keep } else { tr.c.get(t) };
@@ -175,16 +177,14 @@ impl Lstm {
         let mut hp = tr.h.narrow(0, stop, steps);
         let first_reset = (stop.max(1)..t_len).any(|t| tr.resets[t as usize]);
         if first_reset {
-            hp = hp * tr.keep.narrow(0, stop, steps);
+            // A new tensor, not `*=`: the trace stays unmasked.
+            hp = &hp * tr.keep.narrow(0, stop, steps);
         }
         let w_hh = hp.reshape([steps * n, hd]).tr().mm(&da);
         let dx = need_dx.then(|| {
             let dx_tm = da.mm(&self.w_ih.detach().tr()).view([steps, n, self.input]);
-            let full = if stop > 0 {
-                Tensor::cat(&[Tensor::zeros([stop, n, self.input], opts), dx_tm], 0)
-            } else {
-                dx_tm
-            };
+            let full =
+                if stop > 0 { Tensor::cat(&[Tensor::zeros([stop, n, self.input], opts), dx_tm], 0) } else { dx_tm };
             full.transpose(0, 1)
         });
         LstmGrads { w_ih, w_hh, b, x: dx }
@@ -271,7 +271,12 @@ mod tests {
         let want = Tensor::run_backward(&[loss], &[&l.w_ih, &l.w_hh, &l.b, &x], false, false);
         let got = l.backward(&trace, &w_out, stop, true);
         let dx = got.x.unwrap();
-        for (name, g, w) in [("w_ih", &got.w_ih, &want[0]), ("w_hh", &got.w_hh, &want[1]), ("b", &got.b, &want[2]), ("x", &dx, &want[3])] {
+        for (name, g, w) in [
+            ("w_ih", &got.w_ih, &want[0]),
+            ("w_hh", &got.w_hh, &want[1]),
+            ("b", &got.b, &want[2]),
+            ("x", &dx, &want[3]),
+        ] {
             let d = max_abs_diff(g, w);
             assert!(d < 1e-5, "{name}: max diff {d}");
         }
@@ -288,7 +293,8 @@ mod tests {
         let x = Tensor::randn([2, 5, 3], (Kind::Float, Device::Cpu));
         let keep = Tensor::ones([2, 5], (Kind::Float, Device::Cpu));
         let (out, _) = l.forward(&x, &keep, &reset_steps(&keep));
-        let (mut h, mut c) = (Tensor::zeros([2, 6], (Kind::Float, Device::Cpu)), Tensor::zeros([2, 6], (Kind::Float, Device::Cpu)));
+        let (mut h, mut c) =
+            (Tensor::zeros([2, 6], (Kind::Float, Device::Cpu)), Tensor::zeros([2, 6], (Kind::Float, Device::Cpu)));
         tch::no_grad(|| {
             for t in 0..5 {
                 (h, c) = l.step(&x.select(1, t), &h, &c);

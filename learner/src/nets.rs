@@ -275,10 +275,10 @@ pub fn frame_stack(obs: &Tensor, keep: &Tensor) -> Tensor {
 pub fn stack_known(first: &Tensor) -> Tensor {
     let t_len = first.size()[1];
     let known = Tensor::ones_like(first);
-    let _ = known.narrow(1, 0, 1).copy_(&first.narrow(1, 0, 1));
+    known.narrow(1, 0, 1).copy_(&first.narrow(1, 0, 1));
     if t_len > 1 {
         let f01 = first.narrow(1, 0, 1).maximum(&first.narrow(1, 1, 1));
-        let _ = known.narrow(1, 1, 1).copy_(&f01);
+        known.narrow(1, 1, 1).copy_(&f01);
     }
     known
 }

@@ -72,6 +72,11 @@ impl GroupBuilder {
         self.entries.len()
     }
 
+    /// No parameter declared yet?
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+
     /// Moves every declared parameter into one flat buffer on the device and
     /// turns the layers' tensors into trainable views of it.
     pub fn finish(self) -> ParamGroup {

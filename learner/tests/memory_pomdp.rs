@@ -107,7 +107,7 @@ fn sample(buffer: &[Episode], n: usize, rng: &mut SplitMix64) -> Batch {
             let step = j < LEN;
             obs.extend_from_slice(&if j <= LEN { ep.obs[j] } else { [0.0, 0.0] });
             act.push(if step { ep.actions[j] } else { 0.0 });
-            prev.push(if j >= 1 && j <= LEN { ep.actions[j - 1] } else { 0.0 });
+            prev.push(if (1..=LEN).contains(&j) { ep.actions[j - 1] } else { 0.0 });
             rew.push(if step { ep.rewards[j] } else { 0.0 });
             term.push(if j == LEN - 1 { 1.0 } else { 0.0 });
             trunc.push(0.0);

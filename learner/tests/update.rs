@@ -213,7 +213,8 @@ fn acting_net_reproduces_the_learner_policy_step_by_step() {
             let want = l.window_actions(&b, source).unwrap();
             let mut st = net.initial_state(b.n());
             for t in 0..b.t() {
-                let first: Vec<bool> = Vec::<f32>::try_from(b.first.select(1, t)).unwrap().iter().map(|f| *f > 0.5).collect();
+                let first: Vec<bool> =
+                    Vec::<f32>::try_from(b.first.select(1, t)).unwrap().iter().map(|f| *f > 0.5).collect();
                 // a_{t-1} as recorded in the batch (the acting loop passes its own).
                 let prev = b.prev_action.select(1, t);
                 let (a, next) = net.act_step(&b.obs.select(1, t), &prev, &first, &st).unwrap();
@@ -266,4 +267,50 @@ fn cuda_without_a_gpu_is_a_clear_error() {
     let e = learner::device_from_config(&c.learner).unwrap_err();
     assert!(matches!(e, LearnerError::CudaUnavailable));
     assert!(e.to_string().contains("learner.device = \"cpu\""));
+}
+
+#[test]
+fn an_update_that_overflows_is_rejected_without_changes() {
+    let mut l = learner("td3-tcl", 1);
+    let mut b = batch(&l, 3);
+    // Finite input, but its square (the critic loss) overflows f32.
+    let _ = b.reward.fill_(3e38);
+    let before = state(&l);
+    let e = l.update(&b).unwrap_err();
+    assert!(matches!(e, LearnerError::NonFinite { update: 0, .. }), "{e}");
+    assert_bit_equal(&before, &state(&l));
+    assert_eq!(l.updates(), 0);
+    b = batch(&l, 3);
+    l.update(&b).unwrap();
+}
+
+#[test]
+fn burn_in_frames_lengthen_the_window_and_train() {
+    let mut c = config("td3-tcl");
+    c.replay.burn_in = 2;
+    let mut l = Learner::new(&c, &box_spec("t", OBS, ACT), Device::Cpu, 1).unwrap();
+    assert_eq!(l.window(), 2 + 3 + 3);
+    let b = batch(&l, 5);
+    let s = l.update(&b).unwrap();
+    assert!(s.critic_loss.is_finite() && s.info_nce.is_finite() && s.actor_loss.is_finite(), "{s:?}");
+    // Burn-in frames only warm the LSTM state: a batch that differs there
+    // changes the update (through the state), and one that differs only in
+    // the burn-in rewards and actions (never trained on) does not.
+    let mut a = learner_with(&c, 9);
+    let mut b2 = learner_with(&c, 9);
+    let x = batch(&a, 6);
+    let y = batch(&a, 6);
+    let _ = y.reward.narrow(1, 0, 2).fill_(5.0);
+    let _ = y.action.narrow(1, 0, 2).fill_(0.5);
+    let (sx, sy) = (a.update(&x).unwrap(), b2.update(&y).unwrap());
+    assert_eq!(format!("{sx:?}"), format!("{sy:?}"));
+    let mut c2 = learner_with(&c, 9);
+    let z = batch(&c2, 6);
+    let _ = z.obs.narrow(1, 0, 2).fill_(3.0);
+    let sz = c2.update(&z).unwrap();
+    assert_ne!(sx.critic_loss, sz.critic_loss);
+}
+
+fn learner_with(c: &Config, seed: u64) -> Learner {
+    Learner::new(c, &box_spec("t", OBS, ACT), Device::Cpu, seed).unwrap()
 }

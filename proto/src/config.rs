@@ -278,7 +278,7 @@ section! {
         tau: f64 = 0.005, Rule::Range(0.0, 1.0);
         /// EMA rate of the target encoders f', g', h' of (6).
         encoder_tau: f64 = 0.005, Rule::Range(0.0, 1.0);
-        /// Adam learning rate of the critics (and, through them, f and h).
+        /// Adam learning rate of the critics; their gradient into f and h is scaled by critic_lr / encoder_lr (f, h step with the encoder Adam).
         critic_lr: f64 = 3e-4, Rule::Range(0.0, 1.0);
         /// Adam learning rate of the actor.
         actor_lr: f64 = 3e-4, Rule::Range(0.0, 1.0);
