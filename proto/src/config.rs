@@ -295,15 +295,15 @@ section! {
         /// TD3+BC weight of the Q term (offline algorithms only).
         bc_alpha: f64 = 2.5, Rule::Range(0.0, 1e3);
         /// Width of the hidden layers of f, g, actor and critics.
-        hidden: usize = 256usize, Rule::Range(1.0, 65536.0);
+        hidden: usize = 128usize, Rule::Range(1.0, 65536.0);
         /// Size of z = f(o).
-        z_dim: usize = 64usize, Rule::Range(1.0, 65536.0);
+        z_dim: usize = 32usize, Rule::Range(1.0, 65536.0);
         /// LSTM hidden size of h.
-        lstm_hidden: usize = 128usize, Rule::Range(1.0, 65536.0);
+        lstm_hidden: usize = 64usize, Rule::Range(1.0, 65536.0);
         /// d_q: size of the query q = h(z, a).
-        d_q: usize = 64usize, Rule::Range(1.0, 65536.0);
+        d_q: usize = 32usize, Rule::Range(1.0, 65536.0);
         /// d_k: size of the key k = g(o, r).
-        d_k: usize = 64usize, Rule::Range(1.0, 65536.0);
+        d_k: usize = 32usize, Rule::Range(1.0, 65536.0);
         /// Updates per inserted env step, enforced by the replay's rate limiter (0 = as fast as possible).
         updates_per_step: f64 = 1.0, Rule::Range(0.0, 1e4);
         /// Publish a parameter snapshot every this many updates.

@@ -11,3 +11,4 @@ pub use limiter::RateLimiter;
 pub use store::{Dims, SequenceStore};
 pub mod metrics;
 pub mod server;
+pub mod staging;

@@ -6,6 +6,7 @@ use crate::checkpoint::{self, CheckpointError};
 use crate::limiter::{LimiterError, RateLimiter};
 use crate::metrics::{ActorLabel, ReasonLabel, ReplayMetrics};
 use crate::sample;
+use crate::staging::Staging;
 use crate::store::{Dims, SequenceStore};
 use proto::config::Replay as ReplayConfig;
 use proto::rng::Rng;
@@ -139,23 +140,15 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool) -> 
     let mut insert_blocked: Option<Instant> = None;
     let mut sample_blocked: Option<Instant> = None;
     let k = replay.per_batch();
+    let mut staging = Staging::new(opts.sizing.transition_buffer * opts.sizing.max_publishers);
     while !stop.load(Ordering::Relaxed) {
         let mut progress = false;
-        // Ingest as many transitions as the limiter allows.
-        let budget = replay.limiter.insert_budget(replay.store.len(), 4096);
-        if budget > 0 {
-            if let Some(s) = insert_blocked.take() {
-                metrics.insert_blocked_seconds.inc_by(s.elapsed().as_secs_f64());
-            }
-            let store = &mut replay.store;
-            let limiter = &mut replay.limiter;
+        // Take every actor's queued frames (while staging has room), then
+        // store as many as the limiter allows, actors in turn.
+        if staging.has_room() {
             let n = rx.drain(
-                budget as usize,
-                |f| {
-                    store.insert(f.header, f.obs, f.action);
-                    limiter.on_insert();
-                    metrics.inserted_by_actor.get_or_create(&ActorLabel { actor: f.header.actor }).inc();
-                },
+                usize::MAX,
+                |f| staging.push(&f),
                 |e| {
                     summary.rejected += 1;
                     metrics.rejected.get_or_create(&ReasonLabel { reason: e.reason() }).inc();
@@ -165,7 +158,21 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool) -> 
                 },
             )?;
             progress |= n > 0;
-        } else if insert_blocked.is_none() {
+        }
+        let budget = replay.limiter.insert_budget(replay.store.len(), 4096);
+        if budget > 0 {
+            if let Some(s) = insert_blocked.take() {
+                metrics.insert_blocked_seconds.inc_by(s.elapsed().as_secs_f64());
+            }
+            let store = &mut replay.store;
+            let limiter = &mut replay.limiter;
+            let n = staging.pop_fair(budget, |h, obs, act| {
+                store.insert(h, obs, act);
+                limiter.on_insert();
+                metrics.inserted_by_actor.get_or_create(&ActorLabel { actor: h.actor }).inc();
+            });
+            progress |= n > 0;
+        } else if insert_blocked.is_none() && !staging.is_empty() {
             insert_blocked = Some(Instant::now());
         }
         // Serve the learner.
@@ -207,13 +214,14 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool) -> 
             rx.wait(Duration::from_millis(50))?;
         }
     }
-    // Take what is still queued before the final checkpoint.
+    // Store what is still staged or queued before the final checkpoint.
+    rx.drain(usize::MAX, |f| staging.push(&f), |_| summary.rejected += 1)?;
     let store = &mut replay.store;
     let limiter = &mut replay.limiter;
-    rx.drain(usize::MAX, |f| {
-        store.insert(f.header, f.obs, f.action);
+    staging.pop_fair(u64::MAX, |h, obs, act| {
+        store.insert(h, obs, act);
         limiter.on_insert();
-    }, |_| summary.rejected += 1)?;
+    });
     if let Some(path) = &opts.checkpoint {
         checkpoint_now(&replay, path, opts, metrics, &mut summary)?;
     }

@@ -1,0 +1,115 @@
+//! Fair ingest. iceoryx2's subscriber always serves its first connection
+//! first, so a replay that takes only as many frames as the rate limiter
+//! allows would feed one actor and starve the others. Instead the replay
+//! empties every actor's queue into this bounded staging area (when it has
+//! room) and inserts from it round-robin across actors. While staging is
+//! full the replay takes nothing, so actors still feel backpressure.
+
+use proto::transport::Frame;
+use proto::wire::TransitionHeader;
+use std::collections::VecDeque;
+
+struct Staged {
+    header: TransitionHeader,
+    data: Vec<f32>,
+}
+
+/// Frames taken from shared memory and not yet stored, per actor.
+pub struct Staging {
+    queues: Vec<VecDeque<Staged>>,
+    total: usize,
+    capacity: usize,
+    next: usize,
+}
+
+impl Staging {
+    /// Holds up to about `capacity` frames (a drain may overshoot by what
+    /// the shared-memory queues held).
+    pub fn new(capacity: usize) -> Staging {
+        Staging { queues: Vec::new(), total: 0, capacity, next: 0 }
+    }
+
+    /// True when the replay may take more frames from shared memory.
+    pub fn has_room(&self) -> bool {
+        self.total < self.capacity
+    }
+
+    pub fn len(&self) -> usize {
+        self.total
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.total == 0
+    }
+
+    /// Copies a received frame in.
+    pub fn push(&mut self, f: &Frame<'_>) {
+        let a = f.header.actor as usize;
+        if self.queues.len() <= a {
+            self.queues.resize_with(a + 1, VecDeque::new);
+        }
+        let mut data = Vec::with_capacity(f.obs.len() + f.action.len());
+        data.extend_from_slice(f.obs);
+        data.extend_from_slice(f.action);
+        self.queues[a].push_back(Staged { header: *f.header, data });
+        self.total += 1;
+    }
+
+    /// Hands up to `budget` frames to `insert`, one actor after the other
+    /// (each actor's frames in their order). Returns how many.
+    pub fn pop_fair(&mut self, budget: u64, mut insert: impl FnMut(&TransitionHeader, &[f32], &[f32])) -> u64 {
+        let mut n = 0;
+        let k = self.queues.len();
+        let mut idle = 0;
+        while n < budget && self.total > 0 && idle < k {
+            let a = self.next % k;
+            self.next = (self.next + 1) % k;
+            match self.queues[a].pop_front() {
+                Some(s) => {
+                    let (obs, act) = s.data.split_at(s.header.obs_dim as usize);
+                    insert(&s.header, obs, act);
+                    self.total -= 1;
+                    n += 1;
+                    idle = 0;
+                }
+                None => idle += 1,
+            }
+        }
+        n
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pops_round_robin_in_per_actor_order() {
+        let mut s = Staging::new(100);
+        let obs = [0.0f32; 2];
+        let act = [0.0f32; 1];
+        // Actor 0 floods, actor 1 sends two.
+        for (actor, step) in [(0, 0), (0, 1), (0, 2), (0, 3), (1, 0), (1, 1)] {
+            let h = TransitionHeader { actor, step, obs_dim: 2, act_dim: 1, ..Default::default() };
+            s.push(&Frame { header: &h, obs: &obs, action: &act });
+        }
+        let mut got = Vec::new();
+        assert_eq!(s.pop_fair(4, |h, _, _| got.push((h.actor, h.step))), 4);
+        assert_eq!(got, vec![(0, 0), (1, 0), (0, 1), (1, 1)]);
+        got.clear();
+        assert_eq!(s.pop_fair(10, |h, _, _| got.push((h.actor, h.step))), 2);
+        assert_eq!(got, vec![(0, 2), (0, 3)]);
+        assert!(s.is_empty());
+    }
+
+    #[test]
+    fn room_is_bounded() {
+        let mut s = Staging::new(2);
+        let h = TransitionHeader { obs_dim: 1, ..Default::default() };
+        let f = Frame { header: &h, obs: &[1.0], action: &[] };
+        s.push(&f);
+        assert!(s.has_room());
+        s.push(&f);
+        assert!(!s.has_room());
+    }
+}
