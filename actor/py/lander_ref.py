@@ -18,6 +18,8 @@ Prints per step "step <8 observation values> reward terminated truncated"
 
 import sys
 
+from episodes import read_episodes
+
 import gymnasium as gym
 import numpy as np
 
@@ -41,23 +43,7 @@ class ScriptedRandom:
         return np.array([low + (high - low) * self._unit() for _ in range(n)]).reshape(size)
 
 
-def episodes(path):
-    current = None
-    with open(path) as f:
-        for line in f:
-            parts = line.split()
-            if not parts:
-                continue
-            if parts[0] == "episode":
-                if current is not None:
-                    yield current
-                current = ([], [])
-            elif parts[0] == "u":
-                current[0].extend(float(v) for v in parts[1:])
-            elif parts[0] == "a":
-                current[1].append([float(v) for v in parts[1:]])
-    if current is not None:
-        yield current
+
 
 
 def fmt(values):
@@ -67,7 +53,9 @@ def fmt(values):
 def main():
     env = gym.make("LunarLander-v3", continuous=True)
     out = []
-    for units, actions in episodes(sys.argv[1]):
+    for ep in read_episodes(sys.argv[1]):
+        units = [u for line in ep.get("u", []) for u in line]
+        actions = ep.get("a", [])
         env.unwrapped._np_random = ScriptedRandom(units)
         obs, _ = env.reset()
         out.append("reset " + fmt(obs))

@@ -19,30 +19,15 @@ after each episode.
 
 import sys
 
+from episodes import read_episodes
+
 import gymnasium as gym
 import gymnasium_robotics
 import mujoco
 import numpy as np
 
 
-def episodes(path):
-    current = None
-    with open(path) as f:
-        for line in f:
-            parts = line.split()
-            if not parts:
-                continue
-            key, values = parts[0], [float(v) for v in parts[1:]]
-            if key == "episode":
-                if current is not None:
-                    yield current
-                current = {"seed": int(parts[1]), "actions": []}
-            elif key == "a":
-                current["actions"].append(values)
-            else:
-                current[key] = values
-    if current is not None:
-        yield current
+
 
 
 def fmt(values):
@@ -59,7 +44,9 @@ def main():
         if model.sensor_type[i] == mujoco.mjtSensor.mjSENS_TOUCH
     ]
     out = []
-    for ep in episodes(sys.argv[1]):
+    for rec in read_episodes(sys.argv[1]):
+        ep = {k: v[0] for k, v in rec.items() if k not in ("episode", "a")}
+        ep["seed"], ep["actions"] = int(rec["episode"][0]), rec.get("a", [])
         state = {
             "qpos": np.array(ep["qpos"], dtype=np.float64),
             "qvel": np.array(ep["qvel"], dtype=np.float64),

@@ -13,31 +13,20 @@ repr form) and "end" after each episode.
 
 import sys
 
+from episodes import read_episodes
+
 import gymnasium as gym
 import numpy as np
 
 
-def episodes(path):
-    current = None
-    with open(path) as f:
-        for line in f:
-            parts = line.split()
-            if not parts:
-                continue
-            if parts[0] == "episode":
-                if current is not None:
-                    yield current
-                current = ([float(parts[1]), float(parts[2])], [])
-            elif parts[0] == "a":
-                current[1].append(float(parts[1]))
-    if current is not None:
-        yield current
+
 
 
 def main():
     env = gym.make("Pendulum-v1")
     out = []
-    for state, actions in episodes(sys.argv[1]):
+    for ep in read_episodes(sys.argv[1]):
+        state, actions = ep["episode"], [a[0] for a in ep.get("a", [])]
         env.reset(seed=0)
         env.unwrapped.state = np.array(state, dtype=np.float64)
         for u in actions:

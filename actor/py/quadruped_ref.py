@@ -28,6 +28,8 @@ physics.render after the same visual edits the Rust renderer uses
 import os
 import sys
 
+from episodes import read_episodes
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
@@ -42,31 +44,16 @@ def flat(observation):
     return np.concatenate([np.asarray(v).ravel() for v in observation.values()])
 
 
-def records(path):
-    current = None
-    with open(path) as f:
-        for line in f:
-            parts = line.split()
-            if not parts:
-                continue
-            key, values = parts[0], [float(v) for v in parts[1:]]
-            if key == "episode":
-                if current is not None:
-                    yield current
-                current = {"repeat": int(parts[1]), "actions": []}
-            elif key == "a":
-                current["actions"].append(values)
-            else:
-                current[key] = values
-    if current is not None:
-        yield current
+
 
 
 def trajectories(path):
     env = suite.load("quadruped", "walk", task_kwargs={"random": 0})
     physics = env.physics
     out = []
-    for ep in records(path):
+    for rec in read_episodes(path):
+        ep = {k: v[0] for k, v in rec.items() if k not in ("episode", "a")}
+        ep["repeat"], ep["actions"] = int(rec["episode"][0]), rec.get("a", [])
         env.reset()
         with physics.reset_context():
             physics.data.qpos[:] = ep["qpos"]

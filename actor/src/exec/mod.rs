@@ -388,7 +388,7 @@ impl ExecEnv {
                 Sink::File(Arc::new(Mutex::new(f)))
             }
         };
-        let placeholder = EnvSpec {
+        let unknown_until_hello = EnvSpec {
             name: task.clone(),
             obs: vec![],
             action_dim: 0,
@@ -418,7 +418,7 @@ impl ExecEnv {
             restarts_in_row: 0,
             gave_up: None,
             last_failure: None,
-            spec: placeholder,
+            spec: unknown_until_hello,
             opts,
         };
         let (driver, hello) = match env.start_driver() {
