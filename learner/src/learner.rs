@@ -14,7 +14,8 @@
 //!
 //! One backward pass of the summed losses gives every gradient; the LSTMs
 //! are differentiated by hand ([`crate::lstm`]) from the gradient of their
-//! outputs, and f from the gradient of z. Which loss reaches which network:
+//! outputs, and f (the MLP, or for image observations the CNN of
+//! [`crate::conv`]) from the gradient of z. Which loss reaches which network:
 //!
 //! | loss            | f | g | h | W | critics | actor |
 //! |-----------------|---|---|---|---|---------|-------|
@@ -533,15 +534,15 @@ impl Learner {
         let q = h.head.forward(&hs_leaf);
         // k_t = g(o_t, r) with r the reward stored with step t (Algorithm 2
         // samples o, a and r at the same indices).
-        let key_in = Tensor::cat(&[train(&batch.obs), train(&batch.reward).unsqueeze(-1)], 2);
-        let k = g.forward(&key_in);
+        let (key_obs, key_r) = (train(&batch.obs), train(&batch.reward));
+        let k = g.forward(&key_obs, &key_r);
         let (z_t, q_t, k_t) = tch::no_grad(|| {
             let Trunk::Tcl { f: ft, h: ht } = &self.target.trunk else { unreachable!("TCL trunk") };
             let z_t = ft.forward(&batch.obs);
             let (hs_t, _) =
                 ht.lstm.forward(&Tensor::cat(&[z_t.shallow_clone(), prev_a.shallow_clone()], 2), keep, resets);
             let q_t = ht.head.forward(&hs_t.narrow(1, b, tq));
-            let k_t = self.target.g.as_ref().expect("TCL has g").forward(&key_in);
+            let k_t = self.target.g.as_ref().expect("TCL has g").forward(&key_obs, &key_r);
             (z_t, q_t, k_t)
         });
         let feat = Tensor::cat(&[train(&z_leaf), q.shallow_clone()], 2);
@@ -662,14 +663,21 @@ impl Learner {
                 put(ENC, "h.lstm.w_hh", lg.w_hh);
                 put(ENC, "h.lstm.b", lg.b);
                 let dz = or_zeros(&leaf_grads[0], z_leaf) + lg.x.expect("dx").narrow(2, 0, self.dims.z);
-                let f_params: Vec<Tensor> =
-                    f.layers.iter().flat_map(|l| [l.w.shallow_clone(), l.b.shallow_clone()]).collect();
+                // f's parameters are the encoder entries `f.*`, declared in
+                // the order of `f.params()` (MLP or CNN alike).
+                let f_params = f.params();
+                let f_names: Vec<String> = groups[ENC]
+                    .expect("TCL has an encoder group")
+                    .entries()
+                    .iter()
+                    .filter(|e| e.name.starts_with("f."))
+                    .map(|e| e.name.clone())
+                    .collect();
+                assert_eq!(f_names.len(), f_params.len(), "f's entries and parameters agree");
                 let surrogate = (z * dz).sum(Kind::Float);
                 let fg = Tensor::f_run_backward(&[surrogate], &f_params, false, false)?;
-                for (l, pair) in f.layers.iter().enumerate().zip(fg.chunks(2)) {
-                    let (i, _) = l;
-                    put(ENC, &format!("f.l{i}.w"), pair[0].shallow_clone());
-                    put(ENC, &format!("f.l{i}.b"), pair[1].shallow_clone());
+                for (name, g) in f_names.iter().zip(fg) {
+                    put(ENC, name, g);
                 }
             }
             Manual::Lstm { hc_leaf, trace_c, actor } => {

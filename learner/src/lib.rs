@@ -3,7 +3,8 @@
 //! Adam, and the [`Learner`] that runs one update per batch of replay
 //! windows (Algorithms 1-2 of the paper).
 //!
-//! Modules: [`nets`] (which networks each algorithm has), [`layers`] and
+//! Modules: [`nets`] (which networks each algorithm has), [`layers`],
+//! [`conv`] (the CNN f and g for image observations) and
 //! [`lstm`] (building blocks; the LSTM with in-window resets and a
 //! hand-written backward), [`params`] (flat parameter groups), [`rng`] (seeded streams), [`losses`]
 //! (one function per equation), [`adam`], [`batch`] (the input),
@@ -15,6 +16,7 @@ pub mod adam;
 pub mod batch;
 pub mod bench;
 pub mod checkpoint;
+pub mod conv;
 pub mod error;
 pub mod layers;
 pub mod learner;

@@ -10,6 +10,11 @@
 //! * `td3` (fc): actor and critics on a stack of the last 3 observations
 //!   (zeros before an episode's start).
 //!
+//! With an image observation ([`crate::conv::is_image_spec`]: one field
+//! `pixels`/`rgb`/`image` of 3x64x64) f and g's observation part are the
+//! CNN of [`crate::conv`] instead; the baselines keep their MLP / LSTM on
+//! the raw pixels.
+//!
 //! The `td3-bc*` variants use the same networks with the TD3+BC actor loss.
 //!
 //! The acting part — the trunk (f and h for TCL, the actor LSTM for
@@ -17,6 +22,7 @@
 //! code in the learner and in [`crate::ActingNet`], so their layouts agree by
 //! construction.
 
+use crate::conv::{self, KeyNet, ObsEncoder};
 use crate::error::{LearnerError, Result};
 use crate::layers::{Mlp, Policy, TwinCritic};
 use crate::lstm::Lstm;
@@ -106,6 +112,9 @@ pub struct Dims {
     pub lstm: i64,
     pub d_q: i64,
     pub d_k: i64,
+    /// The observation is one 3x64x64 image ([`conv::is_image_spec`]):
+    /// f and g use the CNN.
+    pub image: bool,
 }
 
 impl Dims {
@@ -126,6 +135,7 @@ impl Dims {
             lstm: cfg.lstm_hidden as i64,
             d_q: cfg.d_q as i64,
             d_k: cfg.d_k as i64,
+            image: conv::is_image_spec(spec),
         })
     }
 
@@ -164,7 +174,7 @@ pub struct QueryNet {
 #[derive(Debug)]
 pub enum Trunk {
     /// f and h of TD3+TCL.
-    Tcl { f: Mlp, h: QueryNet },
+    Tcl { f: ObsEncoder, h: QueryNet },
     /// The actor's own LSTM over [o_t, a_{t-1}].
     Lstm { rnn: Lstm },
     /// No parameters: the features are the frame stack.
@@ -176,7 +186,7 @@ impl Trunk {
     pub fn new(b: &mut GroupBuilder, arch: Arch, d: &Dims) -> Trunk {
         match arch {
             Arch::Tcl => Trunk::Tcl {
-                f: Mlp::new(b, "f", &[d.obs, d.hidden, d.z]),
+                f: ObsEncoder::new(b, "f", d.image, d.obs, d.hidden, d.z),
                 h: QueryNet {
                     lstm: Lstm::new(b, "h.lstm", d.z + d.act, d.lstm),
                     head: Mlp::new(b, "h.head", &[d.lstm, d.lstm, d.d_q]),
@@ -192,7 +202,7 @@ impl Trunk {
 pub struct Nets {
     pub trunk: Trunk,
     /// g of TD3+TCL.
-    pub g: Option<Mlp>,
+    pub g: Option<KeyNet>,
     /// W of (5), `[d_q, d_k]`.
     pub w: Option<Tensor>,
     /// The critics' LSTM of td3-lstm.
@@ -235,7 +245,7 @@ pub fn build(arch: Arch, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
             let mut enc = GroupBuilder::new("encoder", device, seed);
             let trunk = Trunk::new(&mut enc, arch, d);
             trunk_len = enc.len();
-            let g = Mlp::new(&mut enc, "g", &[d.obs + 1, d.hidden, d.d_k]);
+            let g = KeyNet::new(&mut enc, "g", d.image, d.obs, d.hidden, d.d_k);
             let w = enc.param("W", &[d.d_q, d.d_k], Init::Uniform(1.0 / (d.d_k as f64).sqrt()));
             (trunk, Some(g), Some(w), None, Some(enc))
         }

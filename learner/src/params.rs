@@ -18,6 +18,8 @@ pub enum Init {
     Uniform(f64),
     /// All zeros.
     Zeros,
+    /// All ones (LayerNorm gains).
+    Ones,
 }
 
 /// One tensor of a group: its name, shape and place in the flat buffer.
@@ -61,6 +63,7 @@ impl GroupBuilder {
                 Tensor::from_slice(&self.rng.uniform(numel as usize, -bound as f32, bound as f32)).view(shape)
             }
             Init::Zeros => Tensor::zeros(shape, (Kind::Float, Device::Cpu)),
+            Init::Ones => Tensor::ones(shape, (Kind::Float, Device::Cpu)),
         };
         self.entries.push((name.to_string(), shape.to_vec()));
         self.tensors.push(t.shallow_clone());

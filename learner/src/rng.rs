@@ -43,7 +43,10 @@ impl SplitMix64 {
     pub fn normal(&mut self, shape: &[i64], device: Device) -> Tensor {
         let n: i64 = shape.iter().product();
         let u = self.uniform(n as usize, -1.0, 1.0);
-        let t = Tensor::from_slice(&u).view(shape).to_device(device);
+        // A uniform that rounds to +-1 in f32 would give erfinv = +-inf:
+        // keep it one f32 step inside.
+        let edge = 1.0 - (f32::EPSILON / 2.0) as f64;
+        let t = Tensor::from_slice(&u).view(shape).to_device(device).clamp(-edge, edge);
         t.erfinv() * std::f64::consts::SQRT_2
     }
 }
@@ -80,6 +83,15 @@ mod tests {
             .collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
+    }
+
+    #[test]
+    fn normal_is_finite_at_the_edges() {
+        let t = Tensor::from_slice(&[1.0f32, -1.0, 0.99999994]).clamp(-(1.0 - (f32::EPSILON / 2.0) as f64), 1.0 - (f32::EPSILON / 2.0) as f64);
+        let x = t.erfinv();
+        assert!(bool::try_from(x.isfinite().all()).unwrap(), "{x}");
+        let big = SplitMix64::new(9, 1).normal(&[1 << 22], Device::Cpu);
+        assert!(bool::try_from(big.isfinite().all()).unwrap());
     }
 
     #[test]
