@@ -50,6 +50,15 @@ pub enum ServerError {
     Checkpoint(#[from] CheckpointError),
     #[error(transparent)]
     Limiter(#[from] LimiterError),
+    #[error("replay.capacity = {capacity} transitions of {per} bytes needs {need_gib:.1} GiB, but only {avail_gib:.1} GiB of memory is available: lower replay.capacity")]
+    Memory { capacity: usize, per: usize, need_gib: f64, avail_gib: f64 },
+}
+
+/// MemAvailable of /proc/meminfo in bytes (None where unreadable).
+fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    line.split_whitespace().nth(1)?.parse::<u64>().ok().map(|kb| kb * 1024)
 }
 
 /// What a server run did.
@@ -88,6 +97,14 @@ impl Replay {
         let mut limiter = RateLimiter::new(spi, r.min_size, r.spi_tolerance, per_batch as u64)?;
         let mut rng = Rng::seed_stream(opts.seed, 0x7e91a7);
         let mut restored = 0;
+        let per = SequenceStore::bytes_per_transition(opts.dims);
+        let need = (r.capacity * per) as u64;
+        if let Some(avail) = available_memory() {
+            if need > avail {
+                let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+                return Err(ServerError::Memory { capacity: r.capacity, per, need_gib: gib(need), avail_gib: gib(avail) });
+            }
+        }
         let resume = opts.checkpoint.as_ref().filter(|p| p.exists());
         let store = match (resume, &opts.dataset) {
             (Some(p), _) => {
