@@ -2,11 +2,14 @@
 //! frame, field `pixels`): f and g's observation part are the CNN of
 //! `learner::conv`. Tiny batches (N = 2, T = 4) keep these fast.
 
+mod common;
+
+use common::{assert_bit_equal, changed, state};
+
 use learner::bench::{box_spec, synthetic_batch};
 use learner::{ActingNet, Batch, Learner, Losses, SnapshotSource};
 use proto::spec::EnvSpec;
 use proto::Config;
-use std::collections::HashMap;
 use tch::{Device, Tensor};
 
 const OBS: usize = 3 * 64 * 64;
@@ -53,12 +56,6 @@ fn batch(l: &Learner, seed: u64) -> Batch {
     b.obs = b.obs.sigmoid();
     let _ = b.obs.get(0).get(1).fill_(0.0);
     b
-}
-
-fn changed(before: &HashMap<String, Tensor>, after: &HashMap<String, Tensor>) -> Vec<String> {
-    let mut v: Vec<String> = before.iter().filter(|(k, t)| !t.equal(&after[*k])).map(|(k, _)| k.clone()).collect();
-    v.sort();
-    v
 }
 
 fn assert_changes(losses: Losses, expect: &[&str]) -> Vec<String> {
@@ -141,18 +138,6 @@ fn acting_net_matches_the_learner_snapshot_for_images() {
         let d = (a - want.select(1, t)).abs().max().double_value(&[]);
         assert!(d < 1e-4, "step {t}: {d}");
         st = next;
-    }
-}
-
-fn state(l: &Learner) -> Vec<(String, Tensor)> {
-    l.state_tensors().into_iter().map(|(n, t)| (n, t.copy())).collect()
-}
-
-fn assert_bit_equal(a: &[(String, Tensor)], b: &[(String, Tensor)]) {
-    assert_eq!(a.len(), b.len());
-    for ((na, ta), (nb, tb)) in a.iter().zip(b) {
-        assert_eq!(na, nb);
-        assert!(ta.equal(tb), "{na} differs");
     }
 }
 

@@ -2,10 +2,13 @@
 //! the EMA of the targets, checkpoint round trips, snapshots and the acting
 //! network, and input checks.
 
+mod common;
+
+use common::{assert_bit_equal, changed, state};
+
 use learner::bench::{box_spec, synthetic_batch};
 use learner::{ActingNet, Batch, Learner, LearnerError, Losses, SnapshotSource};
 use proto::Config;
-use std::collections::HashMap;
 use tch::{Device, Kind, Tensor};
 
 const OBS: usize = 3;
@@ -39,12 +42,6 @@ fn learner(algo: &str, seed: u64) -> Learner {
 /// A batch with an episode start inside some windows (episodes of 4 steps).
 fn batch(l: &Learner, seed: u64) -> Batch {
     synthetic_batch(6, l.window(), OBS as i64, ACT as i64, 4, seed)
-}
-
-fn changed(before: &HashMap<String, Tensor>, after: &HashMap<String, Tensor>) -> Vec<String> {
-    let mut v: Vec<String> = before.iter().filter(|(k, t)| !t.equal(&after[*k])).map(|(k, _)| k.clone()).collect();
-    v.sort();
-    v
 }
 
 /// Updates a fresh learner once with only `losses` and checks that exactly
@@ -131,18 +128,6 @@ fn targets_are_the_ema_of_the_online_networks_on_delay_steps_only() {
     l.update(&b).unwrap();
     let t2 = l.target_params();
     assert!(changed(&t1, &t2).is_empty());
-}
-
-fn state(l: &Learner) -> Vec<(String, Tensor)> {
-    l.state_tensors().into_iter().map(|(n, t)| (n, t.copy())).collect()
-}
-
-fn assert_bit_equal(a: &[(String, Tensor)], b: &[(String, Tensor)]) {
-    assert_eq!(a.len(), b.len());
-    for ((na, ta), (nb, tb)) in a.iter().zip(b) {
-        assert_eq!(na, nb);
-        assert!(ta.equal(tb), "{na} differs");
-    }
 }
 
 #[test]
