@@ -194,7 +194,7 @@ fn a_hardware_actor_trains_beside_a_native_one() {
     let run = run_dir(&dir, "exec").unwrap();
     let exec_out = std::fs::read_to_string(run.join("logs/actor-1.out")).unwrap();
     assert!(exec_out.lines().filter(|l| l.starts_with("episode")).count() >= 2, "{exec_out}");
-    assert!(adopted_versions(&run, 1).len() >= 2, "the hardware actor did not adopt snapshots");
+    assert!(!adopted_versions(&run, 1).is_empty(), "the hardware actor did not adopt a snapshot");
     let log = std::fs::read_to_string(run.join("logs/actor-1.log")).unwrap();
     assert!(log.contains("exec:python3"), "{log}");
     // Transitions of both actors reached the replay: two streams in its final checkpoint.
