@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{assert_bit_equal, changed, state};
+use common::{assert_bit_equal, changed, state, tiny_config};
 
 use learner::bench::{box_spec, synthetic_batch};
 use learner::{ActingNet, Batch, Learner, Losses, SnapshotSource};
@@ -25,24 +25,7 @@ fn spec() -> EnvSpec {
 }
 
 fn config() -> Config {
-    let mut c = Config::default();
-    let l = &mut c.learner;
-    l.algo = "td3-tcl".into();
-    l.threads = 1;
-    l.batch_size = N as usize;
-    l.l1 = 2;
-    l.l2 = 2;
-    l.hidden = 16;
-    l.z_dim = 5;
-    l.lstm_hidden = 7;
-    l.d_q = 4;
-    l.d_k = 6;
-    l.tau = 0.1;
-    l.encoder_tau = 0.3;
-    l.critic_lr = 1e-2;
-    l.actor_lr = 2e-2;
-    l.encoder_lr = 5e-3;
-    c
+    tiny_config("td3-tcl", N as usize, 2, 2)
 }
 
 fn learner(seed: u64) -> Learner {

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{assert_bit_equal, changed, state};
+use common::{assert_bit_equal, changed, state, tiny_config};
 
 use learner::bench::{box_spec, synthetic_batch};
 use learner::{ActingNet, Batch, Learner, LearnerError, Losses, SnapshotSource};
@@ -15,24 +15,7 @@ const OBS: usize = 3;
 const ACT: usize = 2;
 
 fn config(algo: &str) -> Config {
-    let mut c = Config::default();
-    let l = &mut c.learner;
-    l.algo = algo.into();
-    l.threads = 1;
-    l.batch_size = 6;
-    l.l1 = 3;
-    l.l2 = 3;
-    l.hidden = 16;
-    l.z_dim = 5;
-    l.lstm_hidden = 7;
-    l.d_q = 4;
-    l.d_k = 6;
-    l.tau = 0.1;
-    l.encoder_tau = 0.3;
-    l.critic_lr = 1e-2;
-    l.actor_lr = 2e-2;
-    l.encoder_lr = 5e-3;
-    c
+    tiny_config(algo, 6, 3, 3)
 }
 
 fn learner(algo: &str, seed: u64) -> Learner {

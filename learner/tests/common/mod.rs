@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 use learner::Learner;
+use proto::Config;
 use std::collections::HashMap;
 use tch::Tensor;
 
@@ -24,4 +25,27 @@ pub fn assert_bit_equal(a: &[(String, Tensor)], b: &[(String, Tensor)]) {
         assert_eq!(na, nb);
         assert!(ta.equal(tb), "{na} differs");
     }
+}
+
+/// A config with tiny networks and large learning rates, so one update
+/// visibly changes every parameter it touches.
+pub fn tiny_config(algo: &str, batch: usize, l1: usize, l2: usize) -> Config {
+    let mut c = Config::default();
+    let l = &mut c.learner;
+    l.algo = algo.into();
+    l.threads = 1;
+    l.batch_size = batch;
+    l.l1 = l1;
+    l.l2 = l2;
+    l.hidden = 16;
+    l.z_dim = 5;
+    l.lstm_hidden = 7;
+    l.d_q = 4;
+    l.d_k = 6;
+    l.tau = 0.1;
+    l.encoder_tau = 0.3;
+    l.critic_lr = 1e-2;
+    l.actor_lr = 2e-2;
+    l.encoder_lr = 5e-3;
+    c
 }
