@@ -1,6 +1,7 @@
 """The episode files the Rust conformance tests write for the reference
 scripts: an `episode v...` line starts an episode; every other line
-`KEY v1 v2 ...` appends the list [v1, v2, ...] to the episode's KEY."""
+`KEY v1 v2 ...` appends the list [v1, v2, ...] to the episode's KEY; and
+the float format of the scripts' replies."""
 
 
 def read_episodes(path):
@@ -20,3 +21,8 @@ def read_episodes(path):
             else:
                 eps[-1].setdefault(key, []).append(values)
     return eps
+
+
+def fmt(values):
+    """Floats written so the Rust side reads back exactly the same values."""
+    return " ".join(repr(float(v)) for v in values)

@@ -18,7 +18,7 @@ Prints per step "step <8 observation values> reward terminated truncated"
 
 import sys
 
-from episodes import read_episodes
+from episodes import fmt, read_episodes
 
 import gymnasium as gym
 import numpy as np
@@ -44,10 +44,6 @@ class ScriptedRandom:
 
 
 
-
-
-def fmt(values):
-    return " ".join(repr(float(v)) for v in values)
 
 
 def main():

@@ -19,7 +19,7 @@ after each episode.
 
 import sys
 
-from episodes import read_episodes
+from episodes import fmt, read_episodes
 
 import gymnasium as gym
 import gymnasium_robotics
@@ -28,10 +28,6 @@ import numpy as np
 
 
 
-
-
-def fmt(values):
-    return " ".join(repr(float(v)) for v in values)
 
 
 def main():

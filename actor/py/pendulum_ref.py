@@ -13,7 +13,7 @@ repr form) and "end" after each episode.
 
 import sys
 
-from episodes import read_episodes
+from episodes import fmt, read_episodes
 
 import gymnasium as gym
 import numpy as np
@@ -31,11 +31,7 @@ def main():
         env.unwrapped.state = np.array(state, dtype=np.float64)
         for u in actions:
             obs, reward, terminated, truncated, _ = env.step(np.array([u], dtype=np.float32))
-            out.append(
-                "step "
-                + " ".join(repr(float(v)) for v in obs)
-                + f" {float(reward)!r} {int(terminated)} {int(truncated)}"
-            )
+            out.append(f"step {fmt(obs)} {float(reward)!r} {int(terminated)} {int(truncated)}")
             if terminated or truncated:
                 break
         out.append("end")

@@ -28,16 +28,12 @@ physics.render after the same visual edits the Rust renderer uses
 import os
 import sys
 
-from episodes import read_episodes
+from episodes import fmt, read_episodes
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 from dm_control import suite
-
-
-def fmt(values):
-    return " ".join(repr(float(v)) for v in values)
 
 
 def flat(observation):
