@@ -72,6 +72,8 @@ struct Status {
     version: u64,
     updates_rate: f64,
     last_eval: Option<(u64, f64, f64, f64)>,
+    /// Env steps of the run before this launch (a resume).
+    base_steps: u64,
 }
 
 impl Status {
@@ -89,6 +91,60 @@ impl Status {
         let min = self.actor_version.values().copied().min().unwrap_or(0);
         self.version.saturating_sub(min)
     }
+}
+
+/// One evaluation report: env steps, version, mean, std, success, episodes.
+struct EvalRow(u64, f64, f64, f64, f64, f64);
+
+impl Status {
+    /// Takes one report line of a child into the status; an `eval` line is
+    /// also handed to `on_eval`.
+    fn absorb(&mut self, role: Role, line: &str, on_eval: &mut dyn FnMut(EvalRow) -> Result<()>) -> Result<()> {
+        let (kind, kv) = fields(line);
+        match (role, kind.as_str()) {
+            (Role::Actor(i), "episode") => {
+                self.episodes += 1;
+                self.recent.push_back(num(&kv, "return"));
+                if self.recent.len() > 20 {
+                    self.recent.pop_front();
+                }
+                let e = self.actor_steps.entry(i).or_insert(0);
+                *e = (*e).max(num(&kv, "steps") as u64);
+            }
+            (Role::Actor(i), "adopted") => {
+                self.actor_version.insert(i, num(&kv, "version") as u64);
+            }
+            (Role::Actor(i), "done") => {
+                let e = self.actor_steps.entry(i).or_insert(0);
+                *e = (*e).max(num(&kv, "steps") as u64);
+            }
+            (Role::Actor(_), "eval") => {
+                let row = EvalRow(self.env_steps(self.base_steps), num(&kv, "version"), num(&kv, "mean"), num(&kv, "std"), num(&kv, "success"), num(&kv, "episodes"));
+                self.last_eval = Some((row.0, row.2, row.3, row.4));
+                on_eval(row)?;
+            }
+            (Role::Learner, "update") => {
+                self.updates = num(&kv, "updates") as u64;
+                self.version = num(&kv, "version") as u64;
+                self.updates_rate = num(&kv, "updates_per_s");
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
+fn write_eval(csv: &mut std::fs::File, e: &EvalRow, t: f64) -> Result<()> {
+    writeln!(csv, "{t:.1},{},{},{},{},{},{}", e.0, e.1, e.2, e.3, e.4, e.5)?;
+    csv.flush()?;
+    Ok(())
+}
+
+/// One row of metrics.csv.
+fn write_row(csv: &mut std::fs::File, t: f64, steps: u64, s: &Status, base: &Progress) -> Result<()> {
+    writeln!(csv, "{t:.1},{steps},{},{:.3},{},{:.2},{},{}", s.episodes + base.episodes, s.mean_return(), s.updates, s.updates_rate, s.version, s.lag())?;
+    csv.flush()?;
+    Ok(())
 }
 
 /// `key=value` pairs of a report line, after its first word.
@@ -211,7 +267,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         procs.push(Supervised { role: Role::Actor(i), args: a, child: None, restarts: 0, next_start: Instant::now(), finished: false });
     }
     let (tx, rx) = mpsc::channel::<(Role, String)>();
-    let mut status = Status::default();
+    let mut status = Status { base_steps: base.env_steps, ..Status::default() };
     let m = LaunchMetrics::default();
     if cfg.metrics.enabled {
         let mut registry = prometheus_client::registry::Registry::default();
@@ -261,45 +317,13 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         }
         // Reports.
         while let Ok((role, line)) = rx.try_recv() {
-            let (kind, kv) = fields(&line);
-            match (role, kind.as_str()) {
-                (Role::Actor(i), "episode") => {
-                    status.episodes += 1;
-                    status.recent.push_back(num(&kv, "return"));
-                    if status.recent.len() > 20 {
-                        status.recent.pop_front();
-                    }
-                    let s = num(&kv, "steps") as u64;
-                    let e = status.actor_steps.entry(i).or_insert(0);
-                    *e = (*e).max(s);
-                }
-                (Role::Actor(i), "adopted") => {
-                    status.actor_version.insert(i, num(&kv, "version") as u64);
-                }
-                (Role::Actor(i), "done") => {
-                    let e = status.actor_steps.entry(i).or_insert(0);
-                    *e = (*e).max(num(&kv, "steps") as u64);
-                }
-                (Role::Actor(_), "eval") => {
-                    let row = (status.env_steps(base.env_steps), num(&kv, "mean"), num(&kv, "std"), num(&kv, "success"));
-                    writeln!(eval_csv, "{:.1},{},{},{},{},{},{}", start.elapsed().as_secs_f64() + base.wall_s, row.0, num(&kv, "version"), row.1, row.2, row.3, num(&kv, "episodes"))?;
-                    eval_csv.flush()?;
-                    status.last_eval = Some((row.0, row.1, row.2, row.3));
-                }
-                (Role::Learner, "update") => {
-                    status.updates = num(&kv, "updates") as u64;
-                    status.version = num(&kv, "version") as u64;
-                    status.updates_rate = num(&kv, "updates_per_s");
-                }
-                _ => {}
-            }
+            status.absorb(role, &line, &mut |e| write_eval(&mut eval_csv, &e, start.elapsed().as_secs_f64() + base.wall_s))?;
         }
         let steps = status.env_steps(base.env_steps);
         if last_row.elapsed() >= Duration::from_secs(1) {
             last_row = Instant::now();
             let t = start.elapsed().as_secs_f64() + base.wall_s;
-            writeln!(metrics_csv, "{t:.1},{steps},{},{:.3},{},{:.2},{},{}", status.episodes + base.episodes, status.mean_return(), status.updates, status.updates_rate, status.version, status.lag())?;
-            metrics_csv.flush()?;
+            write_row(&mut metrics_csv, t, steps, &status, &base)?;
             m.env_steps.set(steps as i64);
             m.episodes.set((status.episodes + base.episodes) as i64);
             m.mean_return.set(status.mean_return());
@@ -346,13 +370,15 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             stop_child(p, Duration::from_secs(20));
         }
     }
-    while let Ok((role, line)) = rx.try_recv() {
-        if role == Role::Learner && line.starts_with("update") {
-            let (_, kv) = fields(&line);
-            status.updates = num(&kv, "updates") as u64;
-        }
+    // The children's last lines (an actor's final `done`, the learner's last
+    // `update`) may still be in their reader threads: take them all, then
+    // write the final row so metrics.csv ends where the run ended.
+    drop(tx);
+    while let Ok((role, line)) = rx.recv_timeout(Duration::from_secs(2)) {
+        status.absorb(role, &line, &mut |e| write_eval(&mut eval_csv, &e, start.elapsed().as_secs_f64() + base.wall_s))?;
     }
     let t = start.elapsed().as_secs_f64() + base.wall_s;
+    write_row(&mut metrics_csv, t, status.env_steps(base.env_steps), &status, &base)?;
     run.save_progress(&Progress { run_id: run_id.clone(), env_steps: status.env_steps(base.env_steps), episodes: status.episodes + base.episodes, updates: status.updates, wall_s: t })?;
     Transport::open(&run_id, "launcher-end", Sizing::from_config(&cfg))?.cleanup_dead_nodes();
     if interrupted {
