@@ -8,7 +8,7 @@
 //! The networks are behind the [`Policy`] trait so this crate does not
 //! depend on libtorch; the learner crate implements it.
 
-use crate::env::{Env, EnvError};
+use crate::env::{Env, EnvError, Info};
 use proto::rng::Rng;
 use proto::spec::EnvSpec;
 use proto::transport::{ParamsError, ParamsSubscriber, TransitionSender, TransportError};
@@ -29,6 +29,12 @@ pub trait Policy {
     /// previous actions [E, act_dim]; writes [E, act_dim] into `out`,
     /// advancing every env's recurrent state.
     fn act(&mut self, obs: &[f32], prev_action: &[f32], out: &mut [f32]);
+    /// The memory representation of env 0 after the last `act` (the LSTM
+    /// output that summarises o_0..t and a_0..t-1), for the latent-state
+    /// probe; None for a policy without a learned memory.
+    fn memory(&self) -> Option<Vec<f32>> {
+        None
+    }
 }
 
 /// How the actor behaves.
@@ -316,4 +322,51 @@ pub fn evaluate(env: &mut Box<dyn Env>, policy: &mut dyn Policy, episodes: usize
     let mean = returns.iter().sum::<f64>() / n;
     let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
     Ok(EvalResult { returns, mean, std, success: successes as f64 / n })
+}
+
+/// What [`visit_rollouts`] shows of one step: the observation o_t, the
+/// policy's memory right after it read o_t, and the info that came with o_t
+/// (its privileged state).
+pub struct Visit<'a> {
+    pub obs: &'a [f32],
+    pub memory: Option<Vec<f32>>,
+    pub info: &'a Info,
+}
+
+/// Runs a one-slot policy with Gaussian exploration noise `expl_noise` for
+/// `steps` env steps, in episodes seeded `seed`, `seed + 1`, ...; calls
+/// `visit` once per step. Returns the episodes begun.
+pub fn visit_rollouts(
+    env: &mut Box<dyn Env>,
+    policy: &mut dyn Policy,
+    steps: u64,
+    seed: u64,
+    expl_noise: f64,
+    mut visit: impl FnMut(Visit<'_>),
+) -> Result<u64, EnvError> {
+    let spec = env.spec().clone();
+    let mut rng = Rng::seed_stream(seed, 0x7072_6f62);
+    let (mut done_steps, mut episodes) = (0, 0);
+    let mut a = vec![0.0; spec.action_dim];
+    while done_steps < steps {
+        let r = env.reset(seed.wrapping_add(episodes))?;
+        episodes += 1;
+        policy.reset(0);
+        let (mut obs, mut info) = (r.obs, r.info);
+        let mut prev = vec![0.0; spec.action_dim];
+        while done_steps < steps {
+            policy.act(&obs, &prev, &mut a);
+            visit(Visit { obs: &obs, memory: policy.memory(), info: &info });
+            add_exploration_noise(&spec, expl_noise, &mut rng, &mut a);
+            let st = env.step(&a)?;
+            done_steps += 1;
+            prev.copy_from_slice(&a);
+            if st.done() {
+                break;
+            }
+            (obs, info) = (st.obs, st.info);
+        }
+    }
+    policy.reset(0);
+    Ok(episodes)
 }

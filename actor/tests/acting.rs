@@ -124,3 +124,44 @@ fn evaluation_is_deterministic_and_leaves_training_state_alone() {
     assert_eq!(p.state[0], 0, "state reset after evaluation");
     let _ = Evaluator { env: &mut env, policy: &mut p };
 }
+
+#[test]
+fn probe_rollouts_pair_each_observation_with_its_own_privileged_state() {
+    // The Linear policy's "memory" is its step counter since the reset.
+    struct Counting(Linear);
+    impl Policy for Counting {
+        fn param_len(&self) -> usize {
+            self.0.param_len()
+        }
+        fn layout_hash(&self) -> u64 {
+            self.0.layout_hash()
+        }
+        fn load_flat(&mut self, p: &[f32]) {
+            self.0.load_flat(p)
+        }
+        fn reset(&mut self, e: usize) {
+            self.0.reset(e)
+        }
+        fn act(&mut self, obs: &[f32], prev: &[f32], out: &mut [f32]) {
+            self.0.act(obs, prev, out)
+        }
+        fn memory(&self) -> Option<Vec<f32>> {
+            Some(vec![self.0.state[0] as f32])
+        }
+    }
+    let mut env = actor::make_env("pendulum-p", &Default::default()).unwrap();
+    let mut policy = Counting(Linear { w: vec![0.4, -0.3, 0.2], state: vec![0], obs_dim: 2 });
+    let mut seen = Vec::new();
+    let episodes = acting::visit_rollouts(&mut env, &mut policy, 450, 11, 0.1, |v| {
+        // pendulum-p shows (cos θ, sin θ); the privileged state is (θ, θ̇).
+        let th = v.info.privileged[0];
+        assert!((v.obs[0] - th.cos()).abs() < 1e-5 && (v.obs[1] - th.sin()).abs() < 1e-5, "obs {:?} vs θ {th}", v.obs);
+        seen.push(v.memory.unwrap()[0] as u64);
+    })
+    .unwrap();
+    assert_eq!(seen.len(), 450);
+    assert_eq!(episodes, 3, "200-step episodes");
+    // The memory restarts with every episode: 1..=200, 1..=200, 1..=50.
+    let want: Vec<u64> = (1..=200).chain(1..=200).chain(1..=50).collect();
+    assert_eq!(seen, want);
+}

@@ -8,6 +8,7 @@ mod cmd_learner;
 mod launch;
 mod plot;
 mod policy;
+mod probe;
 mod report;
 mod rundir;
 mod cmd_env;
@@ -39,6 +40,8 @@ enum Cmd {
     Learner(cmd_learner::LearnerCmd),
     /// Evaluate a run's (or a checkpoint's) policy: mean ± std return, success rate.
     Eval(report::EvalCmd),
+    /// Latent-state probe (paper Fig. 6): R² of the hidden state from the policy's memory.
+    Probe(probe::ProbeCmd),
     /// Learning curves of one or more runs to PNG.
     Plot(plot::PlotCmd),
     /// The sequence replay server (started by `tcl launch`, or by hand).
@@ -76,6 +79,7 @@ fn main() {
         Cmd::Learner(c) => c.run(),
         Cmd::Eval(c) => c.run(),
         Cmd::Plot(c) => c.run(),
+        Cmd::Probe(c) => c.run(),
         Cmd::Bench(BenchCmd::Transport(b)) => b.run(),
         Cmd::Bench(BenchCmd::Env { seconds }) => bench_env(seconds),
         Cmd::Bench(BenchCmd::Replay(b)) => b.run(),

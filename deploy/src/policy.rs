@@ -52,6 +52,10 @@ impl Policy for TorchPolicy {
         self.first.fill(false);
         a.contiguous().view([-1]).copy_data(out, out.len());
     }
+    fn memory(&self) -> Option<Vec<f32>> {
+        let h = self.net.memory(&self.state)?.get(0).contiguous();
+        Vec::<f32>::try_from(h).ok()
+    }
 }
 
 const MAGIC: &[u8; 8] = b"TCLACT01";

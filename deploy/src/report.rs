@@ -47,15 +47,26 @@ fn locate(target: &Path, config: Option<&Path>) -> Result<(Config, PathBuf)> {
     Ok((Config::from_file(&cfg_path)?, target.to_owned()))
 }
 
-/// Runs `episodes` deterministic episodes of the snapshot's policy.
-pub fn evaluate(target: &Path, config: Option<&Path>, task: Option<&str>, object: Option<&str>, episodes: usize, seed: u64) -> Result<(EvalResult, u64, u64)> {
+/// A run's policy loaded from its acting snapshot, with an env to run it on.
+pub struct Loaded {
+    pub cfg: Config,
+    pub task: String,
+    pub env: Box<dyn actor::Env>,
+    pub policy: TorchPolicy,
+    pub version: u64,
+    pub updates: u64,
+}
+
+/// Loads the snapshot of a run directory or snapshot file into its network,
+/// on the run's task or on `task` / `object` when given.
+pub fn load_policy(target: &Path, config: Option<&Path>, task: Option<&str>, object: Option<&str>) -> Result<Loaded> {
     let (cfg, snap) = locate(target, config)?;
     let task = task.unwrap_or(&cfg.env.task).to_string();
     let mut opts = actor::EnvOptions::from_config(&cfg.env);
     if let Some(o) = object {
         opts.object = Some(o.to_string());
     }
-    let mut env = actor::make_env(&task, &opts)?;
+    let env = actor::make_env(&task, &opts)?;
     let spec = env.spec().clone();
     let mut policy = TorchPolicy::new(&cfg, &spec, 1).with_context(|| format!("task {task} does not fit the run's networks"))?;
     let (hash, version, updates, params) = load_acting(&snap)?;
@@ -69,7 +80,13 @@ pub fn evaluate(target: &Path, config: Option<&Path>, task: Option<&str>, object
         );
     }
     policy.load_flat(&params);
-    Ok((acting::evaluate(&mut env, &mut policy, episodes, seed)?, version, updates))
+    Ok(Loaded { cfg, task, env, policy, version, updates })
+}
+
+/// Runs `episodes` deterministic episodes of the snapshot's policy.
+pub fn evaluate(target: &Path, config: Option<&Path>, task: Option<&str>, object: Option<&str>, episodes: usize, seed: u64) -> Result<(EvalResult, u64, u64)> {
+    let mut l = load_policy(target, config, task, object)?;
+    Ok((acting::evaluate(&mut l.env, &mut l.policy, episodes, seed)?, l.version, l.updates))
 }
 
 fn describe(r: &EvalResult, version: u64, updates: u64) -> String {

@@ -113,6 +113,22 @@ fn launch_trains_stops_on_sigint_and_resumes() {
     assert!(stdout.contains("curves: ") && stdout.contains("eval: return"), "{stdout}");
     assert!(run.join("curves.png").exists());
 
+    // The latent probe on the trained run: a row per input, R² per privileged component.
+    let csv = dir.join("probe.csv");
+    let out = Command::new(TCL)
+        .args(["probe", run.to_str().unwrap(), "--train-steps", "400", "--test-steps", "200", "--epochs", "2", "--hidden", "16", "--csv", csv.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "probe failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("R² theta_dot") && stdout.contains("memory h_t") && stdout.contains("observation o_t"), "{stdout}");
+    let rows: Vec<String> = std::fs::read_to_string(&csv).unwrap().lines().skip(1).map(String::from).collect();
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    for r in &rows {
+        let r2: Vec<f64> = r.split(',').skip(3).map(|v| v.parse().unwrap()).collect();
+        assert!(r2.len() == 3 && r2.iter().all(|v| v.is_finite() && *v <= 1.0), "{r}");
+    }
+
     // Offline: the run's buffer as a dataset, TD3+BC+TCL with no actors.
     let dataset = dir.join("smoke.tclr");
     let out = Command::new(TCL).args(["replay", "export"]).arg(run.join("checkpoints/replay.ckpt")).arg(&dataset).output().unwrap();

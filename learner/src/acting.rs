@@ -110,6 +110,17 @@ impl ActingNet {
         }
     }
 
+    /// The memory representation in `state`: the LSTM output h_t of h
+    /// (td3-tcl) or of the actor's LSTM (td3-lstm), `[E, lstm_hidden]`; the
+    /// same width for both, so a probe compares like with like. None for
+    /// the fc baseline, which has no learned memory.
+    pub fn memory<'a>(&self, state: &'a ActState) -> Option<&'a Tensor> {
+        match self.algo.arch() {
+            Arch::Tcl | Arch::Lstm => Some(&state.h),
+            Arch::Fc => None,
+        }
+    }
+
     /// A zero state for `envs` environments.
     pub fn initial_state(&self, envs: i64) -> ActState {
         let opts = (Kind::Float, self.device);

@@ -48,6 +48,10 @@ pub enum LearnerError {
     #[error("checkpoint {path}: {reason}")]
     Checkpoint { path: PathBuf, reason: String },
 
+    /// Latent-probe data that cannot be fitted.
+    #[error("latent probe: {0}")]
+    Probe(String),
+
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },

@@ -9,7 +9,8 @@
 //! hand-written backward), [`params`] (flat parameter groups), [`rng`] (seeded streams), [`losses`]
 //! (one function per equation), [`adam`], [`batch`] (the input),
 //! [`learner`] (the update), [`acting`] (batched inference for actors),
-//! [`checkpoint`] (save / resume) and [`bench`] (update timing).
+//! [`checkpoint`] (save / resume), [`bench`] (update timing) and
+//! [`latent_probe`] (the paper's Fig. 6 regression from memory to hidden state).
 
 pub mod acting;
 pub mod adam;
@@ -18,6 +19,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod conv;
 pub mod error;
+pub mod latent_probe;
 pub mod layers;
 pub mod learner;
 pub mod losses;
