@@ -7,12 +7,13 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="$root/.venv"
 # The stamp holds the set-up version; bump it when the lists below change.
-version=3
+version=4
 stamp="$venv/.tcl-setup-done"
 pins=(torch==2.15.0 mujoco==3.17.0)
 assets=(gymnasium-robotics==1.4.2 dm-control==1.0.50)
-extras=(numpy gymnasium==1.4.0 box2d==2.3.10 pygame==2.6.1 safetensors
-        imageio packaging pettingzoo dm-env dm-tree lxml scipy pyparsing protobuf)
+extras=(numpy==2.4.6 gymnasium==1.4.0 box2d==2.3.10 pygame==2.6.1 safetensors==0.8.0
+        imageio==2.38.2 packaging==26.4 pettingzoo==1.28.0 dm-env==2.0 dm-tree==0.1.10
+        lxml==6.2.1 scipy==1.17.1 pyparsing==3.3.3 protobuf==7.37.0)
 debs=(libegl1 libegl-mesa0 libgl1-mesa-dri cmake fonts-dejavu-core)
 
 if [ "$(cat "$stamp" 2>/dev/null)" = "$version" ] && [ -e "$venv/mujoco-link/libmujoco.so" ] && [ -e "$venv/libtorch/lib/libtorch_cpu.so" ]; then
@@ -23,6 +24,8 @@ say() { printf 'tcl setup: %s\n' "$*" >&2; }
 
 missing=()
 for p in "${debs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+# Debian's python3 makes venvs only with python3-venv (ensurepip).
+python3 -c "import ensurepip" >/dev/null 2>&1 || missing+=(python3-venv)
 if [ "${#missing[@]}" -gt 0 ]; then
   say "installing Debian packages: ${missing[*]}"
   if [ "$(id -u)" = 0 ]; then s=""; else s="sudo"; fi

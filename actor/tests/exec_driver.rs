@@ -150,7 +150,8 @@ fn actions_are_clamped_before_sending_and_bad_ones_never_sent() {
 #[test]
 fn step_timeout_truncates_sends_safe_stop_and_drops_the_late_reply() {
     let log = temp_log("hang");
-    let opts = ExecOptions { step_timeout: Some(Duration::from_millis(500)), ..fast() };
+    // Long enough that the three normal steps never hit it on a loaded machine.
+    let opts = ExecOptions { step_timeout: Some(Duration::from_millis(2000)), ..fast() };
     let mut env = spawn(&["--hang-after", "3", "--late-reply", "--log", log.to_str().unwrap()], opts);
     env.reset_to(0, &[1.0, 0.0]).unwrap();
     let mut last = None;
@@ -162,14 +163,14 @@ fn step_timeout_truncates_sends_safe_stop_and_drops_the_late_reply() {
     let t = Instant::now();
     let s = env.step(&[0.1]).unwrap();
     let waited = t.elapsed();
-    assert!(waited >= Duration::from_millis(500) && waited < Duration::from_secs(5), "{waited:?}");
+    assert!(waited >= Duration::from_millis(2000) && waited < Duration::from_secs(10), "{waited:?}");
     let last = last.unwrap();
     assert!(s.truncated && !s.terminated);
     assert_eq!((s.obs, s.reward, s.info), (last.obs, 0.0, last.info), "the last observation, no reward");
     assert!(matches!(env.step(&[0.1]), Err(EnvError::NeedsReset { .. })), "the episode is over");
     let st = env.stats();
     assert_eq!((st.step_timeouts, st.safe_stops, st.failures, st.cut_steps, st.steps), (1, 1, 0, 1, 3));
-    assert!(env.last_failure().unwrap().contains("step 4: no reply within 500 ms"), "{:?}", env.last_failure());
+    assert!(env.last_failure().unwrap().contains("step 4: no reply within 2000 ms"), "{:?}", env.last_failure());
     // The driver is still up; the next reset drops its late step reply.
     let pid = env.pid();
     env.reset_to(0, &[1.0, 0.0]).unwrap();
@@ -178,7 +179,7 @@ fn step_timeout_truncates_sends_safe_stop_and_drops_the_late_reply() {
     assert!(!env.step(&[0.1]).unwrap().done());
     assert_eq!(types(&log), ["_start", "reset", "step", "step", "step", "step", "safe_stop", "reset", "step"]);
     let (_, stop) = &logged(&log)[6];
-    assert_eq!(stop.get("reason"), Some(&Json::Str("step 4: no reply within 500 ms".into())));
+    assert_eq!(stop.get("reason"), Some(&Json::Str("step 4: no reply within 2000 ms".into())));
     std::fs::remove_file(&log).ok();
 }
 

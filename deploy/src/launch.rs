@@ -134,16 +134,16 @@ impl Status {
     }
 }
 
+/// Rows go out in one write each, so a reader never sees half a row.
 fn write_eval(csv: &mut std::fs::File, e: &EvalRow, t: f64) -> Result<()> {
-    writeln!(csv, "{t:.1},{},{},{},{},{},{}", e.0, e.1, e.2, e.3, e.4, e.5)?;
-    csv.flush()?;
+    csv.write_all(format!("{t:.1},{},{},{},{},{},{}\n", e.0, e.1, e.2, e.3, e.4, e.5).as_bytes())?;
     Ok(())
 }
 
 /// One row of metrics.csv.
 fn write_row(csv: &mut std::fs::File, t: f64, steps: u64, s: &Status, base: &Progress) -> Result<()> {
-    writeln!(csv, "{t:.1},{steps},{},{:.3},{},{:.2},{},{}", s.episodes + base.episodes, s.mean_return(), s.updates, s.updates_rate, s.version, s.lag())?;
-    csv.flush()?;
+    let row = format!("{t:.1},{steps},{},{:.3},{},{:.2},{},{}\n", s.episodes + base.episodes, s.mean_return(), s.updates, s.updates_rate, s.version, s.lag());
+    csv.write_all(row.as_bytes())?;
     Ok(())
 }
 
@@ -163,7 +163,9 @@ fn tcl_exe() -> Result<PathBuf> {
     std::env::current_exe().context("locate the tcl binary")
 }
 
-fn spawn(role: Role, args: &[String], run: &RunDir, lines: &mpsc::Sender<(Role, String)>) -> Result<Child> {
+/// Starts a child; its stdout lines go to `lines` from a reader thread,
+/// whose handle is returned with it.
+fn spawn(role: Role, args: &[String], run: &RunDir, lines: &mpsc::Sender<(Role, String)>) -> Result<(Child, std::thread::JoinHandle<()>)> {
     let log = std::fs::OpenOptions::new().create(true).append(true).open(run.logs().join(format!("{}.log", role.name())))?;
     let mut cmd = Command::new(tcl_exe()?);
     cmd.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(log);
@@ -181,7 +183,7 @@ fn spawn(role: Role, args: &[String], run: &RunDir, lines: &mpsc::Sender<(Role, 
     let out = child.stdout.take().unwrap();
     let tx = lines.clone();
     let mut log_out = std::fs::OpenOptions::new().create(true).append(true).open(run.logs().join(format!("{}.out", role.name())))?;
-    std::thread::spawn(move || {
+    let reader = std::thread::spawn(move || {
         for line in BufReader::new(out).lines().map_while(Result::ok) {
             let _ = writeln!(log_out, "{line}");
             if tx.send((role, line)).is_err() {
@@ -189,7 +191,7 @@ fn spawn(role: Role, args: &[String], run: &RunDir, lines: &mpsc::Sender<(Role, 
             }
         }
     });
-    Ok(child)
+    Ok((child, reader))
 }
 
 fn signal(child: &Child, sig: i32) {
@@ -283,11 +285,14 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     let tty = std::io::stderr().is_terminal() && !quiet;
     eprintln!("tcl launch: run {} (id {run_id}), {} actors + {} hardware, task {}", run.root.display(), cfg.env.actors, cfg.env.exec_actors.len(), cfg.env.task);
     let mut done_at: Option<Instant> = None;
+    let mut readers = Vec::new();
     while !stop.load(Ordering::Relaxed) {
         // Start or restart what is not running.
         for p in procs.iter_mut() {
             if p.child.is_none() && !p.finished && Instant::now() >= p.next_start {
-                p.child = Some(spawn(p.role, &p.args, &run, &tx)?);
+                let (child, reader) = spawn(p.role, &p.args, &run, &tx)?;
+                p.child = Some(child);
+                readers.push(reader);
             }
             if let Some(c) = p.child.as_mut() {
                 if let Some(st) = c.try_wait()? {
@@ -373,8 +378,13 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     // The children's last lines (an actor's final `done`, the learner's last
     // `update`) may still be in their reader threads: take them all, then
     // write the final row so metrics.csv ends where the run ended.
-    drop(tx);
-    while let Ok((role, line)) = rx.recv_timeout(Duration::from_secs(2)) {
+    // A reader ends when its child's stdout closes; one held open by a
+    // stray grandchild is not waited for past the deadline.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while readers.iter().any(|r| !r.is_finished()) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    while let Ok((role, line)) = rx.try_recv() {
         status.absorb(role, &line, &mut |e| write_eval(&mut eval_csv, &e, start.elapsed().as_secs_f64() + base.wall_s))?;
     }
     let t = start.elapsed().as_secs_f64() + base.wall_s;

@@ -43,9 +43,11 @@ fn run_dir(dir: &Path, name: &str) -> Option<PathBuf> {
 /// Last row of metrics.csv as (env_steps, version).
 fn progress(run: &Path) -> Option<(u64, u64)> {
     let text = std::fs::read_to_string(run.join("metrics.csv")).ok()?;
-    let last = text.lines().filter(|l| !l.starts_with("time_s")).last()?;
+    // Only complete rows count.
+    let (complete, _) = text.rsplit_once('\n')?;
+    let last = complete.lines().filter(|l| !l.starts_with("time_s")).last()?;
     let c: Vec<&str> = last.split(',').collect();
-    Some((c[1].parse().ok()?, c[6].parse().ok()?))
+    Some((c.get(1)?.parse().ok()?, c.get(6)?.parse().ok()?))
 }
 
 /// Pids of processes whose command line mentions `needle`.
@@ -180,7 +182,7 @@ fn killed_actor_and_replay_are_restarted_and_training_goes_on() {
     assert_eq!(victim.len(), 1);
     kill(victim[0], libc::SIGKILL);
     wait_for("actor restart", Duration::from_secs(30), || pids_with(&key, "--actor 1").iter().any(|p| *p != victim[0]));
-    let (s0, _) = progress(&run).unwrap();
+    let (s0, _) = wait_some("a metrics row", Duration::from_secs(10), || progress(&run));
     wait_for("progress after the actor crash", Duration::from_secs(60), || progress(&run).is_some_and(|(s, _)| s > s0 + 200));
     // kill -9 the replay: restarted from its checkpoint.
     wait_for("a replay checkpoint", Duration::from_secs(30), || run.join("checkpoints/replay.ckpt").exists());
@@ -189,7 +191,7 @@ fn killed_actor_and_replay_are_restarted_and_training_goes_on() {
     kill(replay[0], libc::SIGKILL);
     wait_for("replay restart", Duration::from_secs(30), || pids_with(&key, " replay ").iter().any(|p| *p != replay[0]));
     wait_for("replay restored", Duration::from_secs(30), || std::fs::read_to_string(run.join("logs/replay.log")).unwrap_or_default().contains("restored"));
-    let (s1, v1) = progress(&run).unwrap();
+    let (s1, v1) = wait_some("a metrics row", Duration::from_secs(10), || progress(&run));
     wait_for("progress after the replay crash", Duration::from_secs(90), || progress(&run).is_some_and(|(s, v)| s > s1 + 200 && v > v1));
     kill(l.0.id() as i32, libc::SIGINT);
     assert!(l.0.wait().unwrap().success());

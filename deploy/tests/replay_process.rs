@@ -58,7 +58,15 @@ fn send_episodes(tx: &proto::transport::TransitionSender, episodes: std::ops::Ra
                 f = flags::FINAL_OBS;
             }
             let h = TransitionHeader { episode: ep, step, flags: f, reward: -(step as f32), ..Default::default() };
-            tx.send(h, &[ep as f32, step as f32], &[step as f32 / 10.0]).unwrap();
+            // A stall (replay not attached yet, or busy) delivered nothing: retry.
+            let end = Instant::now() + Duration::from_secs(60);
+            loop {
+                match tx.send(h, &[ep as f32, step as f32], &[step as f32 / 10.0]) {
+                    Ok(()) => break,
+                    Err(proto::transport::TransportError::Stalled { .. }) if Instant::now() < end => continue,
+                    Err(e) => panic!("send: {e}"),
+                }
+            }
             n += 1;
         }
         tx.notify().unwrap();
@@ -69,6 +77,7 @@ fn send_episodes(tx: &proto::transport::TransitionSender, episodes: std::ops::Ra
 #[test]
 fn replay_process_serves_batches_and_survives_kill_9() {
     let dir = std::env::temp_dir().join(format!("tcl-replay-proc-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let (cfg_path, cfg) = config(&dir);
     let run = format!("t-replay-{}", std::process::id());

@@ -185,12 +185,16 @@ impl Transport {
         n
     }
 
-    /// Nodes of this machine whose process died without cleaning up.
+    /// Nodes of this run whose process died without cleaning up.
     pub fn dead_nodes(&self) -> usize {
+        use iceoryx2::node::NodeView;
+        let prefix = format!("tcl/{}/", self.run_id);
         let mut n = 0;
         let _ = Node::<ipc::Service>::list(self.node.config(), |state| {
-            if let NodeState::Dead(_) = state {
-                n += 1;
+            if let NodeState::Dead(v) = &state {
+                if v.details().as_ref().is_some_and(|d| d.name().as_str().starts_with(&prefix)) {
+                    n += 1;
+                }
             }
             CallbackProgression::Continue
         });

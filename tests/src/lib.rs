@@ -27,10 +27,11 @@ pub fn unique_run(tag: &str) -> String {
 pub struct Peer(pub Child);
 
 impl Peer {
-    /// Starts the `transport-peer` binary with `args`, stdout piped.
+    /// Starts the `transport-peer` binary with `args`, stdin and stdout piped.
     pub fn spawn(exe: &str, args: &[String]) -> Peer {
         let child = Command::new(exe)
             .args(args)
+            .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .spawn()
             .expect("spawn transport-peer");
@@ -47,6 +48,11 @@ impl Peer {
             line.push(byte[0]);
         }
         String::from_utf8_lossy(&line).into_owned()
+    }
+
+    /// Closes the child's stdin: a lingering peer takes it as its cue to end.
+    pub fn release(&mut self) {
+        drop(self.0.stdin.take());
     }
 
     /// Waits for a normal exit.

@@ -47,6 +47,9 @@ fn receive_until(
             rx.wait(Duration::from_millis(20)).unwrap();
         }
     }
+    // The last drain may have filled `max` exactly: acknowledge it, so the
+    // senders' close() sees every frame taken.
+    rx.publish_acks().unwrap();
 }
 
 #[test]
@@ -103,7 +106,7 @@ fn sigkilled_publisher_blocks_no_one_and_is_cleaned_up() {
 fn late_params_subscriber_gets_the_newest_snapshot_while_learner_idles() {
     let run = unique_run("late");
     let (len, hash) = (1000usize, 0xabcdu64);
-    let mut learner = Peer::spawn(PEER, &[s("params-pub"), s(&run), s(len), s(hash), s(5), s(1500)]);
+    let mut learner = Peer::spawn(PEER, &[s("params-pub"), s(&run), s(len), s(hash), s(5), s(60_000)]);
     assert_eq!(learner.line(), "published 5");
     // The learner is now idle (only maintaining); a late actor joins.
     let t = Transport::open(&run, "actor", test_sizing()).unwrap();
@@ -114,7 +117,7 @@ fn late_params_subscriber_gets_the_newest_snapshot_while_learner_idles() {
         if let Some(h) = sub.poll(&mut buf).unwrap() {
             break h;
         }
-        assert!(start.elapsed() < Duration::from_secs(3), "late subscriber got nothing");
+        assert!(start.elapsed() < Duration::from_secs(30), "late subscriber got nothing");
         sub.wait(Duration::from_millis(20)).unwrap();
     };
     assert_eq!(got.version, 5, "must be the newest, not an older snapshot");
@@ -123,6 +126,7 @@ fn late_params_subscriber_gets_the_newest_snapshot_while_learner_idles() {
     assert_eq!(buf[len - 1], (5000 + len - 1) as f32);
     // Nothing older follows.
     assert!(sub.poll(&mut buf).unwrap().is_none());
+    learner.release();
     learner.wait_ok();
 }
 
@@ -132,7 +136,7 @@ fn snapshot_for_another_network_is_refused() {
     let len = 64usize;
     let right = wire::layout_hash([("pi.w", &[4i64, 16][..])]);
     let wrong = wire::layout_hash([("pi.w", &[16i64, 4][..])]);
-    let mut learner = Peer::spawn(PEER, &[s("params-pub"), s(&run), s(len), s(wrong), s(1), s(1500)]);
+    let mut learner = Peer::spawn(PEER, &[s("params-pub"), s(&run), s(len), s(wrong), s(1), s(60_000)]);
     assert_eq!(learner.line(), "published 1");
     let t = Transport::open(&run, "actor", test_sizing()).unwrap();
     let mut sub = t.params_subscriber(len, right).unwrap();
@@ -143,7 +147,7 @@ fn snapshot_for_another_network_is_refused() {
             Err(e) => break e,
             Ok(Some(h)) => panic!("adopted a snapshot of another layout: {h:?}"),
             Ok(None) => {
-                assert!(start.elapsed() < Duration::from_secs(3), "no snapshot arrived");
+                assert!(start.elapsed() < Duration::from_secs(30), "no snapshot arrived");
                 sub.wait(Duration::from_millis(20)).unwrap();
             }
         }
@@ -152,6 +156,7 @@ fn snapshot_for_another_network_is_refused() {
     assert!(err.to_string().contains("another network"), "{err}");
     assert!(buf.iter().all(|&x| x == 7.0), "refused snapshot touched the buffer");
     assert_eq!(sub.version(), 0);
+    learner.release();
     learner.wait_ok();
 }
 

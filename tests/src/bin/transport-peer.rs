@@ -79,8 +79,16 @@ fn main() -> anyhow::Result<()> {
             }
             println!("published {versions}");
             std::io::stdout().flush()?;
+            // Linger (keeping the history alive) until stdin closes or the
+            // time is up.
+            let released = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let flag = released.clone();
+            std::thread::spawn(move || {
+                let _ = std::io::copy(&mut std::io::stdin(), &mut std::io::sink());
+                flag.store(true, std::sync::atomic::Ordering::Relaxed);
+            });
             let end = Instant::now() + Duration::from_millis(linger);
-            while Instant::now() < end {
+            while Instant::now() < end && !released.load(std::sync::atomic::Ordering::Relaxed) {
                 p.maintain()?;
                 std::thread::sleep(Duration::from_millis(5));
             }
