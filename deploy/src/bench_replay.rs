@@ -25,6 +25,65 @@ pub struct ReplayBench {
     /// Batches sampled.
     #[arg(long, default_value_t = 200)]
     batches: usize,
+    /// Skip timing the dataset formats (writes and reads the full store
+    /// under the temp dir otherwise).
+    #[arg(long)]
+    no_datasets: bool,
+}
+
+/// Size of a file, or of all files under a directory, in bytes.
+fn disk_bytes(p: &std::path::Path) -> u64 {
+    if p.is_dir() {
+        std::fs::read_dir(p).map(|d| d.flatten().map(|e| disk_bytes(&e.path())).sum()).unwrap_or(0)
+    } else {
+        std::fs::metadata(p).map(|m| m.len()).unwrap_or(0)
+    }
+}
+
+/// Export and load times of both dataset formats for `store`.
+fn time_datasets(store: &SequenceStore) -> Result<()> {
+    let dir = std::env::temp_dir().join(format!("tcl-bench-datasets-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir)?;
+    let mib = |b: u64| b as f64 / (1 << 20) as f64;
+    let tclr = dir.join("bench.tclr");
+    let t = Instant::now();
+    replay::checkpoint::save(&tclr, store, Default::default(), [0; 4], "bench")?;
+    let save = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let back = replay::checkpoint::load(&tclr, None, None)?;
+    let load = t.elapsed().as_secs_f64();
+    println!("- tclr dataset: write {save:.2} s, load {load:.2} s, {:.0} MiB, {} transitions", mib(disk_bytes(&tclr)), back.store.len());
+    drop(back);
+    let spec = proto::spec::EnvSpec {
+        name: "bench".into(),
+        obs: vec![proto::spec::ObsField::new("x", store.dims().obs, -1.0, 1.0)],
+        action_dim: store.dims().act,
+        action_low: vec![-1.0; store.dims().act],
+        action_high: vec![1.0; store.dims().act],
+        max_episode_steps: 100,
+        control_period_s: 0.01,
+        info: vec![],
+        privileged: vec![],
+        init_state: vec![],
+    };
+    let minari = dir.join("bench-v0");
+    let meta = replay::minari::ExportMeta { dataset_id: "tcl/bench-v0", spec: &spec, algorithm: "bench", description: "tcl bench replay" };
+    let t = Instant::now();
+    let sum = replay::minari::export(store, &minari, &meta)?;
+    let save = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let (back, _) = replay::minari::import(&minari, store.dims(), store.capacity())?;
+    let load = t.elapsed().as_secs_f64();
+    println!(
+        "- Minari dataset: write {save:.2} s, load {load:.2} s, {:.0} MiB, {} episodes, {} steps ({} transitions with final observations)",
+        mib(disk_bytes(&minari)),
+        sum.episodes,
+        sum.steps,
+        back.len()
+    );
+    std::fs::remove_dir_all(&dir)?;
+    Ok(())
 }
 
 impl ReplayBench {
@@ -80,6 +139,9 @@ impl ReplayBench {
             self.capacity,
             SequenceStore::bytes_per_transition(dims)
         );
+        if !self.no_datasets {
+            time_datasets(&store)?;
+        }
         Ok(())
     }
 }

@@ -35,44 +35,105 @@ pub fn task_dims(cfg: &Config) -> Result<Dims> {
     Ok(Dims { obs: spec.obs_dim(), act: spec.action_dim })
 }
 
-/// Offline datasets: the replay checkpoint format without the run's limiter
-/// and RNG state (see `replay/src/checkpoint.rs`), loaded with
-/// `replay.dataset`.
+/// Dataset formats of `tcl replay export`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum DatasetFormat {
+    /// The replay checkpoint format without the run's limiter and RNG state
+    /// (`replay/src/checkpoint.rs`): one file.
+    Tclr,
+    /// A Minari dataset directory (HDF5; `replay/src/minari.rs`).
+    Minari,
+}
+
+/// Offline datasets, loaded with `replay.dataset`.
 #[derive(clap::Subcommand)]
 pub enum DatasetCmd {
     /// Write a replay checkpoint out as a dataset for offline training.
     Export {
         /// A replay checkpoint (runs/<run>/checkpoints/replay.ckpt).
         checkpoint: PathBuf,
-        /// The dataset file to write.
+        /// The dataset file (tclr) or directory (minari) to write.
         out: PathBuf,
+        #[arg(long, value_enum, default_value_t = DatasetFormat::Tclr)]
+        format: DatasetFormat,
+        /// Minari dataset id, `(namespace/)name-v<version>`; default `tcl/<task>/<algo>-v0`.
+        #[arg(long)]
+        dataset_id: Option<String>,
+        /// Run config of the checkpoint (task and algorithm); default: the
+        /// run directory's config.toml.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
-    /// Print what a checkpoint or dataset holds.
+    /// Print what a checkpoint, dataset file or Minari dataset holds.
     Info { file: PathBuf },
+}
+
+/// The config of the run a checkpoint belongs to.
+fn run_config(checkpoint: &std::path::Path, config: Option<&std::path::Path>) -> Result<Config> {
+    let path = match config {
+        Some(c) => c.to_owned(),
+        None => checkpoint
+            .parent()
+            .and_then(std::path::Path::parent)
+            .map(|r| r.join("config.toml"))
+            .filter(|p| p.exists())
+            .context("give --config: the checkpoint is not inside a run directory with a config.toml")?,
+    };
+    Ok(Config::from_file(&path)?)
+}
+
+fn print_store(s: &replay::SequenceStore) {
+    let rets = s.episode_returns();
+    let mean = rets.iter().sum::<f64>() / rets.len().max(1) as f64;
+    let std = (rets.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / rets.len().max(1) as f64).sqrt();
+    println!("dims: obs {} action {}", s.dims().obs, s.dims().act);
+    println!("transitions: {} stored of {} inserted, capacity {}", s.len(), s.inserted(), s.capacity());
+    println!("streams: {}", s.streams().len());
+    println!("complete episodes: {} (return {mean:.2} ± {std:.2})", rets.len());
+    println!("memory: {} bytes", s.memory_bytes());
 }
 
 impl DatasetCmd {
     fn run(self) -> Result<()> {
         match self {
-            DatasetCmd::Export { checkpoint, out } => {
+            DatasetCmd::Export { checkpoint, out, format: DatasetFormat::Tclr, .. } => {
                 let r = replay::checkpoint::load(&checkpoint, None, None)?;
                 let note = format!("dataset exported from {}; {}", checkpoint.display(), r.note);
                 replay::checkpoint::save(&out, &r.store, Default::default(), [0; 4], &note)?;
                 println!("{}: {} transitions", out.display(), r.store.len());
             }
+            DatasetCmd::Export { checkpoint, out, format: DatasetFormat::Minari, dataset_id, config } => {
+                let cfg = run_config(&checkpoint, config.as_deref())?;
+                let r = replay::checkpoint::load(&checkpoint, None, None)?;
+                let env = actor::make_env(&cfg.env.task, &actor::EnvOptions::from_config(&cfg.env))?;
+                let id = dataset_id.unwrap_or_else(|| format!("tcl/{}/{}-v0", cfg.env.task, cfg.learner.algo));
+                let description = format!("{} on {} by TCL-RL, exported from {}; {}", cfg.learner.algo, cfg.env.task, checkpoint.display(), r.note);
+                let meta = replay::minari::ExportMeta { dataset_id: &id, spec: env.spec(), algorithm: &cfg.learner.algo, description: &description };
+                let s = replay::minari::export(&r.store, &out, &meta)?;
+                println!(
+                    "{}: Minari dataset {id}: {} episodes, {} steps ({} complete episodes without a stored final observation left out)",
+                    out.display(),
+                    s.episodes,
+                    s.steps,
+                    s.without_final_obs
+                );
+                println!("load it with minari.load_dataset(\"{id}\") after placing it at $MINARI_DATASETS_PATH/{id}");
+            }
+            DatasetCmd::Info { file } if replay::minari::is_minari_dir(&file) => {
+                let i = replay::minari::info(&file)?;
+                let dims = replay::Dims { obs: i.obs_dim, act: i.act_dim };
+                let (store, _) = replay::minari::import(&file, dims, (i.total_steps + i.total_episodes).max(1))?;
+                println!("minari dataset: {} ({})", i.dataset_id, file.display());
+                println!("algorithm: {}", i.algorithm);
+                println!("description: {}", i.description);
+                println!("episodes: {}, steps: {}", i.total_episodes, i.total_steps);
+                print_store(&store);
+            }
             DatasetCmd::Info { file } => {
                 let r = replay::checkpoint::load(&file, None, None)?;
-                let s = &r.store;
-                let rets = s.episode_returns();
-                let mean = rets.iter().sum::<f64>() / rets.len().max(1) as f64;
-                let std = (rets.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / rets.len().max(1) as f64).sqrt();
                 println!("file: {}", file.display());
                 println!("note: {}", r.note);
-                println!("dims: obs {} action {}", s.dims().obs, s.dims().act);
-                println!("transitions: {} stored of {} inserted, capacity {}", s.len(), s.inserted(), s.capacity());
-                println!("streams: {}", s.streams().len());
-                println!("complete episodes: {} (return {mean:.2} ± {std:.2})", rets.len());
-                println!("memory: {} bytes", s.memory_bytes());
+                print_store(&r.store);
             }
         }
         Ok(())

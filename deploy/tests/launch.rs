@@ -131,24 +131,30 @@ fn launch_trains_stops_on_sigint_and_resumes() {
         assert!(r2.len() == 3 && r2.iter().all(|v| v.is_finite() && *v <= 1.0), "{r}");
     }
 
-    // Offline: the run's buffer as a dataset, TD3+BC+TCL with no actors.
-    let dataset = dir.join("smoke.tclr");
-    let out = Command::new(TCL).args(["replay", "export"]).arg(run.join("checkpoints/replay.ckpt")).arg(&dataset).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let info = Command::new(TCL).args(["replay", "info"]).arg(&dataset).output().unwrap();
-    let info = String::from_utf8_lossy(&info.stdout);
-    assert!(info.contains("complete episodes"), "{info}");
-    let text = std::fs::read_to_string(&cfg).unwrap().replace("actors = 2", "actors = 0").replace("name = \"smoke\"", "name = \"offline\"")
-        + &format!("\n[replay]\ndataset = \"{}\"\n", dataset.display());
-    let text = text.replace("[learner]\n", "[learner]\nalgo = \"td3-bc-tcl\"\nmax_updates = 60\n");
-    // Sections must stay unique: merge the appended [replay] keys into the first one.
-    let text = merge_sections(&text);
-    let offline = dir.join("offline.toml");
-    std::fs::write(&offline, text).unwrap();
-    let out = Command::new(TCL).args(["launch", offline.to_str().unwrap(), "--quiet"]).output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "offline run failed: {}", String::from_utf8_lossy(&out.stderr));
-    assert!(stdout.contains("eval: return") && stdout.contains("60 updates"), "{stdout}");
+    // Offline: the run's buffer as a dataset (the project's file and a
+    // Minari directory), TD3+BC+TCL with no actors from each.
+    let tclr = dir.join("smoke.tclr");
+    let minari = dir.join("minari/tcl/smoke-v0");
+    for (out, format) in [(&tclr, "tclr"), (&minari, "minari")] {
+        let o = Command::new(TCL).args(["replay", "export"]).arg(run.join("checkpoints/replay.ckpt")).arg(out).args(["--format", format]).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let info = Command::new(TCL).args(["replay", "info"]).arg(out).output().unwrap();
+        let info = String::from_utf8_lossy(&info.stdout);
+        assert!(info.contains("complete episodes"), "{info}");
+    }
+    for (k, dataset) in [&tclr, &minari].into_iter().enumerate() {
+        let text = std::fs::read_to_string(&cfg).unwrap().replace("actors = 2", "actors = 0").replace("name = \"smoke\"", &format!("name = \"offline{k}\""))
+            + &format!("\n[replay]\ndataset = \"{}\"\n", dataset.display());
+        let text = text.replace("[learner]\n", "[learner]\nalgo = \"td3-bc-tcl\"\nmax_updates = 60\n");
+        // Sections must stay unique: merge the appended [replay] keys into the first one.
+        let text = merge_sections(&text);
+        let offline = dir.join(format!("offline{k}.toml"));
+        std::fs::write(&offline, text).unwrap();
+        let out = Command::new(TCL).args(["launch", offline.to_str().unwrap(), "--quiet"]).output().unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "offline run from {} failed: {}", dataset.display(), String::from_utf8_lossy(&out.stderr));
+        assert!(stdout.contains("eval: return") && stdout.contains("60 updates"), "{stdout}");
+    }
 }
 
 /// Joins repeated `[section]` blocks of a TOML text into the first one.

@@ -252,7 +252,7 @@ section! {
         prefetch: usize = 4usize, Rule::Range(1.0, 64.0);
         /// Seconds between buffer checkpoints; 0 = never.
         checkpoint_every_s: f64 = 60.0, Rule::Range(0.0, 1e7);
-        /// Dataset file (`tcl replay export`) preloaded into an empty replay; empty = none.
+        /// Dataset preloaded into an empty replay (`tcl replay export`): a dataset file or a Minari dataset directory; empty = none.
         dataset: String = "", Rule::Any;
     }
 }

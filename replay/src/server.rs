@@ -50,6 +50,8 @@ pub enum ServerError {
     Checkpoint(#[from] CheckpointError),
     #[error(transparent)]
     Limiter(#[from] LimiterError),
+    #[error(transparent)]
+    Minari(#[from] crate::minari::MinariError),
     #[error("replay.capacity = {capacity} transitions of {per} bytes needs {need_gib:.1} GiB, but only {avail_gib:.1} GiB of memory is available: lower replay.capacity")]
     Memory { capacity: usize, per: usize, need_gib: f64, avail_gib: f64 },
 }
@@ -113,6 +115,11 @@ impl Replay {
                 rng = Rng::from_state(c.rng);
                 restored = c.store.len();
                 c.store
+            }
+            (None, Some(d)) if crate::minari::is_minari_dir(d) => {
+                let (store, _) = crate::minari::import(d, opts.dims, r.capacity)?;
+                restored = store.len();
+                store
             }
             (None, Some(d)) => {
                 // A dataset brings transitions, not the limiter or RNG of the run that made it.

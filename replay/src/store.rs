@@ -33,6 +33,14 @@ pub struct StreamTail {
     pub inserted: u64,
 }
 
+/// One complete episode: the slots of its steps in order, and the slot of
+/// the frame with its final observation when that is stored.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EpisodeSlots {
+    pub steps: Vec<usize>,
+    pub final_obs: Option<usize>,
+}
+
 /// The ring buffer. Fields are public to the crate for sampling and
 /// checkpoints; use the methods from outside.
 #[derive(Debug, Clone, PartialEq)]
@@ -269,33 +277,55 @@ impl SequenceStore {
         self.flags[slot] & flags::FINAL_OBS == 0
     }
 
-    /// Returns of the complete episodes stored (first step to its
-    /// terminated/truncated step), oldest first.
-    pub fn episode_returns(&self) -> Vec<f64> {
+    /// The complete episodes stored (first step to its terminated or
+    /// truncated step), oldest first, as slots.
+    pub fn episodes(&self) -> Vec<EpisodeSlots> {
         let mut out = Vec::new();
         for i in 0..self.len() {
             let mut cur = self.slot_of_age(i);
-            if self.flags[cur] & flags::FIRST == 0 {
+            if self.flags[cur] & flags::FIRST == 0 || self.flags[cur] & flags::FINAL_OBS != 0 {
                 continue;
             }
-            let mut ret = 0.0;
+            let mut steps = Vec::new();
             loop {
-                let f = self.flags[cur];
-                if f & flags::FINAL_OBS != 0 {
-                    break;
-                }
-                ret += self.reward[cur] as f64;
-                if f & (flags::TERMINATED | flags::TRUNCATED) != 0 {
-                    out.push(ret);
+                steps.push(cur);
+                if self.flags[cur] & (flags::TERMINATED | flags::TRUNCATED) != 0 {
+                    let final_obs = match self.next[cur] {
+                        NONE => None,
+                        n if self.flags[n as usize] & flags::FINAL_OBS != 0 => Some(n as usize),
+                        _ => None,
+                    };
+                    out.push(EpisodeSlots { steps, final_obs });
                     break;
                 }
                 match self.next[cur] {
                     NONE => break,
+                    n if self.flags[n as usize] & flags::FINAL_OBS != 0 => break,
                     n => cur = n as usize,
                 }
             }
         }
         out
+    }
+
+    /// Returns of the complete episodes stored, oldest first.
+    pub fn episode_returns(&self) -> Vec<f64> {
+        self.episodes().iter().map(|e| e.steps.iter().map(|&s| self.reward[s] as f64).sum()).collect()
+    }
+
+    /// Observation stored in `slot`.
+    pub fn obs_at(&self, slot: usize) -> &[f32] {
+        &self.obs[slot * self.dims.obs..(slot + 1) * self.dims.obs]
+    }
+
+    /// Action stored in `slot` (zeros for a final-observation frame).
+    pub fn action_at(&self, slot: usize) -> &[f32] {
+        &self.action[slot * self.dims.act..(slot + 1) * self.dims.act]
+    }
+
+    /// Reward r_{t+1}, flags and policy version stored in `slot`.
+    pub fn step_at(&self, slot: usize) -> (f32, u32, u64) {
+        (self.reward[slot], self.flags[slot], self.policy_version[slot])
     }
 
     /// Number of slots a window may start at.
