@@ -119,16 +119,30 @@ fn uniform_action(spec: &EnvSpec, rng: &mut Rng, a: &mut [f32]) {
     }
 }
 
-/// Sends until delivered: a stalled replay (full, restarting) keeps the
-/// transition here, so nothing is dropped. Returns false when stopped first.
-fn send_reliably(tx: &TransitionSender, h: TransitionHeader, obs: &[f32], act: &[f32], stop: &AtomicBool) -> Result<bool, TransportError> {
+/// Sends the queued frame until delivered: a stalled replay (full,
+/// restarting) keeps it queued here, so nothing is dropped. Returns false
+/// when stopped first.
+fn send_queued_reliably(tx: &TransitionSender, stop: &AtomicBool) -> Result<bool, TransportError> {
     loop {
-        match tx.send(h, obs, act) {
+        match tx.send_queued() {
             Ok(()) => return Ok(true),
             Err(TransportError::Stalled { .. }) if !stop.load(Ordering::Relaxed) => continue,
             Err(TransportError::Stalled { .. }) => return Ok(false),
             Err(e) => return Err(e),
         }
+    }
+}
+
+/// Queues a transition into this step's frame; a full frame is sent first.
+fn queue_reliably(tx: &TransitionSender, h: TransitionHeader, obs: &[f32], act: &[f32], stop: &AtomicBool) -> Result<bool, TransportError> {
+    match tx.queue(h, obs, act) {
+        Err(TransportError::PackFull { .. }) => {
+            if !send_queued_reliably(tx, stop)? {
+                return Ok(false);
+            }
+            tx.queue(h, obs, act).map(|_| true)
+        }
+        r => r.map(|_| true),
     }
 }
 
@@ -242,7 +256,7 @@ pub fn run(
                 f |= flags::TRUNCATED;
             }
             let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: f, reward: st.reward, ..Default::default() };
-            if !send_reliably(tx, h, &s.obs, a, stop)? {
+            if !queue_reliably(tx, h, &s.obs, a, stop)? {
                 return Ok(steps);
             }
             s.ret += st.reward as f64;
@@ -251,7 +265,7 @@ pub fn run(
             if st.done() {
                 // o_T follows the last step so its target can bootstrap.
                 let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: flags::FINAL_OBS, ..Default::default() };
-                if !send_reliably(tx, h, &st.obs, a, stop)? {
+                if !queue_reliably(tx, h, &st.obs, a, stop)? {
                     return Ok(steps);
                 }
                 report(&Event::Episode { env: e, ret: s.ret, length: s.step, steps: steps + 1, version });
@@ -264,6 +278,10 @@ pub fn run(
             } else {
                 s.obs = st.obs;
             }
+        }
+        // One frame per step for all envs (a sender sized for 2 E records).
+        if !send_queued_reliably(tx, stop)? {
+            return Ok(steps);
         }
         tx.notify()?;
         steps += e_count as u64;

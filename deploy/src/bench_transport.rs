@@ -41,6 +41,9 @@ pub struct TransportBench {
     /// Snapshots published in the fan-out round.
     #[arg(long, default_value_t = 30)]
     snapshots: u64,
+    /// Transitions per iceoryx2 frame to measure (an actor with E envs packs up to 2 E).
+    #[arg(long, value_delimiter = ',', default_value = "1,32")]
+    packs: Vec<usize>,
 }
 
 #[derive(clap::Args)]
@@ -73,6 +76,9 @@ pub struct Worker {
     /// Socket baseline: buffer 64 KiB of messages per write instead of one write per transition.
     #[arg(long)]
     batched: bool,
+    /// Transitions per iceoryx2 frame.
+    #[arg(long, default_value_t = 1)]
+    pack: usize,
 }
 
 const LAYOUT: u64 = 0x7c1_7c1;
@@ -131,7 +137,7 @@ impl Worker {
 
     fn iox_send(&self) -> Result<()> {
         let t = Transport::open(&self.run, &format!("bench-actor-{}", self.actor), sizing(self.max_actors, self.subscribers))?;
-        let tx = t.transition_sender(self.actor, self.obs + self.act)?;
+        let tx = t.transition_sender_packed(self.actor, self.obs + self.act, self.pack)?;
         wait_for_go()?;
         let every = if self.paced_us > 0 { 1 } else { 64 };
         let paced = self.paced_us;
@@ -300,25 +306,37 @@ impl TransportBench {
         ]
     }
 
-    fn iox_round(&self, actors: usize, count: u64, paced_us: u64) -> Result<Round> {
+    fn iox_round(&self, actors: usize, count: u64, paced_us: u64, pack: usize) -> Result<Round> {
         let run = format!("bench-{}-{}", std::process::id(), monotonic_ns() % 1_000_000_000);
         let max_actors = self.actors.iter().copied().max().unwrap_or(1);
         let t = Transport::open(&run, "bench-replay", sizing(max_actors, self.subscribers))?;
         let rx = t.transition_receiver((self.obs as u32, self.act as u32))?;
-        let mut w = Workers::spawn(|i| self.worker_args("iox-send", &run, i, count, paced_us), actors)?;
+        let mut w = Workers::spawn(
+            |i| {
+                let mut a = self.worker_args("iox-send", &run, i, count, paced_us);
+                a.push(format!("--pack={pack}"));
+                a
+            },
+            actors,
+        )?;
         let total = count * actors as u64;
         let mut got = 0u64;
         let mut bad = 0u64;
         let mut rejected = 0u64;
         let mut lat = Vec::with_capacity(total as usize);
         let mut next = vec![0u64; actors];
+        let (mut frame_stamp, mut now) = (0u64, 0u64);
         let start = Instant::now();
         w.go()?;
         while got < total {
             let n = rx.drain(
                 4096,
                 |f| {
-                    let now = monotonic_ns();
+                    got += 1;
+                    // The records of one frame arrive together: one clock read per frame.
+                    if f.header.stamp_ns != frame_stamp {
+                        (frame_stamp, now) = (f.header.stamp_ns, monotonic_ns());
+                    }
                     lat.push(now.saturating_sub(f.header.stamp_ns));
                     let a = f.header.actor as usize;
                     if probe::pattern_seq(&f) != next[a] {
@@ -328,7 +346,6 @@ impl TransportBench {
                 },
                 |_| rejected += 1,
             )?;
-            got += n as u64;
             if n == 0 {
                 rx.wait(Duration::from_millis(5))?;
             }
@@ -448,19 +465,21 @@ impl TransportBench {
         println!("Saturated rounds: each actor process sends {} transitions as fast as it can.", self.transitions);
         println!("Socket baselines: one write per transition (each delivered when sent, as with iceoryx2), and 64 KiB batched writes.");
         println!();
-        println!("| actors | iceoryx2 /s | socket /s | ratio | socket batched /s | ratio | iceoryx2 p50 / p99 us | socket p50 / p99 us |");
-        println!("|---|---|---|---|---|---|---|---|");
+        println!("| actors | transitions per frame | iceoryx2 /s | socket /s | ratio | socket batched /s | ratio | iceoryx2 p50 / p99 us | socket p50 / p99 us |");
+        println!("|---|---|---|---|---|---|---|---|---|");
         for &a in &self.actors {
-            let iox = self.iox_round(a, self.transitions, 0)?;
             let uds = self.uds_round(a, self.transitions, 0, false)?;
             let bat = self.uds_round(a, self.transitions, 0, true)?;
-            println!(
-                "| {a} | {:.0} | {:.0} | {:.1}x | {:.0} | {:.1}x | {:.1} / {:.1} | {:.1} / {:.1} |",
-                iox.rate, uds.rate, iox.rate / uds.rate, bat.rate, iox.rate / bat.rate,
-                iox.p50_us, iox.p99_us, uds.p50_us, uds.p99_us
-            );
+            for &pack in &self.packs {
+                let iox = self.iox_round(a, self.transitions, 0, pack)?;
+                println!(
+                    "| {a} | {pack} | {:.0} | {:.0} | {:.1}x | {:.0} | {:.1}x | {:.1} / {:.1} | {:.1} / {:.1} |",
+                    iox.rate, uds.rate, iox.rate / uds.rate, bat.rate, iox.rate / bat.rate,
+                    iox.p50_us, iox.p99_us, uds.p50_us, uds.p99_us
+                );
+            }
         }
-        let iox = self.iox_round(1, self.latency_transitions, 100)?;
+        let iox = self.iox_round(1, self.latency_transitions, 100, 1)?;
         let uds = self.uds_round(1, self.latency_transitions, 100, false)?;
         println!();
         println!(

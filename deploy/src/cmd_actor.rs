@@ -73,7 +73,8 @@ impl ActorCmd {
         tch::manual_seed(cfg.run.seed as i64 + self.actor as i64);
         let mut policy = TorchPolicy::new(&cfg, &spec, envs_n)?;
         let t = Transport::open(&self.run_id, &format!("actor-{}", self.actor), Sizing::from_config(&cfg))?;
-        let tx = t.transition_sender(self.actor, spec.obs_dim() + spec.action_dim)?;
+        // One frame per step: each env's transition and, at an episode's end, its final observation.
+        let tx = t.transition_sender_packed(self.actor, spec.obs_dim() + spec.action_dim, 2 * envs_n)?;
         let mut params = t.params_subscriber(policy.param_len(), policy.layout_hash())?;
         eprintln!(
             "actor {}: {} x {}, policy of {} floats, layout {:#018x}",

@@ -61,9 +61,11 @@ pub fn pattern_matches(frame: &Frame<'_>, episode_len: u64) -> bool {
         && frame.action.iter().enumerate().all(|(i, &x)| x == pattern_value(h.actor, seq, n + i))
 }
 
-/// Sends pattern transitions `from..to` of `actor`, notifying every
-/// `notify_every` sends; a stall is retried (backpressure, never a drop).
-/// `on_sent(seq)` runs after each delivery.
+/// Sends pattern transitions `from..to` of `actor`, packing as many per
+/// frame as the sender allows ([`TransitionSender::max_records`]) and
+/// notifying every `notify_every` transitions; a stall is retried
+/// (backpressure, never a drop). `on_sent(seq)` runs after each transition
+/// is queued.
 pub fn send_pattern(
     tx: &TransitionSender,
     actor: u32,
@@ -72,21 +74,27 @@ pub fn send_pattern(
     notify_every: u64,
     mut on_sent: impl FnMut(u64),
 ) -> Result<(), TransportError> {
+    let send = || loop {
+        match tx.send_queued() {
+            Ok(()) => return Ok(()),
+            Err(TransportError::Stalled { .. }) => continue,
+            Err(e) => return Err(e),
+        }
+    };
     let (mut obs, mut act) = (vec![0.0; dims.0], vec![0.0; dims.1]);
     for seq in range {
         fill_pattern(actor, seq, &mut obs, &mut act);
-        loop {
-            match tx.send(pattern_header(seq, PATTERN_EPISODE_LEN), &obs, &act) {
-                Ok(()) => break,
-                Err(TransportError::Stalled { .. }) => continue,
-                Err(e) => return Err(e),
-            }
+        tx.queue(pattern_header(seq, PATTERN_EPISODE_LEN), &obs, &act)?;
+        if tx.queued() == tx.max_records() {
+            send()?;
         }
         on_sent(seq);
         if (seq + 1) % notify_every == 0 {
+            send()?;
             tx.notify()?;
         }
     }
+    send()?;
     tx.notify()
 }
 

@@ -13,7 +13,7 @@
 //! that uses it.
 
 use crate::config::Config;
-use crate::wire::{self, BatchHeader, BatchLayout, FrameError, FrameShape, ParamsHeader, TransitionHeader};
+use crate::wire::{self, BatchHeader, BatchLayout, FrameError, FrameHeader, FrameShape, ParamsHeader, TransitionHeader};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
@@ -54,6 +54,10 @@ pub enum TransportError {
     Unacknowledged { sent: u64, acked: u64 },
     #[error("transition has obs {obs} + action {act} floats, sender was sized for {max}")]
     TooLarge { obs: usize, act: usize, max: usize },
+    #[error("the frame being packed holds its maximum of {max} transitions; send it first")]
+    PackFull { max: usize },
+    #[error("a frame packs transitions of one shape: obs {obs} + action {act} does not match the queued obs {want_obs} + action {want_act}")]
+    MixedDims { obs: usize, act: usize, want_obs: usize, want_act: usize },
 }
 
 /// Why a parameter snapshot was refused.
@@ -210,13 +214,13 @@ impl Transport {
         Ok((s, n))
     }
 
-    fn transitions_service(&self) -> Result<(String, PubSub<TransitionHeader>), TransportError> {
+    fn transitions_service(&self) -> Result<(String, PubSub<FrameHeader>), TransportError> {
         let (s, n) = self.service_name("transitions")?;
         let svc = self
             .node
             .service_builder(&n)
             .publish_subscribe::<[f32]>()
-            .user_header::<TransitionHeader>()
+            .user_header::<FrameHeader>()
             .enable_safe_overflow(false)
             .subscriber_max_buffer_size(self.sizing.transition_buffer)
             .subscriber_max_borrowed_samples(4)
@@ -390,9 +394,16 @@ impl Transport {
         Ok((s, svc))
     }
 
-    /// A sender of transitions for `actor`, for payloads of up to
-    /// `max_floats` (obs + action).
+    /// A sender of transitions for `actor`, for transitions of up to
+    /// `max_floats` (obs + action), one per frame.
     pub fn transition_sender(&self, actor: u32, max_floats: usize) -> Result<TransitionSender, TransportError> {
+        self.transition_sender_packed(actor, max_floats, 1)
+    }
+
+    /// A sender whose frames pack up to `max_records` transitions
+    /// ([`TransitionSender::queue`], [`TransitionSender::send_queued`]).
+    pub fn transition_sender_packed(&self, actor: u32, max_floats: usize, max_records: usize) -> Result<TransitionSender, TransportError> {
+        let max_records = max_records.max(1);
         if actor as usize >= self.sizing.max_publishers {
             return Err(TransportError::ActorId { actor, max: self.sizing.max_publishers });
         }
@@ -402,7 +413,7 @@ impl Transport {
         let counter = stalls.clone();
         let publisher = svc
             .publisher_builder()
-            .initial_max_slice_len(max_floats)
+            .initial_max_slice_len(max_records * (wire::RECORD_META + max_floats))
             .allocation_strategy(AllocationStrategy::Static)
             .max_loaned_samples(2)
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
@@ -433,6 +444,8 @@ impl Transport {
             sent: std::cell::Cell::new(0),
             acked: std::cell::Cell::new(0),
             max_floats,
+            max_records,
+            pending: std::cell::RefCell::new(Pending { data: Vec::with_capacity(max_records * (wire::RECORD_META + max_floats)), count: 0, dims: (0, 0) }),
             stall_timeout: timeout,
             stalls,
             _svc: svc,
@@ -501,7 +514,7 @@ impl Transport {
 
 /// An actor's end of `transitions`.
 pub struct TransitionSender {
-    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [f32], TransitionHeader>,
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [f32], FrameHeader>,
     notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
     acks: BoardSubscriber,
     service: String,
@@ -511,10 +524,19 @@ pub struct TransitionSender {
     sent: std::cell::Cell<u64>,
     acked: std::cell::Cell<u64>,
     max_floats: usize,
+    max_records: usize,
+    pending: std::cell::RefCell<Pending>,
     stall_timeout: Duration,
     stalls: Arc<AtomicU64>,
-    _svc: PubSub<TransitionHeader>,
+    _svc: PubSub<FrameHeader>,
     _ack_svc: AckService,
+}
+
+/// Records queued for the next frame.
+struct Pending {
+    data: Vec<f32>,
+    count: usize,
+    dims: (usize, usize),
 }
 
 /// A random id from the clock, the pid and a counter (no RNG dependency).
@@ -528,37 +550,83 @@ fn random_u64() -> u64 {
 }
 
 impl TransitionSender {
-    /// Writes one transition in place and sends it. `header`'s run, actor,
-    /// dims, sender, seq and stamp are filled here. Waits while the replay's
-    /// buffer is full or the replay is not (yet) attached; after the stall
-    /// timeout returns [`TransportError::Stalled`] and the caller still owns
-    /// the data (nothing was delivered).
-    pub fn send(&self, mut header: TransitionHeader, obs: &[f32], action: &[f32]) -> Result<(), TransportError> {
-        let n = obs.len() + action.len();
-        if n > self.max_floats {
-            return Err(TransportError::TooLarge { obs: obs.len(), act: action.len(), max: self.max_floats });
+    /// Sends one transition in a frame (with whatever was queued before
+    /// it). `header`'s run, actor, dims, sender, seq and stamp are the
+    /// frame's. Waits while the replay's buffer is full or the replay is not
+    /// (yet) attached; after the stall timeout returns
+    /// [`TransportError::Stalled`], nothing was delivered and the caller
+    /// still owns this transition (send it again).
+    pub fn send(&self, header: TransitionHeader, obs: &[f32], action: &[f32]) -> Result<(), TransportError> {
+        let before = {
+            let p = self.pending.borrow();
+            (p.data.len(), p.count)
+        };
+        self.queue(header, obs, action)?;
+        let r = self.send_queued();
+        if r.is_err() {
+            let mut p = self.pending.borrow_mut();
+            p.data.truncate(before.0);
+            p.count = before.1;
         }
-        header.run = self.run;
-        header.actor = self.actor;
-        header.obs_dim = obs.len() as u32;
-        header.act_dim = action.len() as u32;
-        self.deliver(header, n, |buf| {
-            for (d, s) in buf.iter_mut().zip(obs.iter().chain(action)) {
+        r
+    }
+
+    /// Adds one transition to the frame being packed (sent by
+    /// [`Self::send_queued`]); all transitions of a frame share their dims.
+    pub fn queue(&self, header: TransitionHeader, obs: &[f32], action: &[f32]) -> Result<(), TransportError> {
+        let (o, a) = (obs.len(), action.len());
+        if o + a > self.max_floats {
+            return Err(TransportError::TooLarge { obs: o, act: a, max: self.max_floats });
+        }
+        let mut p = self.pending.borrow_mut();
+        if p.count == self.max_records {
+            return Err(TransportError::PackFull { max: self.max_records });
+        }
+        if p.count > 0 && p.dims != (o, a) {
+            return Err(TransportError::MixedDims { obs: o, act: a, want_obs: p.dims.0, want_act: p.dims.1 });
+        }
+        p.data.extend_from_slice(&wire::record_meta(&header));
+        p.data.extend_from_slice(obs);
+        p.data.extend_from_slice(action);
+        p.dims = (o, a);
+        p.count += 1;
+        Ok(())
+    }
+
+    /// Transitions queued and not yet sent.
+    pub fn queued(&self) -> usize {
+        self.pending.borrow().count
+    }
+
+    /// The most transitions a frame of this sender packs.
+    pub fn max_records(&self) -> usize {
+        self.max_records
+    }
+
+    /// Sends the queued transitions as one frame (nothing when none are
+    /// queued). On [`TransportError::Stalled`] they stay queued.
+    pub fn send_queued(&self) -> Result<(), TransportError> {
+        let mut p = self.pending.borrow_mut();
+        if p.count == 0 {
+            return Ok(());
+        }
+        let header = FrameHeader { run: self.run, actor: self.actor, count: p.count as u32, obs_dim: p.dims.0 as u32, act_dim: p.dims.1 as u32, ..Default::default() };
+        let data = &p.data;
+        self.deliver(header, data.len(), |buf| {
+            for (d, s) in buf.iter_mut().zip(data.iter()) {
                 d.write(*s);
             }
-        })
+        })?;
+        p.data.clear();
+        p.count = 0;
+        Ok(())
     }
 
     /// Loans a sample of `n` floats, lets `write` fill all of them, and sends
     /// it until one receiver took it. iceoryx2 reports a frame that found a
     /// full queue of a not-yet-attached receiver as delivered to nobody
     /// (Ok(0)); such a frame is written and sent again, never lost.
-    fn deliver(
-        &self,
-        mut header: TransitionHeader,
-        n: usize,
-        write: impl Fn(&mut [std::mem::MaybeUninit<f32>]),
-    ) -> Result<(), TransportError> {
+    fn deliver(&self, mut header: FrameHeader, n: usize, write: impl Fn(&mut [std::mem::MaybeUninit<f32>])) -> Result<(), TransportError> {
         let start = std::time::Instant::now();
         let send_err = |e: String| TransportError::Send { service: self.service.clone(), msg: e };
         loop {
@@ -589,12 +657,17 @@ impl TransitionSender {
         }
     }
 
-    /// Sends `header` and `payload` exactly as given (run, dims and flags
-    /// included): for tools and tests that must produce any frame, valid or
-    /// not. The receiver validates every frame.
+    /// Sends a one-record frame with `header`'s run, dims and fields and
+    /// `payload` as its obs ++ action exactly as given: for tools and tests
+    /// that must produce any frame, valid or not. The receiver validates
+    /// every frame.
     pub fn send_raw(&self, header: TransitionHeader, payload: &[f32]) -> Result<(), TransportError> {
-        self.deliver(header, payload.len(), |buf| {
-            for (d, s) in buf.iter_mut().zip(payload) {
+        let frame = FrameHeader { run: header.run, actor: self.actor, count: 1, obs_dim: header.obs_dim, act_dim: header.act_dim, ..Default::default() };
+        let mut rec = vec![0.0; wire::RECORD_META + payload.len()];
+        wire::encode_record(&header, &[], &[], &mut rec[..wire::RECORD_META]);
+        rec[wire::RECORD_META..].copy_from_slice(payload);
+        self.deliver(frame, rec.len(), |buf| {
+            for (d, s) in buf.iter_mut().zip(&rec) {
                 d.write(*s);
             }
         })
@@ -670,13 +743,13 @@ pub struct Frame<'a> {
 
 /// The replay's end of `transitions`.
 pub struct TransitionReceiver {
-    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, [f32], TransitionHeader>,
+    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, [f32], FrameHeader>,
     listener: iceoryx2::port::listener::Listener<ipc::Service>,
     acks: BoardPublisher,
     receipts: std::cell::RefCell<Receipts>,
     service: String,
     shape: FrameShape,
-    _svc: PubSub<TransitionHeader>,
+    _svc: PubSub<FrameHeader>,
     _ack_svc: AckService,
 }
 
@@ -690,7 +763,7 @@ struct Receipts {
 
 impl Receipts {
     /// Records a frame; counts a gap when frames of one sender went missing.
-    fn record(&mut self, h: &TransitionHeader) {
+    fn record(&mut self, h: &FrameHeader) {
         if let Some(r) = self.per_actor.get_mut(h.actor as usize) {
             if r.0 == h.sender && h.seq > r.1 {
                 self.gaps += h.seq - r.1;
@@ -702,9 +775,9 @@ impl Receipts {
 }
 
 impl TransitionReceiver {
-    /// Receives up to `max` frames: each valid one goes to `accept`, each
-    /// invalid one to `reject` (it never reaches `accept`). Returns how many
-    /// frames were taken from shared memory.
+    /// Receives up to `max` frames: each valid transition goes to `accept`,
+    /// each invalid frame or transition to `reject` (it never reaches
+    /// `accept`). Returns how many frames were taken from shared memory.
     pub fn drain(
         &self,
         max: usize,
@@ -719,15 +792,21 @@ impl TransitionReceiver {
                 .map_err(|e| TransportError::Receive { service: self.service.clone(), msg: err_string(e) })?;
             let Some(sample) = sample else { break };
             n += 1;
-            let h = sample.user_header();
-            self.receipts.borrow_mut().record(h);
+            let f = sample.user_header();
+            self.receipts.borrow_mut().record(f);
             let p = sample.payload();
-            match wire::check_transition(h, p, &self.shape) {
-                Ok(()) => {
-                    let (obs, action) = p.split_at(h.obs_dim as usize);
-                    accept(Frame { header: h, obs, action });
+            if let Err(e) = wire::check_frame(f, p, &self.shape) {
+                reject(e);
+                continue;
+            }
+            let od = f.obs_dim as usize;
+            for rec in p.chunks_exact(wire::record_len(od, f.act_dim as usize)) {
+                let h = wire::decode_record(f, rec);
+                let (obs, action) = rec[wire::RECORD_META..].split_at(od);
+                match wire::check_record(&h, obs, action) {
+                    Ok(()) => accept(Frame { header: &h, obs, action }),
+                    Err(e) => reject(e),
                 }
-                Err(e) => reject(e),
             }
         }
         if n < max || self.receipts.borrow().published.elapsed() > Duration::from_millis(5) {

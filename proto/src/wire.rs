@@ -18,13 +18,15 @@ pub mod flags {
     pub const ALL: u32 = FIRST | TERMINATED | TRUNCATED | FINAL_OBS;
 }
 
-/// Header of one transition. The payload is `obs (obs_dim) ++ action (act_dim)`.
+/// One transition as senders and receivers see it: its obs (obs_dim) and
+/// action (act_dim) travel beside it. On the wire it is a record of a
+/// frame ([`FrameHeader`], [`encode_record`]); run, sender, seq, stamp,
+/// actor and dims are the frame's.
 ///
 /// Step t carries o_t, the action a_t taken from it, and the reward r_{t+1}
-/// that followed; o_{t+1} is the next frame of the same (actor, env) stream.
+/// that followed; o_{t+1} is the next transition of the same (actor, env) stream.
 #[repr(C)]
-#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tcl::TransitionHeader.v1")]
+#[derive(Debug, Default, Clone, Copy, PartialEq)]
 pub struct TransitionHeader {
     /// Hash of the run id ([`run_hash`]), so a stray publisher is recognised.
     pub run: u64,
@@ -38,7 +40,8 @@ pub struct TransitionHeader {
     pub stamp_ns: u64,
     /// Random id of the sending port instance (a restarted actor gets a new one).
     pub sender: u64,
-    /// Frames this sender instance sent before this one (gap detection, acks).
+    /// Frames this sender instance sent before the one carrying this
+    /// transition (gap detection, acks).
     pub seq: u64,
     pub actor: u32,
     pub env: u32,
@@ -54,6 +57,86 @@ impl TransitionHeader {
     /// Floats of the payload this header announces.
     pub fn payload_len(&self) -> usize {
         self.obs_dim as usize + self.act_dim as usize
+    }
+}
+
+/// Header of one `transitions` frame: `count` records of one sender, each
+/// [`RECORD_META`] words of per-transition fields then obs ++ action
+/// ([`record_len`] floats). An actor with E envs sends one frame per step.
+#[repr(C)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("tcl::FrameHeader.v2")]
+pub struct FrameHeader {
+    /// Hash of the run id ([`run_hash`]), so a stray publisher is recognised.
+    pub run: u64,
+    /// Random id of the sending port instance (a restarted actor gets a new one).
+    pub sender: u64,
+    /// Frames this sender instance sent before this one (gap detection, acks).
+    pub seq: u64,
+    /// CLOCK_MONOTONIC time of sending, in ns (latency metrics).
+    pub stamp_ns: u64,
+    pub actor: u32,
+    /// Records in the payload.
+    pub count: u32,
+    pub obs_dim: u32,
+    pub act_dim: u32,
+}
+
+/// Words in front of each record's obs and action: episode, step and
+/// policy version (u64 each, low word first), env, flags (u32) and the
+/// reward (f32), all as f32 bit patterns.
+pub const RECORD_META: usize = 9;
+
+/// Floats of one record.
+pub fn record_len(obs_dim: usize, act_dim: usize) -> usize {
+    RECORD_META + obs_dim + act_dim
+}
+
+fn word(x: u32) -> f32 {
+    f32::from_bits(x)
+}
+
+/// The [`RECORD_META`] words of `h`.
+pub fn record_meta(h: &TransitionHeader) -> [f32; RECORD_META] {
+    [
+        word(h.episode as u32),
+        word((h.episode >> 32) as u32),
+        word(h.step as u32),
+        word((h.step >> 32) as u32),
+        word(h.policy_version as u32),
+        word((h.policy_version >> 32) as u32),
+        word(h.env),
+        word(h.flags),
+        h.reward,
+    ]
+}
+
+/// Writes the per-transition fields of `h` and `obs ++ action` into `out`
+/// ([`record_len`] floats).
+pub fn encode_record(h: &TransitionHeader, obs: &[f32], action: &[f32], out: &mut [f32]) {
+    out[..RECORD_META].copy_from_slice(&record_meta(h));
+    out[RECORD_META..RECORD_META + obs.len()].copy_from_slice(obs);
+    out[RECORD_META + obs.len()..].copy_from_slice(action);
+}
+
+/// The transition of record `rec` (from [`encode_record`]) of frame `f`.
+pub fn decode_record(f: &FrameHeader, rec: &[f32]) -> TransitionHeader {
+    let w = |i: usize| rec[i].to_bits();
+    let wide = |i: usize| w(i) as u64 | (w(i + 1) as u64) << 32;
+    TransitionHeader {
+        run: f.run,
+        episode: wide(0),
+        step: wide(2),
+        policy_version: wide(4),
+        stamp_ns: f.stamp_ns,
+        sender: f.sender,
+        seq: f.seq,
+        actor: f.actor,
+        env: w(6),
+        flags: w(7),
+        obs_dim: f.obs_dim,
+        act_dim: f.act_dim,
+        reward: rec[8],
     }
 }
 
@@ -228,11 +311,20 @@ impl FrameError {
 
 /// Index and value of the first non-finite float.
 pub fn first_non_finite(xs: &[f32]) -> Option<(usize, f32)> {
-    xs.iter().position(|x| !x.is_finite()).map(|i| (i, xs[i]))
+    // Branch-free scan first (vectorises): a float is NaN or infinite
+    // exactly when its exponent bits are all ones.
+    const EXP: u32 = 0x7f80_0000;
+    if xs.iter().fold(false, |bad, x| bad | (x.to_bits() & EXP == EXP)) {
+        xs.iter().position(|x| !x.is_finite()).map(|i| (i, xs[i]))
+    } else {
+        None
+    }
 }
 
-/// Checks a received transition against the expected shape.
-pub fn check_transition(h: &TransitionHeader, payload: &[f32], want: &FrameShape) -> Result<(), FrameError> {
+/// Checks a received frame against the expected shape: run, dims and that
+/// the payload holds exactly `count` records. A frame that fails carries
+/// nothing usable.
+pub fn check_frame(h: &FrameHeader, payload: &[f32], want: &FrameShape) -> Result<(), FrameError> {
     let actor = h.actor;
     if h.run != want.run {
         return Err(FrameError::WrongRun { actor, got: h.run, want: want.run });
@@ -243,16 +335,23 @@ pub fn check_transition(h: &TransitionHeader, payload: &[f32], want: &FrameShape
     if h.act_dim != want.act_dim {
         return Err(FrameError::Dims { actor, field: "act_dim", got: h.act_dim, want: want.act_dim });
     }
-    if payload.len() != h.payload_len() {
-        return Err(FrameError::Length { actor, got: payload.len(), want: h.payload_len() });
+    let want_len = h.count as usize * record_len(h.obs_dim as usize, h.act_dim as usize);
+    if payload.len() != want_len || h.count == 0 {
+        return Err(FrameError::Length { actor, got: payload.len(), want: want_len.max(record_len(h.obs_dim as usize, h.act_dim as usize)) });
     }
+    Ok(())
+}
+
+/// Checks one decoded transition: known flags and finite values (a final
+/// observation's action is unused and not checked).
+pub fn check_record(h: &TransitionHeader, obs: &[f32], act: &[f32]) -> Result<(), FrameError> {
+    let actor = h.actor;
     if h.flags & !flags::ALL != 0 {
         return Err(FrameError::Flags { actor, bits: h.flags & !flags::ALL });
     }
     if !h.reward.is_finite() {
         return Err(FrameError::NonFinite { actor, field: "reward", index: 0, value: h.reward });
     }
-    let (obs, act) = payload.split_at(h.obs_dim as usize);
     if let Some((index, value)) = first_non_finite(obs) {
         return Err(FrameError::NonFinite { actor, field: "obs", index, value });
     }
@@ -268,43 +367,65 @@ pub fn check_transition(h: &TransitionHeader, payload: &[f32], want: &FrameShape
 mod tests {
     use super::*;
 
-    fn good() -> (TransitionHeader, Vec<f32>, FrameShape) {
+    fn good() -> (FrameHeader, TransitionHeader, Vec<f32>, FrameShape) {
         let shape = FrameShape { run: run_hash("r"), obs_dim: 3, act_dim: 2 };
-        let h = TransitionHeader { run: shape.run, obs_dim: 3, act_dim: 2, reward: 1.0, ..Default::default() };
-        (h, vec![0.0; 5], shape)
+        let f = FrameHeader { run: shape.run, obs_dim: 3, act_dim: 2, count: 1, actor: 4, ..Default::default() };
+        let h = TransitionHeader { reward: 1.0, ..decode_record(&f, &[0.0; RECORD_META]) };
+        (f, h, vec![0.0; 5], shape)
+    }
+
+    #[test]
+    fn records_round_trip_every_field() {
+        let f = FrameHeader { run: 1, sender: 2, seq: 3, stamp_ns: 4, actor: 5, count: 1, obs_dim: 2, act_dim: 1 };
+        let h = TransitionHeader {
+            episode: u64::MAX - 7,
+            step: 1 << 40 | 3,
+            policy_version: 0xdead_beef_0000_0001,
+            env: u32::MAX,
+            flags: flags::FIRST | flags::TRUNCATED,
+            reward: -0.25,
+            ..Default::default()
+        };
+        let mut rec = vec![0.0; record_len(2, 1)];
+        encode_record(&h, &[1.5, f32::MIN_POSITIVE], &[-3.0], &mut rec);
+        let back = decode_record(&f, &rec);
+        assert_eq!((back.episode, back.step, back.policy_version, back.env, back.flags, back.reward), (h.episode, h.step, h.policy_version, h.env, h.flags, h.reward));
+        assert_eq!((back.run, back.sender, back.seq, back.stamp_ns, back.actor, back.obs_dim, back.act_dim), (1, 2, 3, 4, 5, 2, 1));
+        assert_eq!(&rec[RECORD_META..], &[1.5, f32::MIN_POSITIVE, -3.0]);
     }
 
     #[test]
     fn accepts_a_good_frame() {
-        let (h, p, s) = good();
-        check_transition(&h, &p, &s).unwrap();
+        let (f, h, p, s) = good();
+        check_frame(&f, &vec![0.0; record_len(3, 2)], &s).unwrap();
+        check_record(&h, &p[..3], &p[3..]).unwrap();
+        let two = FrameHeader { count: 2, ..f };
+        check_frame(&two, &vec![0.0; 2 * record_len(3, 2)], &s).unwrap();
     }
 
     #[test]
     fn rejects_each_kind_of_bad_frame() {
-        let (h, p, s) = good();
-        let e = check_transition(&h, &p[..4], &s).unwrap_err();
-        assert_eq!(e, FrameError::Length { actor: 0, got: 4, want: 5 });
-        let mut bad = h;
-        bad.obs_dim = 4;
-        assert_eq!(check_transition(&bad, &p, &s).unwrap_err().reason(), "dims");
+        let (f, h, p, s) = good();
+        let e = check_frame(&f, &vec![0.0; record_len(3, 2) - 1], &s).unwrap_err();
+        assert_eq!(e, FrameError::Length { actor: 4, got: 13, want: 14 });
+        let e = check_frame(&FrameHeader { count: 0, ..f }, &[], &s).unwrap_err();
+        assert_eq!(e.reason(), "length");
+        assert_eq!(check_frame(&FrameHeader { obs_dim: 4, ..f }, &vec![0.0; 15], &s).unwrap_err().reason(), "dims");
+        assert_eq!(check_frame(&FrameHeader { run: 7, ..f }, &vec![0.0; 14], &s).unwrap_err().reason(), "wrong_run");
         let mut p2 = p.clone();
         p2[4] = f32::NAN;
-        let e = check_transition(&h, &p2, &s).unwrap_err();
+        let e = check_record(&h, &p2[..3], &p2[3..]).unwrap_err();
         assert!(matches!(e, FrameError::NonFinite { field: "action", index: 1, .. }), "{e}");
+        // A final observation's action is unused: not checked.
+        check_record(&TransitionHeader { flags: flags::FINAL_OBS, ..h }, &p2[..3], &p2[3..]).unwrap();
         p2[4] = 0.0;
         p2[1] = f32::INFINITY;
-        let e = check_transition(&h, &p2, &s).unwrap_err();
+        let e = check_record(&h, &p2[..3], &p2[3..]).unwrap_err();
         assert!(matches!(e, FrameError::NonFinite { field: "obs", index: 1, .. }), "{e}");
-        let mut bad = h;
-        bad.reward = f32::NEG_INFINITY;
-        assert!(matches!(check_transition(&bad, &p, &s), Err(FrameError::NonFinite { field: "reward", .. })));
-        let mut bad = h;
-        bad.flags = 64;
-        assert_eq!(check_transition(&bad, &p, &s).unwrap_err().reason(), "flags");
-        let mut bad = h;
-        bad.run = 7;
-        assert_eq!(check_transition(&bad, &p, &s).unwrap_err().reason(), "wrong_run");
+        let bad = TransitionHeader { reward: f32::NEG_INFINITY, ..h };
+        assert!(matches!(check_record(&bad, &p[..3], &p[3..]), Err(FrameError::NonFinite { field: "reward", .. })));
+        let bad = TransitionHeader { flags: 64, ..h };
+        assert_eq!(check_record(&bad, &p[..3], &p[3..]).unwrap_err().reason(), "flags");
     }
 
     #[test]

@@ -72,6 +72,33 @@ fn four_publisher_processes_every_transition_once_in_order() {
 }
 
 #[test]
+fn packed_frames_deliver_every_transition_once_in_order() {
+    // Three publishers packing 1, 7 and 64 transitions per frame.
+    let run = unique_run("packed");
+    let t = Transport::open(&run, "replay", test_sizing()).unwrap();
+    let rx = t.transition_receiver((OBS as u32, ACT as u32)).unwrap();
+    const N: u64 = 10_000;
+    let mut peers: Vec<Peer> = [1usize, 7, 64]
+        .iter()
+        .enumerate()
+        .map(|(a, pack)| {
+            let mut args = send_args(&run, a as u32, 0, N, 0);
+            args.push(s(pack));
+            Peer::spawn(PEER, &args)
+        })
+        .collect();
+    let mut next = HashMap::new();
+    receive_until(&rx, &mut next, Duration::from_secs(120), |c| c.values().sum::<u64>() == 3 * N);
+    for p in &mut peers {
+        p.wait_ok();
+    }
+    std::thread::sleep(Duration::from_millis(50));
+    assert_eq!(rx.drain(usize::MAX, |_| {}, |_| {}).unwrap(), 0);
+    assert!(next.values().all(|&c| c == N), "{next:?}");
+    assert_eq!(rx.gaps(), 0);
+}
+
+#[test]
 fn sigkilled_publisher_blocks_no_one_and_is_cleaned_up() {
     let run = unique_run("kill");
     let t = Transport::open(&run, "replay", test_sizing()).unwrap();

@@ -1,6 +1,6 @@
 //! A process on the other side of the transport, for the multi-process
 //! tests. Usage (positional):
-//!   send RUN ACTOR FROM TO OBS ACT PACE_US   pattern transitions FROM..TO
+//!   send RUN ACTOR FROM TO OBS ACT PACE_US [PACK]   pattern transitions FROM..TO, PACK per frame (1)
 //!   send-bad RUN ACTOR OBS ACT               one of each malformed frame, each followed by a good one
 //!   params-pub RUN LEN HASH VERSIONS LINGER_MS
 //!   params-sub RUN LEN HASH TIMEOUT_MS      prints `version V first F` or `error E`
@@ -27,7 +27,8 @@ fn main() -> anyhow::Result<()> {
             let (actor, from, to, obs, act, pace): (u32, u64, u64, usize, usize, u64) =
                 (arg(&a, 3), arg(&a, 4), arg(&a, 5), arg(&a, 6), arg(&a, 7), arg(&a, 8));
             let t = Transport::open(&run, &format!("peer-{actor}"), sizing)?;
-            let tx = t.transition_sender(actor, obs + act)?;
+            let pack: usize = if a.len() > 9 { arg(&a, 9) } else { 1 };
+            let tx = t.transition_sender_packed(actor, obs + act, pack)?;
             println!("ready");
             std::io::stdout().flush()?;
             probe::send_pattern(&tx, actor, (obs, act), from..to, if pace > 0 { 1 } else { 32 }, |_| {
