@@ -52,50 +52,45 @@ fn receive_until(
     rx.publish_acks().unwrap();
 }
 
-#[test]
-fn four_publisher_processes_every_transition_once_in_order() {
-    let run = unique_run("four");
+/// Starts one sender process per entry of `packs` (transitions per frame),
+/// each sending pattern transitions 0..n, and checks that every transition
+/// arrives exactly once, in per-actor order, with no gap.
+fn every_transition_once_in_order(tag: &str, packs: &[usize], n: u64) {
+    let run = unique_run(tag);
     let t = Transport::open(&run, "replay", test_sizing()).unwrap();
     let rx = t.transition_receiver((OBS as u32, ACT as u32)).unwrap();
-    const N: u64 = 20_000;
-    let mut peers: Vec<Peer> = (0..4).map(|a| Peer::spawn(PEER, &send_args(&run, a, 0, N, 0))).collect();
+    let mut peers: Vec<Peer> = packs
+        .iter()
+        .enumerate()
+        .map(|(a, pack)| {
+            let mut args = send_args(&run, a as u32, 0, n, 0);
+            args.push(s(pack));
+            Peer::spawn(PEER, &args)
+        })
+        .collect();
     let mut next = HashMap::new();
-    receive_until(&rx, &mut next, Duration::from_secs(120), |c| c.values().sum::<u64>() == 4 * N);
+    let total = packs.len() as u64 * n;
+    receive_until(&rx, &mut next, Duration::from_secs(120), |c| c.values().sum::<u64>() == total);
     for p in &mut peers {
         p.wait_ok();
     }
     // Nothing more arrives: exactly once.
     std::thread::sleep(Duration::from_millis(50));
     assert_eq!(rx.drain(usize::MAX, |_| {}, |_| {}).unwrap(), 0);
-    assert_eq!(next.len(), 4);
-    assert!(next.values().all(|&c| c == N), "{next:?}");
+    assert_eq!(next.len(), packs.len());
+    assert!(next.values().all(|&c| c == n), "{next:?}");
+    assert_eq!(rx.gaps(), 0);
+}
+
+#[test]
+fn four_publisher_processes_every_transition_once_in_order() {
+    every_transition_once_in_order("four", &[1; 4], 20_000);
 }
 
 #[test]
 fn packed_frames_deliver_every_transition_once_in_order() {
     // Three publishers packing 1, 7 and 64 transitions per frame.
-    let run = unique_run("packed");
-    let t = Transport::open(&run, "replay", test_sizing()).unwrap();
-    let rx = t.transition_receiver((OBS as u32, ACT as u32)).unwrap();
-    const N: u64 = 10_000;
-    let mut peers: Vec<Peer> = [1usize, 7, 64]
-        .iter()
-        .enumerate()
-        .map(|(a, pack)| {
-            let mut args = send_args(&run, a as u32, 0, N, 0);
-            args.push(s(pack));
-            Peer::spawn(PEER, &args)
-        })
-        .collect();
-    let mut next = HashMap::new();
-    receive_until(&rx, &mut next, Duration::from_secs(120), |c| c.values().sum::<u64>() == 3 * N);
-    for p in &mut peers {
-        p.wait_ok();
-    }
-    std::thread::sleep(Duration::from_millis(50));
-    assert_eq!(rx.drain(usize::MAX, |_| {}, |_| {}).unwrap(), 0);
-    assert!(next.values().all(|&c| c == N), "{next:?}");
-    assert_eq!(rx.gaps(), 0);
+    every_transition_once_in_order("packed", &[1, 7, 64], 10_000);
 }
 
 #[test]
