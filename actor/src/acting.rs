@@ -239,6 +239,8 @@ pub fn run(
         if version > 0 {
             policy.act(&obs_b, &prev_b, &mut act_b);
         }
+        // Episodes that end on this step, reported once their frame is sent.
+        let mut ended = Vec::new();
         for (e, env) in envs.iter_mut().enumerate() {
             let a = &mut act_b[e * ad..(e + 1) * ad];
             if version == 0 || steps < opts.start_steps {
@@ -268,7 +270,7 @@ pub fn run(
                 if !queue_reliably(tx, h, &st.obs, a, stop)? {
                     return Ok(steps);
                 }
-                report(&Event::Episode { env: e, ret: s.ret, length: s.step, steps: steps + 1, version });
+                ended.push(Event::Episode { env: e, ret: s.ret, length: s.step, steps: steps + 1, version });
                 s.episode += 1;
                 s.step = 0;
                 s.ret = 0.0;
@@ -282,6 +284,9 @@ pub fn run(
         // One frame per step for all envs (a sender sized for 2 E records).
         if !send_queued_reliably(tx, stop)? {
             return Ok(steps);
+        }
+        for ev in &ended {
+            report(ev);
         }
         tx.notify()?;
         steps += e_count as u64;

@@ -349,6 +349,9 @@ impl TransportBench {
             if n == 0 {
                 rx.wait(Duration::from_millis(5))?;
             }
+            if rejected > 0 {
+                bail!("iceoryx2 round: {rejected} invalid transitions");
+            }
             if start.elapsed() > Duration::from_secs(300) {
                 bail!("iceoryx2 round timed out with {got}/{total} transitions");
             }

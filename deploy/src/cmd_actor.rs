@@ -140,8 +140,8 @@ impl ActorCmd {
         loop {
             match tx.flush(Duration::from_secs(10)) {
                 Ok(()) => break,
-                Err(proto::TransportError::Unacknowledged { acked: now, sent }) if now > acked && !stop.load(std::sync::atomic::Ordering::Relaxed) => {
-                    eprintln!("actor {}: replay has taken {now} of {sent} transitions, waiting", self.actor);
+                Err(proto::TransportError::Unacknowledged { acked: now, sent, .. }) if now > acked && !stop.load(std::sync::atomic::Ordering::Relaxed) => {
+                    eprintln!("actor {}: replay has taken {now} of {sent} frames, waiting", self.actor);
                     acked = now;
                 }
                 Err(e) => return Err(e).context("flush transitions to the replay"),

@@ -106,8 +106,13 @@ impl ProbeCmd {
         tch::set_num_threads(self.threads);
         let mut table = String::new();
         let mut csv = String::new();
+        let mut fields: Option<Vec<String>> = None;
         for run in &self.runs {
             let p = probe_run(run, &self).with_context(|| format!("probe {}", run.display()))?;
+            match &fields {
+                Some(f) if *f != p.fields => bail!("{} probes {:?}, the runs before it {:?}: probe one task at a time", run.display(), p.fields, f),
+                _ => fields = Some(p.fields.clone()),
+            }
             if table.is_empty() {
                 writeln!(table, "| run | algo | input | {} | mean R² |", p.fields.iter().map(|f| format!("R² {f}")).collect::<Vec<_>>().join(" | "))?;
                 writeln!(table, "|---|---|---|{}---|", "---|".repeat(p.fields.len()))?;

@@ -320,7 +320,7 @@ section! {
 section! {
     /// iceoryx2 services (sizes are minimums every process agrees on).
     Transport = "transport" {
-        /// Transitions buffered per actor in the replay's subscriber before backpressure.
+        /// Frames (one per actor step, up to 2 x envs_per_actor transitions each) buffered per actor in the replay's subscriber before backpressure.
         transition_buffer: usize = 128usize, Rule::Range(1.0, 1048576.0);
         /// Extra publishers beyond the actors (hardware actors, tools, benchmarks).
         spare_publishers: usize = 4usize, Rule::Range(0.0, 1024.0);

@@ -90,7 +90,6 @@ pub fn send_pattern(
         }
         on_sent(seq);
         if (seq + 1) % notify_every == 0 {
-            send()?;
             tx.notify()?;
         }
     }

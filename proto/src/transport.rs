@@ -40,7 +40,7 @@ pub enum TransportError {
     Port { service: String, msg: String },
     #[error("send on `{service}` failed: {msg}")]
     Send { service: String, msg: String },
-    #[error("replay stalled: `{service}` buffer full for {waited_ms} ms; the transition was not delivered")]
+    #[error("replay stalled: `{service}` buffer full for {waited_ms} ms; the frame was not delivered")]
     Stalled { service: String, waited_ms: u64 },
     #[error("receive on `{service}` failed: {msg}")]
     Receive { service: String, msg: String },
@@ -50,8 +50,8 @@ pub enum TransportError {
     NonFiniteParams { version: u64, index: usize, value: f32 },
     #[error("actor id {actor} out of range: the config allows ids below {max} (env.actors + transport.spare_publishers)")]
     ActorId { actor: u32, max: usize },
-    #[error("replay acknowledged {acked} of {sent} transitions of this actor within the timeout")]
-    Unacknowledged { sent: u64, acked: u64 },
+    #[error("replay acknowledged {acked} of {sent} frames of this actor within the timeout ({queued} transitions still queued, unsent)")]
+    Unacknowledged { sent: u64, acked: u64, queued: usize },
     #[error("transition has obs {obs} + action {act} floats, sender was sized for {max}")]
     TooLarge { obs: usize, act: usize, max: usize },
     #[error("the frame being packed holds its maximum of {max} transitions; send it first")]
@@ -703,16 +703,28 @@ impl TransitionSender {
         self.flush(timeout)
     }
 
-    /// Waits up to `timeout` until the replay has taken every frame sent so far.
+    /// Sends what is queued, then waits up to `timeout` until the replay has
+    /// taken every frame sent so far.
     pub fn flush(&self, timeout: Duration) -> Result<(), TransportError> {
         let end = std::time::Instant::now() + timeout;
         loop {
+            match self.send_queued() {
+                Err(TransportError::Stalled { .. }) if std::time::Instant::now() < end => {}
+                Err(TransportError::Stalled { .. }) => break,
+                r => r?,
+            }
+            if self.queued() == 0 {
+                break;
+            }
+        }
+        loop {
             let acked = self.acknowledged()?;
-            if acked >= self.sent.get() {
+            let queued = self.queued();
+            if acked >= self.sent.get() && queued == 0 {
                 return Ok(());
             }
             if std::time::Instant::now() >= end {
-                return Err(TransportError::Unacknowledged { sent: self.sent.get(), acked });
+                return Err(TransportError::Unacknowledged { sent: self.sent.get(), acked, queued });
             }
             self.notify()?;
             std::thread::sleep(Duration::from_millis(2));

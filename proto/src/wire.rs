@@ -281,7 +281,23 @@ pub struct FrameShape {
     pub act_dim: u32,
 }
 
-/// Why a frame was rejected. Each names the sending actor.
+/// Which transition of a frame: env, episode, step and the frame's seq.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Where {
+    pub env: u32,
+    pub episode: u64,
+    pub step: u64,
+    pub frame: u64,
+}
+
+impl std::fmt::Display for Where {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "env {} episode {} step {} (frame {})", self.env, self.episode, self.step, self.frame)
+    }
+}
+
+/// Why a frame or one of its transitions was rejected. Each names the
+/// sending actor; a transition's error also says which one it is.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FrameError {
     #[error("actor {actor}: frame of another run (run hash {got:#x}, expected {want:#x})")]
@@ -290,10 +306,10 @@ pub enum FrameError {
     Dims { actor: u32, field: &'static str, got: u32, want: u32 },
     #[error("actor {actor}: payload has {got} floats, header announces {want}")]
     Length { actor: u32, got: usize, want: usize },
-    #[error("actor {actor}: {field}[{index}] is not finite ({value})")]
-    NonFinite { actor: u32, field: &'static str, index: usize, value: f32 },
-    #[error("actor {actor}: unknown flag bits {bits:#x}")]
-    Flags { actor: u32, bits: u32 },
+    #[error("actor {actor} {at}: {field}[{index}] is not finite ({value})")]
+    NonFinite { actor: u32, at: Where, field: &'static str, index: usize, value: f32 },
+    #[error("actor {actor} {at}: unknown flag bits {bits:#x}")]
+    Flags { actor: u32, at: Where, bits: u32 },
 }
 
 impl FrameError {
@@ -346,18 +362,19 @@ pub fn check_frame(h: &FrameHeader, payload: &[f32], want: &FrameShape) -> Resul
 /// observation's action is unused and not checked).
 pub fn check_record(h: &TransitionHeader, obs: &[f32], act: &[f32]) -> Result<(), FrameError> {
     let actor = h.actor;
+    let at = Where { env: h.env, episode: h.episode, step: h.step, frame: h.seq };
     if h.flags & !flags::ALL != 0 {
-        return Err(FrameError::Flags { actor, bits: h.flags & !flags::ALL });
+        return Err(FrameError::Flags { actor, at, bits: h.flags & !flags::ALL });
     }
     if !h.reward.is_finite() {
-        return Err(FrameError::NonFinite { actor, field: "reward", index: 0, value: h.reward });
+        return Err(FrameError::NonFinite { actor, at, field: "reward", index: 0, value: h.reward });
     }
     if let Some((index, value)) = first_non_finite(obs) {
-        return Err(FrameError::NonFinite { actor, field: "obs", index, value });
+        return Err(FrameError::NonFinite { actor, at, field: "obs", index, value });
     }
     if h.flags & flags::FINAL_OBS == 0 {
         if let Some((index, value)) = first_non_finite(act) {
-            return Err(FrameError::NonFinite { actor, field: "action", index, value });
+            return Err(FrameError::NonFinite { actor, at, field: "action", index, value });
         }
     }
     Ok(())
@@ -414,8 +431,9 @@ mod tests {
         assert_eq!(check_frame(&FrameHeader { run: 7, ..f }, &vec![0.0; 14], &s).unwrap_err().reason(), "wrong_run");
         let mut p2 = p.clone();
         p2[4] = f32::NAN;
-        let e = check_record(&h, &p2[..3], &p2[3..]).unwrap_err();
+        let e = check_record(&TransitionHeader { env: 2, episode: 5, step: 9, ..h }, &p2[..3], &p2[3..]).unwrap_err();
         assert!(matches!(e, FrameError::NonFinite { field: "action", index: 1, .. }), "{e}");
+        assert!(e.to_string().starts_with("actor 4 env 2 episode 5 step 9 (frame 0): action[1]"), "{e}");
         // A final observation's action is unused: not checked.
         check_record(&TransitionHeader { flags: flags::FINAL_OBS, ..h }, &p2[..3], &p2[3..]).unwrap();
         p2[4] = 0.0;

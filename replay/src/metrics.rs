@@ -46,7 +46,7 @@ impl ReplayMetrics {
         r.register("memory_bytes", "Bytes held by the store's arrays", m.memory_bytes.clone());
         r.register("inserted", "Transitions inserted", m.inserted.clone());
         r.register("inserted_by_actor", "Transitions inserted per actor", m.inserted_by_actor.clone());
-        r.register("rejected", "Frames rejected by validation, by reason", m.rejected.clone());
+        r.register("rejected", "Frames (run, dims, length) or single transitions (flags, NaN/Inf) rejected by validation, by reason", m.rejected.clone());
         r.register("sampled_batches", "Batches sent to the learner", m.sampled_batches.clone());
         r.register("sampled_transitions", "Window steps sent to the learner", m.sampled_transitions.clone());
         r.register("stream_breaks", "Steps that did not continue their stream", m.stream_breaks.clone());

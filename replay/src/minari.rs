@@ -17,7 +17,11 @@
 //! terminated or truncated step, with the final observation stored.
 //! Imported episodes become one stream (actor 0, env 0) of a store, in id
 //! order; one that does not fit the store's dims, or holds a non-finite
-//! value, is refused with the episode and field named.
+//! value (also after the cast to f32), is refused with the episode and
+//! field named. The last step keeps TERMINATED when the dataset says
+//! terminated (also when it says both), else it becomes TRUNCATED (an
+//! episode a dataset ends is cut: its target bootstraps); a flag before the
+//! last step is refused.
 
 use crate::store::{Dims, SequenceStore};
 use hdf5_metno as hdf5;
@@ -42,6 +46,8 @@ pub enum MinariError {
     Exists { path: PathBuf },
     #[error("{path}: the dataset's observations have {got_obs} and actions {got_act} components; this store takes {want_obs} and {want_act}")]
     Dims { path: PathBuf, got_obs: usize, got_act: usize, want_obs: usize, want_act: usize },
+    #[error("export to {path}: task {task} has obs {spec_obs} + action {spec_act}, but the buffer holds obs {obs} + action {act} (wrong --config?)")]
+    SpecDims { path: PathBuf, task: String, spec_obs: usize, spec_act: usize, obs: usize, act: usize },
 }
 
 /// What to write into `metadata.json` besides the data.
@@ -118,7 +124,7 @@ fn obs_bounds(spec: &EnvSpec) -> (Vec<f32>, Vec<f32>) {
 pub fn export(store: &SequenceStore, dir: &Path, meta: &ExportMeta<'_>) -> Result<ExportSummary, MinariError> {
     let d = store.dims();
     if meta.spec.obs_dim() != d.obs || meta.spec.action_dim != d.act {
-        return Err(MinariError::Dims { path: dir.to_owned(), got_obs: meta.spec.obs_dim(), got_act: meta.spec.action_dim, want_obs: d.obs, want_act: d.act });
+        return Err(MinariError::SpecDims { path: dir.to_owned(), task: meta.spec.name.clone(), spec_obs: meta.spec.obs_dim(), spec_act: meta.spec.action_dim, obs: d.obs, act: d.act });
     }
     if !is_dataset_id(meta.dataset_id) {
         return Err(MinariError::Format { path: dir.to_owned(), what: format!("dataset id {:?} is not of the form (namespace/)name-v<version>", meta.dataset_id) });
@@ -207,9 +213,21 @@ fn write_dataset(store: &SequenceStore, data: &Path, meta: &ExportMeta<'_>) -> R
     Ok(summary)
 }
 
-/// True when `path` is a Minari dataset directory (`<path>/data/metadata.json`).
+/// The dataset directory `path` names: `path` itself when it holds
+/// `data/metadata.json`, its parent when it is that `data` folder.
+pub fn dataset_root(path: &Path) -> Option<PathBuf> {
+    if path.join("data").join(METADATA_FILE).is_file() {
+        Some(path.to_owned())
+    } else if path.file_name().is_some_and(|n| n == "data") && path.join(METADATA_FILE).is_file() {
+        path.parent().map(Path::to_owned)
+    } else {
+        None
+    }
+}
+
+/// True when `path` is a Minari dataset directory or its `data` folder.
 pub fn is_minari_dir(path: &Path) -> bool {
-    path.join("data").join(METADATA_FILE).is_file()
+    dataset_root(path).is_some()
 }
 
 /// What `metadata.json` says, as far as importing needs it.
@@ -241,6 +259,7 @@ fn box_dim(path: &Path, key: &str, text: &str) -> Result<usize, MinariError> {
 
 /// Reads `<dir>/data/metadata.json`.
 pub fn info(dir: &Path) -> Result<DatasetInfo, MinariError> {
+    let dir = dataset_root(dir).unwrap_or_else(|| dir.to_owned());
     let mpath = dir.join("data").join(METADATA_FILE);
     let text = std::fs::read_to_string(&mpath).map_err(io_err(&mpath))?;
     let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| MinariError::Format { path: mpath.clone(), what: format!("not JSON: {e}") })?;
@@ -277,6 +296,7 @@ fn read_f64(g: &hdf5::Group, path: &Path, ep: &str, key: &str) -> Result<(Vec<us
 /// (episode frames beyond it evict the oldest, as in a run).
 pub fn import(dir: &Path, dims: Dims, capacity: usize) -> Result<(SequenceStore, DatasetInfo), MinariError> {
     let info = info(dir)?;
+    let dir = &dataset_root(dir).unwrap_or_else(|| dir.to_owned());
     let path = dir.join("data").join(MAIN_FILE);
     if info.obs_dim != dims.obs || info.act_dim != dims.act {
         return Err(MinariError::Dims { path, got_obs: info.obs_dim, got_act: info.act_dim, want_obs: dims.obs, want_act: dims.act });
@@ -312,6 +332,14 @@ pub fn import(dir: &Path, dims: Dims, capacity: usize) -> Result<(SequenceStore,
         let version = |i: usize| versions.get(i).copied().unwrap_or(0).max(0) as u64;
         let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
         let act32: Vec<f32> = act.iter().map(|&x| x as f32).collect();
+        for (key, v) in [("observations", &obs32), ("actions", &act32)] {
+            if let Some((i, x)) = proto::wire::first_non_finite(v) {
+                return Err(bad(format!("{ep}/{key}: value {i} overflows f32 ({x})")));
+            }
+        }
+        if let Some(i) = rew.iter().position(|r| !(*r as f32).is_finite()) {
+            return Err(bad(format!("{ep}/rewards: value {i} overflows f32 ({})", rew[i])));
+        }
         let zeros = vec![0.0; dims.act];
         for i in 0..=t {
             let mut f = if i == 0 { flags::FIRST } else { 0 };

@@ -177,7 +177,7 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool) -> 
                     summary.rejected += 1;
                     metrics.rejected.get_or_create(&ReasonLabel { reason: e.reason() }).inc();
                     if summary.rejected <= LOG_FIRST_REJECTS || summary.rejected % 1000 == 0 {
-                        eprintln!("replay: rejected frame #{}: {e}", summary.rejected);
+                        eprintln!("replay: rejected #{}: {e}", summary.rejected);
                     }
                 },
             )?;

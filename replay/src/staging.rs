@@ -23,8 +23,8 @@ pub struct Staging {
 }
 
 impl Staging {
-    /// Holds up to about `capacity` frames (a drain may overshoot by what
-    /// the shared-memory queues held).
+    /// Holds up to about `capacity` transitions (a drain may overshoot by
+    /// what the shared-memory queues held).
     pub fn new(capacity: usize) -> Staging {
         Staging { queues: Vec::new(), total: 0, capacity, next: 0 }
     }

@@ -212,6 +212,8 @@ fn malformed_frames_are_rejected_and_counted_good_ones_pass() {
     assert_eq!(good.iter().map(|g| g.0).collect::<Vec<_>>(), (0..7).collect::<Vec<_>>());
     let want: HashMap<&str, u32> = [("length", 1), ("dims", 1), ("non_finite", 3), ("flags", 1), ("wrong_run", 1)].into();
     assert_eq!(rejected, want);
-    assert!(messages.iter().all(|m| m.starts_with("actor 3:")), "{messages:?}");
+    // Each names the actor; a bad transition also says which one it is.
+    assert!(messages.iter().all(|m| m.starts_with("actor 3")), "{messages:?}");
+    assert!(messages.iter().any(|m| m.starts_with("actor 3 env 0 episode 0 step 0 (frame 4): action[0]")), "{messages:?}");
     assert!(messages.iter().any(|m| m.contains("action[0] is not finite")), "{messages:?}");
 }
