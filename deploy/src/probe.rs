@@ -56,7 +56,7 @@ fn collect(l: &mut crate::report::Loaded, steps: u64, seed: u64, noise: f64) -> 
     if y_dim == 0 {
         bail!("task {} reports no privileged state to probe for", l.task);
     }
-    let mem_dim = l.cfg.learner.lstm_hidden as usize;
+    let mem_dim = l.cfg.learner.lstm_hidden;
     let mut c = Collected { memory: ProbeData::new(mem_dim, y_dim), obs: ProbeData::new(spec.obs_dim(), y_dim) };
     let mut err: Option<anyhow::Error> = None;
     visit_rollouts(&mut l.env, &mut l.policy, steps, seed, noise, |v: Visit<'_>| {

@@ -45,7 +45,7 @@ fn progress(run: &Path) -> Option<(u64, u64)> {
     let text = std::fs::read_to_string(run.join("metrics.csv")).ok()?;
     // Only complete rows count.
     let (complete, _) = text.rsplit_once('\n')?;
-    let last = complete.lines().filter(|l| !l.starts_with("time_s")).last()?;
+    let last = complete.lines().rfind(|l| !l.starts_with("time_s"))?;
     let c: Vec<&str> = last.split(',').collect();
     Some((c.get(1)?.parse().ok()?, c.get(6)?.parse().ok()?))
 }

@@ -86,7 +86,7 @@ fn an_exported_run_buffer_loads_in_minari_unchanged() {
             for actor in 0..2u32 {
                 let mut f = if step == 0 { flags::FIRST } else { 0 };
                 if step == 6 {
-                    f |= if (ep + actor as u64) % 2 == 0 { flags::TERMINATED } else { flags::TRUNCATED };
+                    f |= if (ep + actor as u64).is_multiple_of(2) { flags::TERMINATED } else { flags::TRUNCATED };
                 }
                 if step == 7 {
                     f = flags::FINAL_OBS;

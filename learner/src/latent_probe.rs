@@ -44,7 +44,10 @@ impl ProbeData {
     }
 
     pub fn len(&self) -> usize {
-        if self.x_dim == 0 { self.y.len() / self.y_dim.max(1) } else { self.x.len() / self.x_dim }
+        match self.x.len().checked_div(self.x_dim) {
+            Some(n) => n,
+            None => self.y.len() / self.y_dim.max(1),
+        }
     }
 
     pub fn is_empty(&self) -> bool {

@@ -427,8 +427,8 @@ mod tests {
         assert_eq!(e, FrameError::Length { actor: 4, got: 13, want: 14 });
         let e = check_frame(&FrameHeader { count: 0, ..f }, &[], &s).unwrap_err();
         assert_eq!(e.reason(), "length");
-        assert_eq!(check_frame(&FrameHeader { obs_dim: 4, ..f }, &vec![0.0; 15], &s).unwrap_err().reason(), "dims");
-        assert_eq!(check_frame(&FrameHeader { run: 7, ..f }, &vec![0.0; 14], &s).unwrap_err().reason(), "wrong_run");
+        assert_eq!(check_frame(&FrameHeader { obs_dim: 4, ..f }, &[0.0; 15], &s).unwrap_err().reason(), "dims");
+        assert_eq!(check_frame(&FrameHeader { run: 7, ..f }, &[0.0; 14], &s).unwrap_err().reason(), "wrong_run");
         let mut p2 = p.clone();
         p2[4] = f32::NAN;
         let e = check_record(&TransitionHeader { env: 2, episode: 5, step: 9, ..h }, &p2[..3], &p2[3..]).unwrap_err();

@@ -424,7 +424,7 @@ mod tests {
         let dir = temp("round");
         let meta = ExportMeta { dataset_id: "tcl/test/round-v0", spec: &spec(), algorithm: "td3-tcl", description: "test" };
         let sum = export(&s, &dir, &meta).unwrap();
-        assert_eq!(sum, ExportSummary { episodes: 6, steps: 6 * 5 - 0, without_final_obs: 0 });
+        assert_eq!(sum, ExportSummary { episodes: 6, steps: 6 * 5, without_final_obs: 0 });
         let text = std::fs::read_to_string(dir.join("data/metadata.json")).unwrap();
         assert!(text.contains("Infinity") && text.contains("\"total_episodes\": 6"), "{text}");
         let (back, info) = import(&dir, s.dims(), 1000).unwrap();

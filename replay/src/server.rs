@@ -176,7 +176,7 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool) -> 
                 |e| {
                     summary.rejected += 1;
                     metrics.rejected.get_or_create(&ReasonLabel { reason: e.reason() }).inc();
-                    if summary.rejected <= LOG_FIRST_REJECTS || summary.rejected % 1000 == 0 {
+                    if summary.rejected <= LOG_FIRST_REJECTS || summary.rejected.is_multiple_of(1000) {
                         eprintln!("replay: rejected #{}: {e}", summary.rejected);
                     }
                 },
