@@ -36,6 +36,53 @@ type GaugeF = Gauge<f64, AtomicU64>;
 /// Longest time between two published snapshots, also while idle.
 const HEARTBEAT: Duration = Duration::from_secs(2);
 
+/// Versions a learner reserves at a time in its checkpoint directory.
+const VERSION_BLOCK: u64 = 1000;
+/// The file that holds the reserved versions' end.
+pub const VERSIONS_FILE: &str = "versions";
+
+/// Snapshot versions that only grow, also across a learner crash: actors
+/// adopt only a version above the one they hold, and a learner restored
+/// from an older checkpoint has lost count of what it published since. So
+/// versions are reserved in blocks, their end written to `versions` next to
+/// the checkpoint before any of them is used; a restarted learner starts
+/// past the last reserved block.
+struct Versions {
+    path: Option<PathBuf>,
+    next: u64,
+    reserved: u64,
+}
+
+impl Versions {
+    /// Starts at `floor` or past what an earlier learner of this run reserved.
+    fn open(dir: Option<&std::path::Path>, floor: u64) -> Result<Versions> {
+        let path = dir.map(|d| d.join(VERSIONS_FILE));
+        let reserved = match &path {
+            Some(p) if p.exists() => {
+                let text = std::fs::read_to_string(p).with_context(|| format!("read {}", p.display()))?;
+                text.trim().parse::<u64>().with_context(|| format!("{}: {:?} is not a version count", p.display(), text.trim()))?
+            }
+            _ => 0,
+        };
+        Ok(Versions { path, next: floor.max(reserved), reserved })
+    }
+
+    /// The next version (reserving a new block first when needed).
+    fn take(&mut self) -> Result<u64> {
+        let v = self.next;
+        if v >= self.reserved {
+            self.reserved = v + VERSION_BLOCK;
+            if let Some(p) = &self.path {
+                let tmp = p.with_extension("tmp");
+                std::fs::write(&tmp, format!("{}\n", self.reserved)).with_context(|| format!("write {}", tmp.display()))?;
+                std::fs::rename(&tmp, p).with_context(|| format!("write {}", p.display()))?;
+            }
+        }
+        self.next += 1;
+        Ok(v)
+    }
+}
+
 /// The learner's Prometheus metrics.
 #[derive(Default)]
 struct Metrics {
@@ -117,8 +164,8 @@ impl LearnerCmd {
         let snapshot = l.acting_snapshot(source);
         let publisher = t.params_publisher(snapshot.len(), hash)?;
         eprintln!("learner: {} on {device:?}, snapshots of {} floats, layout {hash:#018x}", cfg.learner.algo, snapshot.len());
-        // Versions continue across restarts: the update count is monotonic.
-        let mut version = 1 + l.updates() / cfg.learner.snapshot_every as u64;
+        let mut versions = Versions::open(self.checkpoint_dir.as_deref(), 1 + l.updates() / cfg.learner.snapshot_every as u64)?;
+        let mut version = versions.take()?;
         publisher.publish(version, l.updates(), &snapshot)?;
         let mut registry = prometheus_client::registry::Registry::default();
         let m = Metrics::register(&mut registry);
@@ -145,7 +192,7 @@ impl LearnerCmd {
                 if last_publish.elapsed() >= HEARTBEAT {
                     // Idle (waiting for data): a new version of the same
                     // weights tells hardware actors' watchdogs the learner lives.
-                    version += 1;
+                    version = versions.take()?;
                     publisher.publish(version, l.updates(), &l.acting_snapshot(source))?;
                     last_publish = Instant::now();
                 }
@@ -156,7 +203,7 @@ impl LearnerCmd {
             m.updates.inc();
             last_stats = Some(stats);
             if l.updates() % cfg.learner.snapshot_every as u64 == 0 || last_publish.elapsed() >= HEARTBEAT {
-                version += 1;
+                version = versions.take()?;
                 publisher.publish(version, l.updates(), &l.acting_snapshot(source))?;
                 last_publish = Instant::now();
                 m.version.set(version as i64);
@@ -198,5 +245,32 @@ impl LearnerCmd {
         }
         eprintln!("learner: stopped at {} updates, snapshot version {version}", l.updates());
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn versions_grow_across_a_restart_that_lost_count() {
+        let dir = std::env::temp_dir().join(format!("tcl-versions-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut v = Versions::open(Some(&dir), 1).unwrap();
+        let first: Vec<u64> = (0..1500).map(|_| v.take().unwrap()).collect();
+        assert_eq!((first[0], first[1499]), (1, 1500));
+        // A crash: the restarted learner's checkpoint says version 40.
+        let mut v = Versions::open(Some(&dir), 40).unwrap();
+        assert!(v.take().unwrap() > 1500, "no version of the crashed learner is reused");
+        // A checkpoint ahead of the reservation wins.
+        let mut v = Versions::open(Some(&dir), 10_000).unwrap();
+        assert_eq!(v.take().unwrap(), 10_000);
+        std::fs::write(dir.join(VERSIONS_FILE), "x").unwrap();
+        let e = Versions::open(Some(&dir), 1).err().unwrap();
+        assert!(format!("{e:#}").contains("is not a version count"), "{e:#}");
+        let mut v = Versions::open(None, 7).unwrap();
+        assert_eq!((v.take().unwrap(), v.take().unwrap()), (7, 8));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

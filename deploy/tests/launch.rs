@@ -176,7 +176,7 @@ fn merge_sections(text: &str) -> String {
 }
 
 #[test]
-fn killed_actor_and_replay_are_restarted_and_training_goes_on() {
+fn killed_actor_replay_and_learner_are_restarted_and_training_goes_on() {
     let dir = temp_dir("fault");
     let cfg = small_config(&dir, "fault", 100_000);
     let mut l = launch(&[cfg.to_str().unwrap()]);
@@ -199,6 +199,23 @@ fn killed_actor_and_replay_are_restarted_and_training_goes_on() {
     wait_for("replay restored", Duration::from_secs(30), || std::fs::read_to_string(run.join("logs/replay.log")).unwrap_or_default().contains("restored"));
     let (s1, v1) = wait_some("a metrics row", Duration::from_secs(10), || progress(&run));
     wait_for("progress after the replay crash", Duration::from_secs(90), || progress(&run).is_some_and(|(s, v)| s > s1 + 200 && v > v1));
+    // kill -9 the learner: restarted from its checkpoint, and its snapshots
+    // (versions above all it published before) are adopted again.
+    wait_for("a learner checkpoint", Duration::from_secs(30), || run.join("checkpoints/learner.toml").exists());
+    let learner = pids_with(&key, " learner ");
+    assert_eq!(learner.len(), 1);
+    // Every version the learner published is below the end of the block it
+    // reserved (checkpoints/versions); its successor starts there.
+    let reserved = |run: &Path| std::fs::read_to_string(run.join("checkpoints/versions")).ok()?.trim().parse::<u64>().ok();
+    let end = wait_some("reserved versions", Duration::from_secs(10), || reserved(&run));
+    kill(learner[0], libc::SIGKILL);
+    wait_for("learner restart", Duration::from_secs(30), || pids_with(&key, " learner ").iter().any(|p| *p != learner[0]));
+    wait_for("learner restored", Duration::from_secs(30), || {
+        std::fs::read_to_string(run.join("logs/learner.log")).unwrap_or_default().contains("learner: restored")
+    });
+    wait_for("a snapshot of the restarted learner adopted", Duration::from_secs(90), || {
+        adopted_versions(&run, 0).into_iter().max().unwrap_or(0) >= end
+    });
     kill(l.0.id() as i32, libc::SIGINT);
     assert!(l.0.wait().unwrap().success());
     assert!(pids_with(&key, "--run-id").is_empty(), "children left behind");
