@@ -19,7 +19,7 @@ pub struct ActorCmd {
     config: PathBuf,
     #[arg(long)]
     run_id: String,
-    /// Actor id (0-based; below env.actors + transport.spare_publishers).
+    /// Actor id (0-based; below env.actors + len(env.exec_actors) + transport.spare_publishers).
     #[arg(long)]
     actor: u32,
     /// Stop after this many env steps of this actor (default: its share of actor.total_env_steps).

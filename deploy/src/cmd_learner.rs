@@ -169,6 +169,7 @@ impl LearnerCmd {
         publisher.publish(version, l.updates(), &snapshot)?;
         let mut registry = prometheus_client::registry::Registry::default();
         let m = Metrics::register(&mut registry);
+        m.version.set(version as i64);
         let port = self.metrics_port.unwrap_or(if cfg.metrics.enabled { cfg.metrics.base_port + 2 } else { 0 });
         serve::serve_metrics(registry, port)?;
         let save = |l: &Learner, version: u64| -> Result<()> {
@@ -195,6 +196,7 @@ impl LearnerCmd {
                     version = versions.take()?;
                     publisher.publish(version, l.updates(), &l.acting_snapshot(source))?;
                     last_publish = Instant::now();
+                    m.version.set(version as i64);
                 }
                 continue;
             };

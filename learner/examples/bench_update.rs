@@ -71,9 +71,15 @@ fn main() {
     let args = parse_args();
     let mut cfg = proto::Config::default();
     cfg.learner.algo = args.algo.clone();
+    // The pen-touch config's network sizes, for both tasks' dims.
     cfg.learner.batch_size = 256;
     cfg.learner.l1 = 16;
     cfg.learner.l2 = 16;
+    cfg.learner.hidden = 256;
+    cfg.learner.z_dim = 64;
+    cfg.learner.lstm_hidden = 128;
+    cfg.learner.d_q = 64;
+    cfg.learner.d_k = 64;
     cfg.replay.burn_in = 0;
     println!(
         "algo {}, batch {}, L1+L2 = {}, hidden {}, z {}, lstm {}, d_q {}, d_k {}; {} updates per run, {} rounds",

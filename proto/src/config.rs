@@ -326,7 +326,7 @@ section! {
         spare_publishers: usize = 4usize, Rule::Range(0.0, 1024.0);
         /// Extra params subscribers beyond the actors (evaluators, tools).
         spare_subscribers: usize = 4usize, Rule::Range(0.0, 1024.0);
-        /// Milliseconds a transition send waits on a full replay buffer before it reports a stall.
+        /// Milliseconds a frame send waits on a full replay buffer before it reports a stall.
         stall_timeout_ms: u64 = 2000u64, Rule::Range(1.0, 3.6e6);
     }
 }

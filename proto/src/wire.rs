@@ -11,7 +11,7 @@ pub mod flags {
     pub const TERMINATED: u32 = 2;
     /// The episode was cut after this step (time limit, safety stop): bootstrap.
     pub const TRUNCATED: u32 = 4;
-    /// This frame carries only the observation that follows the last step of
+    /// This record carries only the observation that follows the last step of
     /// an episode (its action is unused); it is never a training step itself.
     pub const FINAL_OBS: u32 = 8;
     /// All defined bits.
