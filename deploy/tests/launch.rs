@@ -9,9 +9,14 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 fn small_config(dir: &Path, name: &str, total: u64) -> PathBuf {
+    small_config_of(dir, name, total, "pendulum-p")
+}
+
+/// `small_config` for another task.
+fn small_config_of(dir: &Path, name: &str, total: u64, task: &str) -> PathBuf {
     let text = format!(
         "[run]\nname = \"{name}\"\nruns_dir = \"{}\"\n\
-         [env]\nactors = 2\n\
+         [env]\ntask = \"{task}\"\nactors = 2\n\
          [actor]\nstart_steps = 200\ntotal_env_steps = {total}\neval_every = 400\neval_episodes = 1\n\
          [replay]\nmin_size = 100\ncheckpoint_every_s = 0.5\nspi_tolerance = 2000\n\
          [learner]\nbatch_size = 8\nl1 = 4\nl2 = 4\nhidden = 32\nz_dim = 16\nlstm_hidden = 16\nd_q = 16\nd_k = 16\n\
@@ -242,4 +247,29 @@ fn a_hardware_actor_trains_beside_a_native_one() {
     let info = Command::new(TCL).args(["replay", "info"]).arg(run.join("checkpoints/replay.ckpt")).output().unwrap();
     let info = String::from_utf8_lossy(&info.stdout);
     assert!(info.contains("streams: 2"), "{info}");
+}
+
+#[test]
+fn pen_touch_trains_end_to_end_and_its_memory_is_probed_for_the_pose() {
+    // The tactile hand in actor processes (MuJoCo), obs 51 / action 24
+    // through replay and learner, then the latent probe on the object pose.
+    let dir = temp_dir("pen");
+    let cfg = small_config_of(&dir, "pen", 600, "pen-touch");
+    let out = Command::new(TCL).args(["launch", cfg.to_str().unwrap(), "--quiet"]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "pen-touch run failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("eval: return"), "{stdout}");
+    let run = run_dir(&dir, "pen").unwrap();
+    assert!(progress(&run).is_some_and(|(s, v)| s >= 600 && v >= 1), "{:?}", progress(&run));
+    let csv = dir.join("probe.csv");
+    let out = Command::new(TCL)
+        .args(["probe", run.to_str().unwrap(), "--train-steps", "300", "--test-steps", "200", "--epochs", "2", "--hidden", "16", "--csv", csv.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "probe failed: {}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let head = text.lines().next().unwrap();
+    assert!(head.contains("r2_object_position") && head.contains("r2_object_quat"), "{head}");
+    // 16 pose and velocity components per row, and the mean.
+    assert!(text.lines().skip(1).all(|r| r.split(',').count() == 3 + 16 + 1), "{text}");
 }
