@@ -86,7 +86,7 @@ pub fn mean_std(curves: &[Vec<(f64, f64)>], points: usize) -> Vec<(f64, f64, f64
         .collect()
 }
 
-fn load_font() -> Result<()> {
+pub fn load_font() -> Result<()> {
     let candidates = ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/TTF/DejaVuSans.ttf"];
     for c in candidates {
         if let Ok(bytes) = std::fs::read(c) {

@@ -42,6 +42,13 @@ pub struct ProbeCmd {
     /// Also write the table as CSV here.
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Also draw predicted against true state on the held-out rollouts
+    /// (memory probe; a row per run, a panel per component) to this PNG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Components drawn per run in the plot (the first ones).
+    #[arg(long, default_value_t = 6)]
+    plot_components: usize,
 }
 
 /// Pairs (memory -> privileged) and (observation -> privileged) of rollouts.
@@ -85,6 +92,8 @@ pub struct RunProbe {
     pub fields: Vec<String>,
     pub memory: ProbeScore,
     pub obs: ProbeScore,
+    /// The held-out privileged states, row-major (the targets of both).
+    pub truth: Vec<f32>,
 }
 
 /// Collects rollouts of `run`'s policy and fits both probes.
@@ -98,7 +107,7 @@ pub fn probe_run(run: &std::path::Path, cmd: &ProbeCmd) -> Result<RunProbe> {
     let opts = ProbeOptions { hidden: cmd.hidden, epochs: cmd.epochs, seed: cmd.seed as i64, ..Default::default() };
     let memory = fit_probe(&train.memory, &test.memory, &opts).context("probe from the memory")?;
     let obs = fit_probe(&train.obs, &test.obs, &opts).context("probe from the observation")?;
-    Ok(RunProbe { run: run.to_owned(), algo: l.cfg.learner.algo.clone(), fields, memory, obs })
+    Ok(RunProbe { run: run.to_owned(), algo: l.cfg.learner.algo.clone(), fields, memory, obs, truth: test.memory.y })
 }
 
 impl ProbeCmd {
@@ -107,6 +116,7 @@ impl ProbeCmd {
         let mut table = String::new();
         let mut csv = String::new();
         let mut fields: Option<Vec<String>> = None;
+        let mut probes = Vec::new();
         for run in &self.runs {
             let p = probe_run(run, &self).with_context(|| format!("probe {}", run.display()))?;
             match &fields {
@@ -123,12 +133,47 @@ impl ProbeCmd {
                 writeln!(table, "| {} | {} | {input} | {} | {:.3} |", p.run.display(), p.algo, cells.join(" | "), s.mean_r2())?;
                 writeln!(csv, "{},{},{},{},{:.4}", p.run.display(), p.algo, input.split(' ').next().unwrap(), cells.join(","), s.mean_r2())?;
             }
+            probes.push(p);
         }
         print!("{table}");
         if let Some(path) = &self.csv {
             std::fs::write(path, csv).with_context(|| format!("write {}", path.display()))?;
             println!("csv: {}", path.display());
         }
+        if let Some(path) = &self.plot {
+            plot_predictions(&probes, self.plot_components, path)?;
+            println!("plot: {}", path.display());
+        }
         Ok(())
     }
+}
+
+/// Predicted against true value per component (the paper's Fig. 6 view),
+/// one row of panels per run, with the identity line.
+fn plot_predictions(probes: &[RunProbe], components: usize, out: &std::path::Path) -> Result<()> {
+    use plotters::prelude::*;
+    crate::plot::load_font()?;
+    let cols = probes.iter().map(|p| p.fields.len()).max().unwrap_or(1).min(components.max(1));
+    let root = BitMapBackend::new(out, (260 * cols as u32, 260 * probes.len() as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
+    for (probe, panels) in probes.iter().zip(root.split_evenly((probes.len(), cols)).chunks(cols)) {
+        let dim = probe.fields.len();
+        for (c, area) in panels.iter().enumerate().take(dim) {
+            let pts: Vec<(f32, f32)> = probe.truth.chunks(dim).zip(probe.memory.predicted.chunks(dim)).map(|(t, y)| (t[c], y[c])).collect();
+            let lo = pts.iter().map(|p| p.0.min(p.1)).fold(f32::MAX, f32::min);
+            let hi = pts.iter().map(|p| p.0.max(p.1)).fold(f32::MIN, f32::max);
+            let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 1.0, lo + 1.0) };
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("{} {}: R² {:.3}", probe.algo, probe.fields[c], probe.memory.r2[c]), ("sans-serif", 13))
+                .margin(6)
+                .x_label_area_size(22)
+                .y_label_area_size(34)
+                .build_cartesian_2d(lo..hi, lo..hi)?;
+            chart.configure_mesh().max_light_lines(2).x_desc("true").y_desc("predicted").label_style(("sans-serif", 10)).draw()?;
+            chart.draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y), 1, BLUE.mix(0.3).filled())))?;
+            chart.draw_series(LineSeries::new([(lo, lo), (hi, hi)], BLACK.stroke_width(1)))?;
+        }
+    }
+    root.present().with_context(|| format!("write {}", out.display()))?;
+    Ok(())
 }

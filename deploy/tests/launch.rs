@@ -124,11 +124,14 @@ fn launch_trains_stops_on_sigint_and_resumes() {
     let csv = dir.join("probe.csv");
     let out = Command::new(TCL)
         .args(["probe", run.to_str().unwrap(), "--train-steps", "400", "--test-steps", "200", "--epochs", "2", "--hidden", "16", "--csv", csv.to_str().unwrap()])
+        .arg("--plot")
+        .arg(dir.join("probe.png"))
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "probe failed: {}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.contains("R² theta_dot") && stdout.contains("memory h_t") && stdout.contains("observation o_t"), "{stdout}");
+    assert!(std::fs::metadata(dir.join("probe.png")).is_ok_and(|m| m.len() > 1000), "no probe plot");
     let rows: Vec<String> = std::fs::read_to_string(&csv).unwrap().lines().skip(1).map(String::from).collect();
     assert_eq!(rows.len(), 2, "{rows:?}");
     for r in &rows {

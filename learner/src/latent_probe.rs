@@ -86,6 +86,8 @@ pub struct ProbeScore {
     pub r2: Vec<f64>,
     /// MSE per component, in the target's own units.
     pub mse: Vec<f64>,
+    /// The held-out predictions, row-major like the targets.
+    pub predicted: Vec<f32>,
 }
 
 impl ProbeScore {
@@ -161,7 +163,8 @@ pub fn fit_probe(train: &ProbeData, test: &ProbeData, opts: &ProbeOptions) -> Re
     }
     let pred = tch::no_grad(|| net.forward(&norm_x(&tx)) * &ys + &ym);
     let (r2, mse) = r_squared(&pred, &ty);
-    Ok(ProbeScore { r2, mse })
+    let predicted = Vec::<f32>::try_from(pred.contiguous().view([-1]))?;
+    Ok(ProbeScore { r2, mse, predicted })
 }
 
 #[cfg(test)]
