@@ -3,6 +3,8 @@
 //! typed errors for bad input, clipping, Gymnasium's terminated/truncated
 //! rule, determinism per seed, and `Send`.
 
+mod common;
+
 use actor::env::EnvError;
 use actor::{make_env, tasks, Env, EnvOptions};
 use proto::spec::{SpecError, Slot};
@@ -14,14 +16,7 @@ fn all() -> Vec<Box<dyn Env>> {
 }
 
 fn available(task: &str) -> Option<Box<dyn Env>> {
-    match make_env(task, &EnvOptions::default()) {
-        Ok(env) => Some(env),
-        Err(e @ EnvError::Unavailable { .. }) if actor::python::venv_python().is_none() => {
-            eprintln!("SKIPPED {task}: {e}");
-            None
-        }
-        Err(e) => panic!("{task}: {e}"),
-    }
+    common::or_skip(task, make_env(task, &EnvOptions::default()))
 }
 
 #[test]

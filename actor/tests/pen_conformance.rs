@@ -19,14 +19,7 @@ struct Episode {
 }
 
 fn pen(variant: Variant) -> Option<Pen> {
-    match Pen::new(variant, &EnvOptions::default()) {
-        Ok(p) => Some(p),
-        Err(e @ actor::EnvError::Unavailable { .. }) if actor::python::venv_python().is_none() => {
-            eprintln!("SKIPPED: {e}");
-            None
-        }
-        Err(e) => panic!("{e}"),
-    }
+    common::or_skip(variant.task(), Pen::new(variant, &EnvOptions::default()))
 }
 
 /// Four 100-step episodes: the goal at the pen's start (successes); v1's own reset state under uniform random

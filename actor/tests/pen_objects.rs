@@ -4,20 +4,15 @@
 //! (the touch sensors feel it), and behaves differently from the pen; bad
 //! options are typed errors.
 
+mod common;
+
 use actor::mujoco::pen::OBJECTS;
 use actor::rng::Rng;
 use actor::{make_env, Env, EnvError, EnvOptions};
 use mujoco_rs::prelude::MjtObjBase;
 
 fn with_object(task: &str, object: &str) -> Option<Box<dyn Env>> {
-    match make_env(task, &EnvOptions { object: Some(object.into()), ..Default::default() }) {
-        Ok(e) => Some(e),
-        Err(e @ EnvError::Unavailable { .. }) if actor::python::venv_python().is_none() => {
-            eprintln!("SKIPPED: {e}");
-            None
-        }
-        Err(e) => panic!("{object}: {e}"),
-    }
+    common::or_skip(object, make_env(task, &EnvOptions { object: Some(object.into()), ..Default::default() }))
 }
 
 /// The object's mass as compiled (concrete env for model access).

@@ -13,14 +13,7 @@ use actor::rng::Rng;
 use actor::{Env, EnvOptions};
 
 fn quadruped(variant: Variant, repeat: u32) -> Option<Quadruped> {
-    match Quadruped::new(variant, &EnvOptions { action_repeat: Some(repeat), ..Default::default() }) {
-        Ok(q) => Some(q),
-        Err(e @ actor::EnvError::Unavailable { .. }) if actor::python::venv_python().is_none() => {
-            eprintln!("SKIPPED: {e}");
-            None
-        }
-        Err(e) => panic!("{e}"),
-    }
+    common::or_skip(variant.task(), Quadruped::new(variant, &EnvOptions { action_repeat: Some(repeat), ..Default::default() }))
 }
 
 struct Episode {

@@ -12,14 +12,7 @@ use actor::{Env, EnvOptions};
 const PIXELS: usize = 3 * IMAGE_SIZE * IMAGE_SIZE;
 
 fn make(variant: Variant) -> Option<Quadruped> {
-    match Quadruped::new(variant, &EnvOptions::default()) {
-        Ok(q) => Some(q),
-        Err(e @ actor::EnvError::Unavailable { .. }) if actor::python::venv_python().is_none() => {
-            eprintln!("SKIPPED: {e}");
-            None
-        }
-        Err(e) => panic!("{e}"),
-    }
+    common::or_skip(variant.task(), Quadruped::new(variant, &EnvOptions::default()))
 }
 
 fn random_actions(env: &dyn Env, n: usize, seed: u64) -> Vec<Vec<f32>> {

@@ -295,8 +295,8 @@ fn read_f64(g: &hdf5::Group, path: &Path, ep: &str, key: &str) -> Result<(Vec<us
 /// Loads a Minari dataset into a new store of `capacity` transitions
 /// (episode frames beyond it evict the oldest, as in a run).
 pub fn import(dir: &Path, dims: Dims, capacity: usize) -> Result<(SequenceStore, DatasetInfo), MinariError> {
-    let info = info(dir)?;
     let dir = &dataset_root(dir).unwrap_or_else(|| dir.to_owned());
+    let info = info(dir)?;
     let path = dir.join("data").join(MAIN_FILE);
     if info.obs_dim != dims.obs || info.act_dim != dims.act {
         return Err(MinariError::Dims { path, got_obs: info.obs_dim, got_act: info.act_dim, want_obs: dims.obs, want_act: dims.act });

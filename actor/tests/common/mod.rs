@@ -29,6 +29,20 @@ pub fn python_run(script: &str, args: &[&str]) -> Option<String> {
     Some(actor::python::run_script(script, args).expect("reference script runs"))
 }
 
+/// The env `made`, or `None` (with a note) when its assets are missing
+/// because the project venv is not set up; any other error fails the test,
+/// naming `what`.
+pub fn or_skip<T>(what: &str, made: Result<T, actor::EnvError>) -> Option<T> {
+    match made {
+        Ok(env) => Some(env),
+        Err(e @ actor::EnvError::Unavailable { .. }) if actor::python::venv_python().is_none() => {
+            eprintln!("SKIPPED {what}: {e}");
+            None
+        }
+        Err(e) => panic!("{what}: {e}"),
+    }
+}
+
 fn tempfile(tag: &str) -> (std::path::PathBuf, std::fs::File) {
     let path = std::env::temp_dir().join(format!("tcl-actor-{}-{}-{}.txt", tag, std::process::id(), unique()));
     let file = std::fs::File::create(&path).unwrap();
