@@ -9,14 +9,19 @@ use proto::transport::Frame;
 use proto::wire::TransitionHeader;
 use std::collections::VecDeque;
 
-struct Staged {
-    header: TransitionHeader,
-    data: Vec<f32>,
+/// One actor's staged transitions: headers, and their obs ++ action
+/// floats back to back (no allocation per transition).
+#[derive(Default)]
+struct Queue {
+    headers: VecDeque<TransitionHeader>,
+    data: VecDeque<f32>,
 }
 
-/// Frames taken from shared memory and not yet stored, per actor.
+/// Transitions taken from shared memory and not yet stored, per actor.
 pub struct Staging {
-    queues: Vec<VecDeque<Staged>>,
+    queues: Vec<Queue>,
+    /// The transition being handed to `insert`, contiguous.
+    scratch: Vec<f32>,
     total: usize,
     capacity: usize,
     next: usize,
@@ -26,7 +31,7 @@ impl Staging {
     /// Holds up to about `capacity` transitions (a drain may overshoot by
     /// what the shared-memory queues held).
     pub fn new(capacity: usize) -> Staging {
-        Staging { queues: Vec::new(), total: 0, capacity, next: 0 }
+        Staging { queues: Vec::new(), scratch: Vec::new(), total: 0, capacity, next: 0 }
     }
 
     /// True when the replay may take more frames from shared memory.
@@ -42,21 +47,21 @@ impl Staging {
         self.total == 0
     }
 
-    /// Copies a received frame in.
+    /// Copies a received transition in.
     pub fn push(&mut self, f: &Frame<'_>) {
         let a = f.header.actor as usize;
         if self.queues.len() <= a {
-            self.queues.resize_with(a + 1, VecDeque::new);
+            self.queues.resize_with(a + 1, Queue::default);
         }
-        let mut data = Vec::with_capacity(f.obs.len() + f.action.len());
-        data.extend_from_slice(f.obs);
-        data.extend_from_slice(f.action);
-        self.queues[a].push_back(Staged { header: *f.header, data });
+        let q = &mut self.queues[a];
+        q.headers.push_back(*f.header);
+        q.data.extend(f.obs);
+        q.data.extend(f.action);
         self.total += 1;
     }
 
-    /// Hands up to `budget` frames to `insert`, one actor after the other
-    /// (each actor's frames in their order). Returns how many.
+    /// Hands up to `budget` transitions to `insert`, one actor after the
+    /// other (each actor's in their order). Returns how many.
     pub fn pop_fair(&mut self, budget: u64, mut insert: impl FnMut(&TransitionHeader, &[f32], &[f32])) -> u64 {
         let mut n = 0;
         let k = self.queues.len();
@@ -64,10 +69,13 @@ impl Staging {
         while n < budget && self.total > 0 && idle < k {
             let a = self.next % k;
             self.next = (self.next + 1) % k;
-            match self.queues[a].pop_front() {
-                Some(s) => {
-                    let (obs, act) = s.data.split_at(s.header.obs_dim as usize);
-                    insert(&s.header, obs, act);
+            let q = &mut self.queues[a];
+            match q.headers.pop_front() {
+                Some(h) => {
+                    self.scratch.clear();
+                    self.scratch.extend(q.data.drain(..h.payload_len()));
+                    let (obs, act) = self.scratch.split_at(h.obs_dim as usize);
+                    insert(&h, obs, act);
                     self.total -= 1;
                     n += 1;
                     idle = 0;
