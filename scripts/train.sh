@@ -5,4 +5,4 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
 cargo build --release -p deploy
-exec target/release/tcl launch "${1:-deploy/configs/pendulum-p-td3-tcl.toml}"
+exec target/release/tcl launch "${1:-deploy/configs/pendulum-p/td3-tcl.toml}"

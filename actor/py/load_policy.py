@@ -11,6 +11,10 @@ normalisation). This module rebuilds the network kind of every algorithm:
 - td3-lstm, td3-bc-lstm: the actor LSTM `a_rnn` over [o, a_{t-1}]; pi(h).
 - td3, td3-bc: pi on the stack [o_{t-2}, o_{t-1}, o_t] (zeros before an
   episode's start).
+- sac, sac-bc (the stack) and sac-lstm, sac-bc-lstm (`a_rnn`): the same
+  trunks; pi's last layer gives 2 act_dim outputs, the mean and log std of
+  a Gaussian over the pre-tanh action. `step` acts with the mode
+  tanh(mean) (as evaluation does); `step(..., sample=True)` draws from it.
 
 Conventions of the tensors: linear weights are `[in, out]` (y = x W + b);
 MLPs put ReLU between layers; LSTM weights are `w_ih [in, 4H]`,
@@ -60,6 +64,7 @@ class TclPolicy:
         low = torch.tensor(json.loads(m["action_low"]), dtype=torch.float32, device=device)
         high = torch.tensor(json.loads(m["action_high"]), dtype=torch.float32, device=device)
         self.mid, self.half = (high + low) * 0.5, (high - low) * 0.5
+        self.stochastic = self.algo.startswith("sac")
         if self.algo.endswith("tcl"):
             self.kind = "tcl"
         elif self.algo.endswith("lstm"):
@@ -100,8 +105,12 @@ class TclPolicy:
         y = F.layer_norm(y, (y.shape[1],), self.t["f.ln.g"], self.t["f.ln.b"], LN_EPS)
         return torch.tanh(y)
 
-    def pi(self, feat):
-        return torch.tanh(self.mlp(feat, "pi")) * self.half + self.mid
+    def pi(self, feat, sample=False):
+        u = self.mlp(feat, "pi")
+        if self.stochastic:
+            mean, log_std = u[:, : self.act_dim], u[:, self.act_dim :].clamp(-20.0, 2.0)
+            u = mean + log_std.exp() * torch.randn_like(mean) if sample else mean
+        return torch.tanh(u) * self.half + self.mid
 
     # Acting.
     def initial_state(self, envs):
@@ -110,10 +119,11 @@ class TclPolicy:
         return (torch.zeros(envs, self.lstm_hidden), torch.zeros(envs, self.lstm_hidden))
 
     @torch.no_grad()
-    def step(self, obs, prev_action, first, state):
+    def step(self, obs, prev_action, first, state, sample=False):
         """One step for E envs: obs [E, obs_dim], prev_action [E, act_dim]
         (a_{t-1}), first[e] = env e starts an episode now (its state and
-        a_{t-1} are zeroed). Returns (action [E, act_dim], new state)."""
+        a_{t-1} are zeroed). Returns (action [E, act_dim], new state).
+        A SAC policy acts with its mode unless `sample`."""
         keep = torch.tensor([0.0 if f else 1.0 for f in first], dtype=torch.float32).unsqueeze(1)
         prev_a = prev_action * keep
         h0, c0 = state[0] * keep, state[1] * keep
@@ -121,13 +131,13 @@ class TclPolicy:
             z = self.encode(obs)
             h, c = self.lstm_step(torch.cat([z, prev_a], 1), h0, c0, "h.lstm")
             q = self.mlp(h, "h.head")
-            return self.pi(torch.cat([z, q], 1)), (h, c)
+            return self.pi(torch.cat([z, q], 1), sample), (h, c)
         if self.kind == "lstm":
             h, c = self.lstm_step(torch.cat([obs, prev_a], 1), h0, c0, "a_rnn")
-            return self.pi(h), (h, c)
+            return self.pi(h, sample), (h, c)
         feat = torch.cat([h0, obs], 1)
         hist = feat[:, self.obs_dim : self.frame_stack * self.obs_dim]
-        return self.pi(feat), (hist, c0)
+        return self.pi(feat, sample), (hist, c0)
 
 
 def check(policy_path, episode_path):

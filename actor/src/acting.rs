@@ -1,7 +1,7 @@
 //! The acting loop of one actor process (Algorithm 1's left half): step E
 //! environments, choose actions with the newest parameter snapshot (batched,
 //! the recurrent state carried per env and reset at episode start), add
-//! exploration noise, and publish every transition — tagged with the policy
+//! exploration noise (or, for a stochastic policy, sample from it), and publish every transition — tagged with the policy
 //! version — to the replay. Snapshots are adopted between steps; stepping
 //! never waits for the learner.
 //!
@@ -32,6 +32,19 @@ pub trait Policy {
     /// previous actions [E, act_dim]; writes [E, act_dim] into `out`,
     /// advancing every env's recurrent state.
     fn act(&mut self, obs: &[f32], prev_action: &[f32], out: &mut [f32]);
+    /// The policy is a distribution that exploration samples from (SAC):
+    /// the loop draws standard normal noise and calls
+    /// [`Policy::act_sampled`] instead of adding Gaussian noise to `act`.
+    fn samples(&self) -> bool {
+        false
+    }
+    /// Sampled actions of a stochastic policy, with `std_normal` [E,
+    /// act_dim] drawn by the caller; a policy that does not sample ignores
+    /// it and acts deterministically.
+    fn act_sampled(&mut self, obs: &[f32], prev_action: &[f32], std_normal: &[f32], out: &mut [f32]) {
+        let _ = std_normal;
+        self.act(obs, prev_action, out)
+    }
     /// The memory representation of env 0 after the last `act` (the LSTM
     /// output that summarises o_0..t and a_0..t-1), for the latent-state
     /// probe; None for a policy without a learned memory.
@@ -87,6 +100,36 @@ fn add_exploration_noise(spec: &EnvSpec, std: f64, rng: &mut Rng, a: &mut [f32])
         let (lo, hi) = (spec.action_low[i] as f64, spec.action_high[i] as f64);
         let v = *x as f64 + rng.normal() * std * (hi - lo) / 2.0;
         *x = v.clamp(lo, hi) as f32;
+    }
+}
+
+/// Exploring actions for all envs into `out`: a stochastic policy's
+/// samples (standard normal noise drawn here), or a deterministic policy's
+/// actions plus Gaussian noise of std `expl_noise` half-ranges, clipped.
+/// With `expl_noise = 0` both act deterministically.
+#[allow(clippy::too_many_arguments)]
+fn explore(
+    policy: &mut dyn Policy,
+    spec: &EnvSpec,
+    expl_noise: f64,
+    rng: &mut Rng,
+    obs: &[f32],
+    prev_action: &[f32],
+    noise: &mut [f32],
+    out: &mut [f32],
+) {
+    if policy.samples() && expl_noise > 0.0 {
+        for n in noise.iter_mut() {
+            *n = rng.normal() as f32;
+        }
+        policy.act_sampled(obs, prev_action, noise, out);
+    } else {
+        policy.act(obs, prev_action, out);
+        if !policy.samples() {
+            for a in out.chunks_mut(spec.action_dim) {
+                add_exploration_noise(spec, expl_noise, rng, a);
+            }
+        }
     }
 }
 
@@ -176,6 +219,7 @@ pub fn run(
     let mut steps = 0u64;
     let mut next_eval = opts.eval_every;
     let (mut obs_b, mut prev_b, mut act_b) = (vec![0.0; e_count * od], vec![0.0; e_count * ad], vec![0.0; e_count * ad]);
+    let mut noise_b = vec![0.0f32; e_count * ad];
     while !stop.load(Ordering::Relaxed) && (opts.max_steps == 0 || steps < opts.max_steps) {
         let adopted = match eval.as_mut() {
             Some(ev) => adopt(params, &mut [&mut *policy, &mut *ev.policy])?,
@@ -213,17 +257,19 @@ pub fn run(
             obs_b[e * od..(e + 1) * od].copy_from_slice(&s.obs);
             prev_b[e * ad..(e + 1) * ad].copy_from_slice(&s.prev_action);
         }
-        if version > 0 {
+        let random = version == 0 || steps < opts.start_steps;
+        if !random {
+            explore(policy, &spec, opts.expl_noise, &mut rng, &obs_b, &prev_b, &mut noise_b, &mut act_b);
+        } else if version > 0 {
+            // Random phase: the policy still advances its memory.
             policy.act(&obs_b, &prev_b, &mut act_b);
         }
         // Episodes that end on this step, reported once their frame is sent.
         let mut ended = Vec::new();
         for (e, env) in envs.iter_mut().enumerate() {
             let a = &mut act_b[e * ad..(e + 1) * ad];
-            if version == 0 || steps < opts.start_steps {
+            if random {
                 uniform_action(&spec, &mut rng, a);
-            } else {
-                add_exploration_noise(&spec, opts.expl_noise, &mut rng, a);
             }
             let st = env.step(a)?;
             let s = &mut slots[e];
@@ -338,7 +384,8 @@ pub struct Visit<'a> {
     pub t: u64,
 }
 
-/// Runs a one-slot policy with Gaussian exploration noise `expl_noise` for
+/// Runs a one-slot policy with Gaussian exploration noise `expl_noise` (a
+/// stochastic policy: sampled from, when `expl_noise > 0`) for
 /// `steps` env steps, in episodes seeded `seed`, `seed + 1`, ...; calls
 /// `visit` once per step, after it. Returns the episodes begun.
 pub fn visit_rollouts(
@@ -353,6 +400,7 @@ pub fn visit_rollouts(
     let mut rng = Rng::seed_stream(seed, 0x7072_6f62);
     let (mut done_steps, mut episodes) = (0, 0);
     let mut a = vec![0.0; spec.action_dim];
+    let mut noise = vec![0.0; spec.action_dim];
     while done_steps < steps {
         let r = env.reset(seed.wrapping_add(episodes))?;
         episodes += 1;
@@ -361,9 +409,8 @@ pub fn visit_rollouts(
         let mut prev = vec![0.0; spec.action_dim];
         let mut t = 0;
         while done_steps < steps {
-            policy.act(&obs, &prev, &mut a);
+            explore(policy, &spec, expl_noise, &mut rng, &obs, &prev, &mut noise, &mut a);
             let memory = policy.memory();
-            add_exploration_noise(&spec, expl_noise, &mut rng, &mut a);
             let st = env.step(&a)?;
             visit(Visit { obs: &obs, memory, info: &info, action: &a, outcome: &st, episode: episodes - 1, t });
             done_steps += 1;

@@ -166,3 +166,44 @@ fn probe_rollouts_pair_each_observation_with_its_own_privileged_state() {
     let want: Vec<u64> = (1..=200).chain(1..=200).chain(1..=50).collect();
     assert_eq!(seen, want);
 }
+
+#[test]
+fn a_stochastic_policy_explores_by_its_own_samples_and_evaluates_with_its_mode() {
+    // act gives the mode 0; act_sampled returns the noise it was handed.
+    struct Sampler;
+    impl Policy for Sampler {
+        fn param_len(&self) -> usize {
+            0
+        }
+        fn layout_hash(&self) -> u64 {
+            0
+        }
+        fn load_flat(&mut self, _: &[f32]) {}
+        fn reset(&mut self, _: usize) {}
+        fn act(&mut self, _: &[f32], _: &[f32], out: &mut [f32]) {
+            out.fill(0.0);
+        }
+        fn samples(&self) -> bool {
+            true
+        }
+        fn act_sampled(&mut self, _: &[f32], _: &[f32], std_normal: &[f32], out: &mut [f32]) {
+            for (o, n) in out.iter_mut().zip(std_normal) {
+                *o = n.clamp(-2.0, 2.0);
+            }
+        }
+    }
+    let mut env = actor::make_env("pendulum-p", &Default::default()).unwrap();
+    let mut actions = Vec::new();
+    acting::visit_rollouts(&mut env, &mut Sampler, 400, 5, 0.1, |v| actions.push(v.action[0])).unwrap();
+    // Unscaled standard normal samples (no extra noise of std 0.1 on top).
+    let mean = actions.iter().sum::<f32>() / actions.len() as f32;
+    let var = actions.iter().map(|a| (a - mean).powi(2)).sum::<f32>() / actions.len() as f32;
+    assert!(mean.abs() < 0.2 && (0.6..1.3).contains(&var), "mean {mean} var {var}");
+    // Without exploration it acts with its mode, and evaluation always does.
+    actions.clear();
+    acting::visit_rollouts(&mut env, &mut Sampler, 50, 5, 0.0, |v| actions.push(v.action[0])).unwrap();
+    assert!(actions.iter().all(|a| *a == 0.0));
+    let ev = acting::evaluate(&mut env, &mut Sampler, 1, 5).unwrap();
+    let mut zero = Linear { w: vec![0.0; 3], state: vec![0], obs_dim: 2 };
+    assert_eq!(ev, acting::evaluate(&mut env, &mut zero, 1, 5).unwrap());
+}

@@ -168,6 +168,8 @@ fn tb_scalars(tb: &mut EventWriter, steps: u64, steps_per_s: f64, s: &Status, ba
             ("learner/q2_mean", u.q2),
             ("learner/target_mean", u.target),
             ("learner/bc_lambda", u.bc_lambda),
+            ("learner/temperature", u.temperature),
+            ("learner/entropy", u.entropy),
             ("learner/grad_norm_encoder", u.grad_encoder),
             ("learner/grad_norm_critic", u.grad_critic),
             ("learner/grad_norm_actor", u.grad_actor),

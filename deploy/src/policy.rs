@@ -24,6 +24,25 @@ impl TorchPolicy {
     }
 }
 
+impl TorchPolicy {
+    fn step(&mut self, obs: &[f32], prev_action: &[f32], std_normal: Option<&[f32]>, out: &mut [f32]) {
+        let e = self.first.len() as i64;
+        let o = Tensor::from_slice(obs).view([e, self.obs_dim]);
+        let p = Tensor::from_slice(prev_action).view([e, self.act_dim]);
+        let (a, s) = match std_normal {
+            Some(n) => {
+                let n = Tensor::from_slice(n).view([e, self.act_dim]);
+                self.net.act_step_sampled(&o, &p, &self.first, &self.state, &n)
+            }
+            None => self.net.act_step(&o, &p, &self.first, &self.state),
+        }
+        .expect("shapes fixed at construction");
+        self.state = s;
+        self.first.fill(false);
+        a.contiguous().view([-1]).copy_data(out, out.len());
+    }
+}
+
 impl Policy for TorchPolicy {
     fn param_len(&self) -> usize {
         self.net.num_floats()
@@ -40,13 +59,13 @@ impl Policy for TorchPolicy {
         self.first[e] = true;
     }
     fn act(&mut self, obs: &[f32], prev_action: &[f32], out: &mut [f32]) {
-        let e = self.first.len() as i64;
-        let o = Tensor::from_slice(obs).view([e, self.obs_dim]);
-        let p = Tensor::from_slice(prev_action).view([e, self.act_dim]);
-        let (a, s) = self.net.act_step(&o, &p, &self.first, &self.state).expect("shapes fixed at construction");
-        self.state = s;
-        self.first.fill(false);
-        a.contiguous().view([-1]).copy_data(out, out.len());
+        self.step(obs, prev_action, None, out)
+    }
+    fn samples(&self) -> bool {
+        self.net.stochastic()
+    }
+    fn act_sampled(&mut self, obs: &[f32], prev_action: &[f32], std_normal: &[f32], out: &mut [f32]) {
+        self.step(obs, prev_action, Some(std_normal), out)
     }
     fn memory(&self) -> Option<Vec<f32>> {
         let h = self.net.memory(&self.state)?.get(0).contiguous();

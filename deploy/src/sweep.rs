@@ -12,8 +12,10 @@
 //! algos = ["td3-tcl", "td3-lstm", "td3"]
 //! seeds = [0, 1, 2, 3, 4]
 //! set = ["actor.total_env_steps=20000"]          # every cell (optional)
-//! [configs]                                       # task -> base config
-//! pendulum-p = "deploy/configs/pendulum-p-td3-tcl.toml"
+//! [configs]                # task -> base config: a directory of <algo>.toml
+//! pendulum-p = "deploy/configs/pendulum-p"      # (each algo its own shipped
+//!                                               # config) or one file for all
+//! # lunar-lander-p = "deploy/configs/lunar-lander-p/td3-tcl.toml"
 //! [variants]                                      # optional extra axis
 //! lr1e-3 = ["learner.critic_lr=1e-3", "learner.actor_lr=1e-3"]
 //! ```
@@ -84,11 +86,13 @@ pub fn cells(spec: &Spec, runs_dir: &Path) -> Result<Vec<Cell>> {
         if spec.variants.is_empty() { vec![(String::new(), vec![])] } else { spec.variants.iter().map(|(k, v)| (k.clone(), v.clone())).collect() };
     let mut out = Vec::new();
     for (task, path) in &spec.configs {
-        let base = Config::from_file(path).with_context(|| format!("base config of {task}"))?;
-        if base.env.task.name() != task {
-            bail!("configs.{task} = {}: its env.task is {}", path.display(), base.env.task);
-        }
         for algo in &spec.algos {
+            // A directory holds one config per algorithm; a file serves all.
+            let file = if path.is_dir() { path.join(format!("{algo}.toml")) } else { path.clone() };
+            let base = Config::from_file(&file).with_context(|| format!("base config of {task} for {algo}"))?;
+            if base.env.task.name() != task {
+                bail!("configs.{task} = {}: its env.task is {}", file.display(), base.env.task);
+            }
             for (variant, sets) in &variants {
                 for &seed in &spec.seeds {
                     let mut name = format!("{task}-{algo}");
@@ -341,5 +345,42 @@ impl SweepCmd {
             bail!("{failed} runs failed");
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_config_directory_gives_each_algorithm_its_own_file() {
+        let dir = std::env::temp_dir().join(format!("tcl-sweep-cells-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |algo: &str, delay: usize| {
+            let mut c = Config::default();
+            c.learner.algo = algo.parse().unwrap();
+            c.learner.policy_delay = delay;
+            std::fs::write(dir.join(format!("{algo}.toml")), c.to_documented_toml()).unwrap();
+        };
+        write("td3", 2);
+        write("sac", 1);
+        let spec = |algos: &[&str]| Spec {
+            name: "s".into(),
+            configs: [("pendulum-p".to_string(), dir.clone())].into(),
+            algos: algos.iter().map(|a| a.to_string()).collect(),
+            seeds: vec![0],
+            set: vec![],
+            variants: Default::default(),
+        };
+        let cells = cells(&spec(&["td3", "sac"]), Path::new("runs")).unwrap();
+        let delays: Vec<(String, usize)> = cells.iter().map(|c| (c.algo.clone(), c.config.learner.policy_delay)).collect();
+        assert_eq!(delays, [("td3".to_string(), 2), ("sac".to_string(), 1)]);
+        let e = format!("{:#}", cells_err(&spec(&["td3-lstm"])));
+        assert!(e.contains("td3-lstm") && e.contains("td3-lstm.toml"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn cells_err(spec: &Spec) -> anyhow::Error {
+        cells(spec, Path::new("runs")).err().expect("refused")
     }
 }

@@ -19,14 +19,24 @@ fn temp_file(name: &str, text: &str) -> std::path::PathBuf {
 }
 
 #[test]
-fn shipped_configs_pass_check() {
+fn shipped_configs_pass_check_and_sit_at_task_slash_algo() {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/configs");
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        let (ok, out, err) = tcl(&["config", "check", p.to_str().unwrap()]);
-        assert!(ok, "{}: {err}", p.display());
-        assert!(out.ends_with(": ok\n"), "{out}");
+    let mut n = 0;
+    for task_dir in std::fs::read_dir(dir).unwrap() {
+        let task_dir = task_dir.unwrap().path();
+        assert!(task_dir.is_dir(), "{}: configs live in <task>/<algo>.toml", task_dir.display());
+        for e in std::fs::read_dir(&task_dir).unwrap() {
+            let p = e.unwrap().path();
+            let (ok, out, err) = tcl(&["config", "check", p.to_str().unwrap()]);
+            assert!(ok, "{}: {err}", p.display());
+            assert!(out.ends_with(": ok\n"), "{out}");
+            let c = proto::Config::from_file(&p).unwrap();
+            assert_eq!(c.env.task.name(), task_dir.file_name().unwrap().to_str().unwrap(), "{}", p.display());
+            assert_eq!(c.learner.algo.name(), p.file_stem().unwrap().to_str().unwrap(), "{}", p.display());
+            n += 1;
+        }
     }
+    assert!(n >= 6, "{n} configs");
 }
 
 #[test]

@@ -96,3 +96,9 @@ fn the_lstm_baseline_acts_alike_in_python() {
 fn the_frame_stack_baseline_acts_alike_in_python() {
     check(Algo::Td3, false);
 }
+
+#[test]
+fn sac_policies_act_with_their_mode_alike_in_python() {
+    check(Algo::Sac, false);
+    check(Algo::SacLstm, false);
+}

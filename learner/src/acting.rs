@@ -47,7 +47,7 @@ impl ActingNet {
         let (mid, half) = nets::action_box(spec, device);
         let mut b = GroupBuilder::new("acting", device, 0);
         let trunk = Trunk::new(&mut b, algo.arch(), &dims);
-        let pi = Policy::new(&mut b, "pi", dims.actor_features(algo.arch()), dims.hidden, &mid, &half);
+        let pi = Policy::new(&mut b, "pi", dims.actor_features(algo.arch()), dims.hidden, &mid, &half, algo.stochastic());
         let group = b.finish();
         for t in group.tensors() {
             let _ = t.set_requires_grad(false);
@@ -140,6 +140,40 @@ impl ActingNet {
         first: &[bool],
         state: &ActState,
     ) -> Result<(Tensor, ActState)> {
+        self.step(obs, prev_action, first, state, None)
+    }
+
+    /// Whether the policy is a distribution to sample from (SAC) rather
+    /// than a deterministic action plus the actor's noise (TD3).
+    pub fn stochastic(&self) -> bool {
+        self.algo.stochastic()
+    }
+
+    /// One step of a stochastic policy: as [`ActingNet::act_step`], but the
+    /// action is sampled, `mid + half tanh(mean + std * noise)` with
+    /// `std_normal [E, act_dim]` drawn by the caller.
+    pub fn act_step_sampled(
+        &self,
+        obs: &Tensor,
+        prev_action: &Tensor,
+        first: &[bool],
+        state: &ActState,
+        std_normal: &Tensor,
+    ) -> Result<(Tensor, ActState)> {
+        if !self.stochastic() {
+            return Err(LearnerError::Acting { what: "policy", reason: format!("{} has no distribution to sample", self.algo) });
+        }
+        self.step(obs, prev_action, first, state, Some(std_normal))
+    }
+
+    fn step(
+        &self,
+        obs: &Tensor,
+        prev_action: &Tensor,
+        first: &[bool],
+        state: &ActState,
+        std_normal: Option<&Tensor>,
+    ) -> Result<(Tensor, ActState)> {
         let e = first.len() as i64;
         let check = |what: &'static str, x: &Tensor, want: [i64; 2]| -> Result<()> {
             if x.size() != want {
@@ -155,6 +189,13 @@ impl ActingNet {
         let (h_width, c_width) = self.state_widths();
         check("state.h", &state.h, [e, h_width])?;
         check("state.c", &state.c, [e, c_width])?;
+        if let Some(n) = std_normal {
+            check("std_normal", n, [e, self.dims.act])?;
+        }
+        let head = |feat: &Tensor| match std_normal {
+            Some(n) => self.pi.sample(feat, &n.to_device(self.device).to_kind(Kind::Float)).action,
+            None => self.pi.forward(feat),
+        };
         tch::no_grad(|| {
             let obs = obs.to_device(self.device).to_kind(Kind::Float);
             let keep: Vec<f32> = first.iter().map(|f| if *f { 0.0 } else { 1.0 }).collect();
@@ -166,16 +207,16 @@ impl ActingNet {
                     let z = f.forward(&obs);
                     let (hn, cn) = h.lstm.step(&Tensor::cat(&[z.shallow_clone(), prev_a], 1), &h0, &c0);
                     let q = h.head.forward(&hn);
-                    (self.pi.forward(&Tensor::cat(&[z, q], 1)), ActState { h: hn, c: cn })
+                    (head(&Tensor::cat(&[z, q], 1)), ActState { h: hn, c: cn })
                 }
                 Trunk::Lstm { rnn } => {
                     let (hn, cn) = rnn.step(&Tensor::cat(&[obs, prev_a], 1), &h0, &c0);
-                    (self.pi.forward(&hn), ActState { h: hn.shallow_clone(), c: cn })
+                    (head(&hn), ActState { h: hn.shallow_clone(), c: cn })
                 }
                 Trunk::Fc => {
                     let feat = Tensor::cat(&[h0, obs], 1);
                     let hist = feat.narrow(1, self.dims.obs, (nets::FRAME_STACK - 1) * self.dims.obs).contiguous();
-                    (self.pi.forward(&feat), ActState { h: hist, c: c0 })
+                    (head(&feat), ActState { h: hist, c: c0 })
                 }
             })
         })

@@ -183,6 +183,10 @@ impl Learner {
         for (o, g) in opts.into_iter().flatten().zip(&m.groups) {
             o.step = g.adam_step;
         }
+        if let Some(t) = self.temperature.as_mut() {
+            // Stepped with the actor (its Adam is the last group's).
+            t.adam.step = self.opt.actor.step;
+        }
         self.updates = m.updates;
         self.seed = seed;
         Ok(())

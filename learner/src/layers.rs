@@ -93,7 +93,17 @@ impl Mlp {
     }
 }
 
-/// Maps the MLP's output through tanh onto the action box `[low, high]`.
+/// Bounds of a Gaussian policy's log standard deviation (SAC's usual
+/// clamp: wide enough never to bind in practice, finite so a diverging head
+/// cannot give a zero or infinite std).
+pub const LOG_STD_MIN: f64 = -20.0;
+pub const LOG_STD_MAX: f64 = 2.0;
+
+/// The policy head: an MLP whose output goes through tanh onto the action
+/// box `[low, high]`. Deterministic (TD3): the MLP gives the action's
+/// pre-tanh value u. Stochastic (SAC): it gives the mean and log std of a
+/// Gaussian over u (`2 act` outputs, means first), and the action is
+/// `mid + half tanh(u)` for u sampled from it; its mode is `tanh(mean)`.
 #[derive(Debug)]
 pub struct Policy {
     pub mlp: Mlp,
@@ -101,24 +111,92 @@ pub struct Policy {
     pub mid: Tensor,
     /// (high - low) / 2, `[act]`.
     pub half: Tensor,
+    pub stochastic: bool,
+}
+
+/// An action drawn from a stochastic policy.
+pub struct Sample {
+    /// In action units, `[.., act]`.
+    pub action: Tensor,
+    /// log pi(a|o) of the squashed Gaussian, in the unit box `[-1, 1]^act`
+    /// (tanh-corrected, [`squashed_gaussian_log_prob`]), `[..]`.
+    pub log_prob: Tensor,
+    /// The mode `mid + half tanh(mean)`, `[.., act]`.
+    pub mode: Tensor,
 }
 
 impl Policy {
     /// A policy `{name}` from `feat` features through two hidden layers of
-    /// `hidden` to `mid.len()` actions.
-    pub fn new(b: &mut GroupBuilder, name: &str, feat: i64, hidden: i64, mid: &Tensor, half: &Tensor) -> Self {
+    /// `hidden` to `mid.len()` actions (and as many log stds if `stochastic`).
+    pub fn new(
+        b: &mut GroupBuilder,
+        name: &str,
+        feat: i64,
+        hidden: i64,
+        mid: &Tensor,
+        half: &Tensor,
+        stochastic: bool,
+    ) -> Self {
         let act = mid.size()[0];
+        let out = if stochastic { 2 * act } else { act };
         Self {
-            mlp: Mlp::new(b, name, &[feat, hidden, hidden, act]),
+            mlp: Mlp::new(b, name, &[feat, hidden, hidden, out]),
             mid: mid.shallow_clone(),
             half: half.shallow_clone(),
+            stochastic,
         }
     }
 
-    /// pi(features), in action units.
-    pub fn forward(&self, feat: &Tensor) -> Tensor {
-        self.mlp.forward(feat).tanh() * &self.half + &self.mid
+    fn act_dim(&self) -> i64 {
+        self.mid.size()[0]
     }
+
+    fn squash(&self, u: &Tensor) -> Tensor {
+        u.tanh() * &self.half + &self.mid
+    }
+
+    /// The deterministic action: pi(features) for TD3, the mode for SAC;
+    /// in action units.
+    pub fn forward(&self, feat: &Tensor) -> Tensor {
+        let out = self.mlp.forward(feat);
+        if self.stochastic {
+            self.squash(&out.narrow(-1, 0, self.act_dim()))
+        } else {
+            self.squash(&out)
+        }
+    }
+
+    /// Mean and (clamped) log std of the Gaussian over u (stochastic only).
+    pub fn gaussian(&self, feat: &Tensor) -> (Tensor, Tensor) {
+        assert!(self.stochastic, "a deterministic policy has no distribution");
+        let out = self.mlp.forward(feat);
+        let a = self.act_dim();
+        (out.narrow(-1, 0, a), out.narrow(-1, a, a).clamp(LOG_STD_MIN, LOG_STD_MAX))
+    }
+
+    /// A reparameterised sample `u = mean + std * noise` (noise standard
+    /// normal, `[.., act]`), differentiable in the policy's weights.
+    pub fn sample(&self, feat: &Tensor, std_normal: &Tensor) -> Sample {
+        let (mean, log_std) = self.gaussian(feat);
+        let u = &mean + log_std.exp() * std_normal;
+        Sample {
+            action: self.squash(&u),
+            log_prob: squashed_gaussian_log_prob(&u, &mean, &log_std),
+            mode: self.squash(&mean),
+        }
+    }
+}
+
+/// log pi(a|o) for `a = tanh(u)`, `u ~ N(mean, exp(log_std)^2)`, summed over
+/// the action dimensions (SAC, Haarnoja et al. 2018b, appendix C, eq. (21)):
+/// `sum_i [log N(u_i) - log(1 - tanh(u_i)^2)]`, the Jacobian term in the
+/// stable form `log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2 u))`.
+pub fn squashed_gaussian_log_prob(u: &Tensor, mean: &Tensor, log_std: &Tensor) -> Tensor {
+    let z = (u - mean) / log_std.exp();
+    let gauss = z.square() * -0.5 - log_std - 0.5 * (2.0 * std::f64::consts::PI).ln();
+    // -log(1 - tanh(u)^2) / 2
+    let half_neg_log_det = (u.neg() * 2.0).softplus() + u - std::f64::consts::LN_2;
+    (gauss + half_neg_log_det * 2.0).sum_dim_intlist(-1, false, tch::Kind::Float)
 }
 
 /// One critic Q(features, a): an MLP on `[features, a]` through two
@@ -161,5 +239,44 @@ impl TwinCritic {
     /// min(Q1, Q2)(feat, a), for targets (2).
     pub fn min(&self, feat: &Tensor, a: &Tensor) -> Tensor {
         self.q1.forward(feat, a).min_other(&self.q2.forward(feat, a))
+    }
+
+    /// min(Q1, Q2)(feat, a) with the critics' weights cut from the graph
+    /// (SAC's actor loss).
+    pub fn min_detached(&self, feat: &Tensor, a: &Tensor) -> Tensor {
+        self.q1.forward_detached(feat, a).min_other(&self.q2.forward_detached(feat, a))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::Kind;
+
+    /// The squashed density against a numeric one: the probability that
+    /// tanh(u) falls in a small interval around a, from the Gaussian CDF at
+    /// atanh of its ends, divided by the interval's width.
+    #[test]
+    fn the_tanh_corrected_log_prob_matches_a_numeric_density() {
+        let d = |v: &[f64]| Tensor::from_slice(v).to_kind(Kind::Double);
+        let cdf = |x: f64| 0.5 * (1.0 + d(&[x / std::f64::consts::SQRT_2]).erf().double_value(&[0]));
+        let (mean, log_std) = (0.3f64, -0.4f64);
+        let std = log_std.exp();
+        for u in [-1.5f64, 0.2, 0.9, 2.0] {
+            let a = u.tanh();
+            let w = 1e-5;
+            let p = cdf(((a + w / 2.0).atanh() - mean) / std) - cdf(((a - w / 2.0).atanh() - mean) / std);
+            let numeric = (p / w).ln();
+            let got = squashed_gaussian_log_prob(&d(&[u]).view([1, 1]), &d(&[mean]).view([1, 1]), &d(&[log_std]).view([1, 1]))
+                .double_value(&[0]);
+            assert!((got - numeric).abs() < 1e-3, "u {u}: {got} vs numeric {numeric}");
+        }
+        // Independent dimensions add.
+        let u = Tensor::from_slice(&[0.2f32, -1.0]).view([1, 2]);
+        let m = Tensor::from_slice(&[0.1f32, 0.0]).view([1, 2]);
+        let s = Tensor::from_slice(&[-0.5f32, 0.3]).view([1, 2]);
+        let both = squashed_gaussian_log_prob(&u, &m, &s).double_value(&[0]);
+        let one = |i: i64| squashed_gaussian_log_prob(&u.narrow(1, i, 1), &m.narrow(1, i, 1), &s.narrow(1, i, 1)).double_value(&[0]);
+        assert!((both - one(0) - one(1)).abs() < 1e-5);
     }
 }

@@ -12,6 +12,12 @@
 //!    same forward, with detached features and the critic's weights cut from
 //!    the graph, then the EMA of every target.
 //!
+//! SAC (`sac*`) changes steps 3 and 4 only: the next action of the target
+//! is sampled from the online policy and the target is the soft value
+//! (SAC's (3), (5)); the actor loss is SAC's (7) on a reparameterised
+//! sample, through both critics' minimum; the temperature takes a step on
+//! (18) with every actor step ([`crate::temperature`]).
+//!
 //! One backward pass of the summed losses gives every gradient; the LSTMs
 //! are differentiated by hand ([`crate::lstm`]) from the gradient of their
 //! outputs, and f (the MLP, or for image observations the CNN of
@@ -42,6 +48,7 @@ use crate::lstm::{reset_steps, Lstm, LstmTrace};
 use crate::nets::{self, Algo, Arch, Dims, Groups, Nets, Trunk};
 use crate::params::{layout_hash, ParamGroup};
 use crate::rng::SplitMix64;
+use crate::temperature::Temperature;
 use proto::config::{Config, Learner as LearnerConfig};
 use proto::spec::EnvSpec;
 use std::collections::HashMap;
@@ -87,6 +94,11 @@ pub struct UpdateStats {
     pub target_mean: f32,
     /// TD3+BC's lambda (NaN for online algorithms).
     pub bc_lambda: f32,
+    /// SAC's temperature alpha used in this update (NaN for TD3).
+    pub temperature: f32,
+    /// SAC: the policy's entropy estimate -mean log pi(a|o) on the actor
+    /// step's samples (NaN for TD3 and when the actor did not step).
+    pub entropy: f32,
     /// L2 norms of the gradients (NaN where the group was not updated).
     pub grad_norm_encoder: f32,
     pub grad_norm_critic: f32,
@@ -142,6 +154,8 @@ pub struct Learner {
     pub(crate) target: Nets,
     pub(crate) target_groups: Groups,
     pub(crate) opt: Optimizers,
+    /// SAC's alpha (None for TD3).
+    pub(crate) temperature: Option<Temperature>,
     low: Tensor,
     high: Tensor,
     half: Tensor,
@@ -190,6 +204,8 @@ fn scale_grad(x: &Tensor, s: f64) -> Tensor {
 /// Stream ids of the target noise: update u draws from stream
 /// `NOISE_STREAM + u` of the seed, so the noise is a function of (seed, u).
 const NOISE_STREAM: u64 = 1 << 62;
+/// Stream ids of SAC's actor-loss samples, `ACTOR_NOISE_STREAM + u`.
+const ACTOR_NOISE_STREAM: u64 = 3 << 61;
 
 impl Learner {
     /// A learner for `cfg.learner` on the env `spec`, with windows of
@@ -216,8 +232,8 @@ impl Learner {
         let low = Tensor::from_slice(&spec.action_low).to_device(device);
         let high = Tensor::from_slice(&spec.action_high).to_device(device);
         let arch = algo.arch();
-        let (online, online_groups) = nets::build(arch, &dims, &mid, &half, device, seed);
-        let (target, target_groups) = nets::build(arch, &dims, &mid, &half, device, seed);
+        let (online, online_groups) = nets::build(algo, &dims, &mid, &half, device, seed);
+        let (target, target_groups) = nets::build(algo, &dims, &mid, &half, device, seed);
         for (t, o) in target_groups.all().into_iter().zip(online_groups.all()) {
             t.copy_from(o);
             for x in t.tensors() {
@@ -230,6 +246,10 @@ impl Learner {
             critic: adam(&online_groups.critic, lc.critic_lr),
             actor: adam(&online_groups.actor, lc.actor_lr),
         };
+        let temperature = algo.stochastic().then(|| {
+            let target = lc.target_entropy_per_action * dims.act as f64;
+            Temperature::new(lc.init_temperature, target, lc.actor_lr, device)
+        });
         let manual_prefixes: &[&str] = match arch {
             Arch::Tcl => &["f.", "h.lstm."],
             Arch::Lstm => &["a_rnn.", "c_rnn."],
@@ -257,6 +277,7 @@ impl Learner {
             target,
             target_groups,
             opt,
+            temperature,
             low,
             high,
             half,
@@ -301,6 +322,8 @@ impl Learner {
         let arch = self.algo.arch();
         let delay_step = self.updates.is_multiple_of(self.cfg.policy_delay as u64);
         let actor_on = delay_step && losses.actor;
+        let sac = self.algo.stochastic();
+        let alpha = self.temperature.as_ref().map(|t| t.alpha());
         let tcl_on = losses.tcl && arch == Arch::Tcl;
         if !(losses.critic || actor_on || tcl_on) {
             return Err(LearnerError::Config {
@@ -318,7 +341,8 @@ impl Learner {
 
         let fwd = match arch {
             Arch::Tcl => self.forward_tcl(&batch, &keep, &resets, &prev_a),
-            Arch::Lstm => self.forward_lstm(&batch, &keep, &resets, &prev_a, actor_on),
+            // SAC's target samples the next action from the online actor.
+            Arch::Lstm => self.forward_lstm(&batch, &keep, &resets, &prev_a, actor_on || sac),
             Arch::Fc => self.forward_fc(&batch, &keep),
         };
         let mut step_mask = train(&batch.mask);
@@ -336,17 +360,36 @@ impl Learner {
         let crit_in = fwd.critic_feat.narrow(1, 0, tq - 1);
         let q1 = self.online.critic.q1.forward(&crit_in, &a_data);
         let q2 = self.online.critic.q2.forward(&crit_in, &a_data);
+        let noise = |stream: u64, like: &Tensor| {
+            let mut size = like.size();
+            *size.last_mut().expect("features have a last dim") = self.dims.act;
+            SplitMix64::new(self.seed, stream.wrapping_add(self.updates)).normal(&size, self.device)
+        };
         let y = tch::no_grad(|| {
-            let next_a = self.target.pi.forward(&fwd.actor_feat_t.narrow(1, 1, tq - 1));
-            let mut rng = SplitMix64::new(self.seed, NOISE_STREAM.wrapping_add(self.updates));
-            let std_normal = rng.normal(&next_a.size(), self.device);
-            let eps =
-                losses::target_policy_noise(&std_normal, self.cfg.target_noise, self.cfg.target_noise_clip, &self.half);
-            let next_a = (next_a + eps).maximum(&self.low).minimum(&self.high);
-            let next_q = self.target.critic.min(&fwd.critic_feat_t.narrow(1, 1, tq - 1), &next_a);
+            let next_critic_feat = fwd.critic_feat_t.narrow(1, 1, tq - 1);
+            let next_v = match &alpha {
+                Some(alpha) => {
+                    let feat = fwd.actor_feat.as_ref().expect("SAC computes the online actor features");
+                    let feat = feat.narrow(1, 1, tq - 1);
+                    let next = self.online.pi.sample(&feat, &noise(NOISE_STREAM, &feat));
+                    let next_q = self.target.critic.min(&next_critic_feat, &next.action);
+                    losses::soft_value(&next_q, &next.log_prob, alpha)
+                }
+                None => {
+                    let next_a = self.target.pi.forward(&fwd.actor_feat_t.narrow(1, 1, tq - 1));
+                    let eps = losses::target_policy_noise(
+                        &noise(NOISE_STREAM, &next_a),
+                        self.cfg.target_noise,
+                        self.cfg.target_noise_clip,
+                        &self.half,
+                    );
+                    let next_a = (next_a + eps).maximum(&self.low).minimum(&self.high);
+                    self.target.critic.min(&next_critic_feat, &next_a)
+                }
+            };
             let r = train(&batch.reward).narrow(1, 0, tq - 1);
             let term = train(&batch.terminated).narrow(1, 0, tq - 1);
-            losses::td_target(&r, &term, self.cfg.gamma, &next_q)
+            losses::td_target(&r, &term, self.cfg.gamma, &next_v)
         });
         let l_critic = losses::critic_loss(&q1, &q2, &y, &crit_mask);
 
@@ -365,8 +408,30 @@ impl Learner {
             _ => (None, nan(), nan(), nan()),
         };
 
-        // --- (3): actor, every policy_delay updates.
+        // --- (3) (SAC: its (7)): actor, every policy_delay updates.
+        let mut log_prob: Option<Tensor> = None;
         let (l_actor, bc_lambda) = match (&fwd.actor_feat, actor_on) {
+            (Some(feat), true) if sac => {
+                let alpha = alpha.as_ref().expect("SAC has a temperature");
+                let s = self.online.pi.sample(feat, &noise(ACTOR_NOISE_STREAM, feat));
+                let q_pi = self.online.critic.min_detached(&fwd.critic_feat.detach(), &s.action);
+                log_prob = Some(s.log_prob.detach());
+                if self.algo.behaviour_cloning() {
+                    let (l, lambda) = losses::sac_bc_actor_loss(
+                        &q_pi,
+                        &s.log_prob,
+                        alpha,
+                        &s.mode,
+                        &train(&batch.action),
+                        &self.half,
+                        &step_mask,
+                        self.cfg.bc_alpha,
+                    );
+                    (Some(l), lambda)
+                } else {
+                    (Some(losses::sac_actor_loss(&q_pi, &s.log_prob, alpha, &step_mask)), nan())
+                }
+            }
             (Some(feat), true) => {
                 let a_pi = self.online.pi.forward(feat);
                 let q_pi = self.online.critic.q1.forward_detached(&fwd.critic_feat.detach(), &a_pi);
@@ -429,6 +494,10 @@ impl Learner {
             }
             steps.push((i, group.flat().shallow_clone(), flat));
         }
+        let temperature_grad = match (&self.temperature, &log_prob) {
+            (Some(t), Some(lp)) => Some(t.gradient(lp, &step_mask, self.updates)?),
+            _ => None,
+        };
         for (i, param, flat) in steps {
             let opt = match i {
                 ENC => self.opt.encoder.as_mut().expect("encoder optimiser"),
@@ -436,6 +505,9 @@ impl Learner {
                 _ => &mut self.opt.actor,
             };
             opt.step(&param, &flat);
+        }
+        if let (Some(t), Some(g)) = (self.temperature.as_mut(), &temperature_grad) {
+            t.step(g);
         }
         if delay_step {
             self.update_targets();
@@ -453,6 +525,8 @@ impl Learner {
                 losses::masked_mean(&q2.detach(), &crit_mask),
                 losses::masked_mean(&y, &crit_mask),
                 bc_lambda.reshape([]),
+                alpha.as_ref().map(|a| a.shallow_clone()).unwrap_or_else(nan),
+                log_prob.as_ref().map(|lp| -losses::masked_mean(lp, &step_mask)).unwrap_or_else(nan),
             ],
             0,
         );
@@ -470,6 +544,8 @@ impl Learner {
             q2_mean: v[7],
             target_mean: v[8],
             bc_lambda: v[9],
+            temperature: v[10],
+            entropy: v[11],
             grad_norm_encoder: norms[ENC],
             grad_norm_critic: norms[CRIT],
             grad_norm_actor: norms[ACT],
@@ -747,6 +823,9 @@ impl Learner {
                 v.push((format!("adam_m/{}/{}", o.name(), e.name), narrow(&adam.m)));
                 v.push((format!("adam_v/{}/{}", o.name(), e.name), narrow(&adam.v)));
             }
+        }
+        if let Some(t) = &self.temperature {
+            v.extend(t.state_tensors());
         }
         v
     }

@@ -9,7 +9,7 @@
 //! [`conv`] (the CNN f and g for image observations) and [`lstm`]
 //! (building blocks; the LSTM with in-window resets and a hand-written
 //! backward), [`params`] (flat parameter groups), [`rng`] (seeded streams),
-//! [`losses`] (one function per equation), [`adam`], [`batch`] (the input),
+//! [`losses`] (one function per equation), [`adam`], [`temperature`] (SAC's alpha), [`batch`] (the input),
 //! [`learner`] (the update), [`acting`] (batched inference for actors),
 //! [`acting_file`] (the published snapshot on disk), [`checkpoint`] (save /
 //! resume), [`versions`] (snapshot versions that survive a crash),
@@ -35,6 +35,7 @@ pub mod nets;
 pub mod params;
 pub mod rng;
 pub mod server;
+pub mod temperature;
 pub mod versions;
 
 pub use acting::{ActState, ActingNet};

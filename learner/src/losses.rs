@@ -183,6 +183,49 @@ pub fn td3_bc_actor_loss(
     (-masked_mean(q_pi, mask) * &lambda + masked_mean(&bc, mask), lambda)
 }
 
+/// SAC's soft state value of the next step inside the target of its
+/// critic loss (Haarnoja et al. 2018b, eqs. (3) and (5)):
+/// `min_i Q'_i(o', a') - alpha log pi(a'|o')` for `a' ~ pi(.|o')`; the
+/// target is then [`td_target`] of it.
+pub fn soft_value(next_min_q: &Tensor, next_log_prob: &Tensor, temperature: &Tensor) -> Tensor {
+    next_min_q - temperature * next_log_prob
+}
+
+/// SAC's policy loss (Haarnoja et al. 2018b, eq. (7)):
+/// `mean [alpha log pi(a|o) - min_i Q_i(o, a)]` for a reparameterised
+/// `a ~ pi(.|o)`. `min_q_pi` must come from critics whose weights are cut
+/// from the graph; the temperature is not differentiated.
+pub fn sac_actor_loss(min_q_pi: &Tensor, log_prob: &Tensor, temperature: &Tensor, mask: &Tensor) -> Tensor {
+    masked_mean(&(log_prob * temperature.detach() - min_q_pi), mask)
+}
+
+/// SAC+BC's actor loss: SAC's (7) weighted by `lambda = bc_alpha / mean
+/// |Q|` (TD3+BC's normalisation, not differentiated) plus the squared
+/// distance of the policy's mode to the dataset action in half-ranges.
+/// Returns (loss, lambda).
+#[allow(clippy::too_many_arguments)]
+pub fn sac_bc_actor_loss(
+    min_q_pi: &Tensor,
+    log_prob: &Tensor,
+    temperature: &Tensor,
+    mode: &Tensor,
+    action: &Tensor,
+    half: &Tensor,
+    mask: &Tensor,
+    bc_alpha: f64,
+) -> (Tensor, Tensor) {
+    let lambda = (bc_alpha / masked_mean(&min_q_pi.abs(), mask).clamp_min(1e-6)).detach();
+    let bc = ((mode - action) / half).square().mean_dim(-1, false, Kind::Float);
+    (sac_actor_loss(min_q_pi, log_prob, temperature, mask) * &lambda + masked_mean(&bc, mask), lambda)
+}
+
+/// SAC's temperature loss (Haarnoja et al. 2018b, eq. (18)) in log alpha:
+/// `-mean [log_alpha (log pi(a|o) + H)]` with the target entropy H; its
+/// gradient raises alpha while the policy's entropy `-log pi` is below H.
+pub fn temperature_loss(log_alpha: &Tensor, log_prob: &Tensor, target_entropy: f64, mask: &Tensor) -> Tensor {
+    -masked_mean(&(log_alpha * (log_prob.detach() + target_entropy)), mask)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

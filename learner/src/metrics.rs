@@ -14,6 +14,8 @@ pub fn record(m: &LearnerMetrics, s: &UpdateStats) {
         (&m.info_nce_accuracy, s.info_nce_accuracy),
         (&m.regularizer, s.regularizer),
         (&m.q_mean, s.q1_mean),
+        (&m.temperature, s.temperature),
+        (&m.entropy, s.entropy),
         (&m.grad_norm_encoder, s.grad_norm_encoder),
         (&m.grad_norm_critic, s.grad_norm_critic),
         (&m.grad_norm_actor, s.grad_norm_actor),

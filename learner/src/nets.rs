@@ -16,6 +16,8 @@
 //! the raw pixels.
 //!
 //! The `td3-bc*` variants use the same networks with the TD3+BC actor loss.
+//! `sac` and `sac-lstm` (and their `-bc` variants) use the fc and LSTM
+//! networks with a Gaussian policy head ([`crate::layers::Policy`]).
 //!
 //! The acting part — the trunk (f and h for TCL, the actor LSTM for
 //! td3-lstm, nothing for fc) and the policy pi — is declared by the same
@@ -169,7 +171,8 @@ impl Groups {
 }
 
 /// Builds one copy of an algorithm's networks.
-pub fn build(arch: Arch, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, seed: u64) -> (Nets, Groups) {
+pub fn build(algo: Algo, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, seed: u64) -> (Nets, Groups) {
+    let arch = algo.arch();
     let mut crit = GroupBuilder::new("critic", device, seed);
     let mut act = GroupBuilder::new("actor", device, seed);
     let feat = d.actor_features(arch);
@@ -191,7 +194,7 @@ pub fn build(arch: Arch, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
         Arch::Fc => (Trunk::Fc, None, None, None, None),
     };
     let critic = TwinCritic::new(&mut crit, d.critic_features(arch), d.act, d.hidden);
-    let pi = Policy::new(&mut act, "pi", feat, d.hidden, mid, half);
+    let pi = Policy::new(&mut act, "pi", feat, d.hidden, mid, half, algo.stochastic());
     let groups = Groups { encoder: encoder.map(|e| e.finish()), trunk_len, critic: crit.finish(), actor: act.finish() };
     (Nets { trunk, g, w, critic_rnn, critic, pi }, groups)
 }

@@ -95,6 +95,8 @@ fn update_report(l: &Learner, version: u64, updates_per_s: f64, s: &UpdateStats)
         target: s.target_mean as f64,
         tcl: s.tcl_loss as f64,
         bc_lambda: s.bc_lambda as f64,
+        temperature: s.temperature as f64,
+        entropy: s.entropy as f64,
         grad_encoder: s.grad_norm_encoder as f64,
         grad_critic: s.grad_norm_critic as f64,
         grad_actor: s.grad_norm_actor as f64,

@@ -1,7 +1,8 @@
 //! A short learning test on a tiny memory POMDP: the bit that decides the
 //! reward is visible only at t = 0, and the reward comes at the last step.
 //! TD3+TCL (an LSTM query) solves it; TD3 with a frame stack of 3 cannot see
-//! t = 0 from the last step and stays at chance.
+//! t = 0 from the last step and stays at chance. The same holds for SAC:
+//! sac-lstm solves it, sac (fc) cannot.
 //!
 //! Env: episodes of `LEN` steps. o_t = [b if t = 0 else 0, t / (LEN - 1)]
 //! with b = ±1 drawn per episode; a_t in [-1, 1]; reward 0 except
@@ -56,7 +57,8 @@ struct Episode {
 }
 
 /// Runs `envs` episodes in lockstep with the acting net (or uniform random
-/// actions), Gaussian exploration noise of std `noise`. Returns the episodes
+/// actions), Gaussian exploration noise of std `noise` (a SAC net samples
+/// from its policy instead when `noise > 0`). Returns the episodes
 /// and their mean return.
 fn collect(net: Option<&ActingNet>, envs: usize, noise: f32, rng: &mut SplitMix64) -> (Vec<Episode>, f64) {
     let bits: Vec<f32> = (0..envs).map(|_| if rng.next_u64() & 1 == 1 { 1.0 } else { -1.0 }).collect();
@@ -69,10 +71,20 @@ fn collect(net: Option<&ActingNet>, envs: usize, noise: f32, rng: &mut SplitMix6
             (Some(n), Some(st)) => {
                 let o = Tensor::from_slice(&obs.concat()).view([envs as i64, 2]);
                 let p = Tensor::from_slice(&prev).view([envs as i64, 1]);
-                let (a, next) = n.act_step(&o, &p, &vec![t == 0; envs], st).unwrap();
-                state = Some(next);
-                let a = Vec::<f32>::try_from(a.view([-1])).unwrap();
-                a.iter().map(|a| (a + noise * gauss(rng)).clamp(-1.0, 1.0)).collect()
+                let first = vec![t == 0; envs];
+                if n.stochastic() && noise > 0.0 {
+                    // SAC explores by sampling its own distribution.
+                    let z: Vec<f32> = (0..envs).map(|_| gauss(rng)).collect();
+                    let z = Tensor::from_slice(&z).view([envs as i64, 1]);
+                    let (a, next) = n.act_step_sampled(&o, &p, &first, st, &z).unwrap();
+                    state = Some(next);
+                    Vec::<f32>::try_from(a.view([-1])).unwrap()
+                } else {
+                    let (a, next) = n.act_step(&o, &p, &first, st).unwrap();
+                    state = Some(next);
+                    let a = Vec::<f32>::try_from(a.view([-1])).unwrap();
+                    a.iter().map(|a| (a + noise * gauss(rng)).clamp(-1.0, 1.0)).collect()
+                }
             }
             _ => (0..envs).map(|_| rng.open01() * 2.0 - 1.0).collect(),
         };
@@ -149,6 +161,10 @@ fn config(algo: &str) -> Config {
     l.tau = 0.02;
     l.encoder_tau = 0.02;
     l.gamma = 0.9;
+    if l.algo.stochastic() {
+        // SAC steps its actor (and temperature) with every critic step.
+        l.policy_delay = 1;
+    }
     c
 }
 
@@ -186,4 +202,16 @@ fn td3_tcl_solves_the_memory_task_and_td3_with_a_frame_stack_cannot() {
     assert!(tcl > 0.8, "td3-tcl return {tcl}");
     assert!(lstm > 0.8, "td3-lstm return {lstm}");
     assert!(fc.abs() < 0.25, "td3 (fc) return {fc}: it cannot see the bit");
+}
+
+#[test]
+fn sac_lstm_solves_the_memory_task_and_sac_with_a_frame_stack_cannot() {
+    let start = std::time::Instant::now();
+    let lstm = train("sac-lstm", 100, 1);
+    let fc = train("sac", 100, 1);
+    eprintln!("return: sac-lstm {lstm:.3}, sac (fc) {fc:.3}; {:.1} s", start.elapsed().as_secs_f64());
+    // SAC's optimum is soft: the entropy term keeps tanh(mean) off the
+    // boundary (the mode reaches ~0.86 of the best return 1 on seeds 1-4).
+    assert!(lstm > 0.8, "sac-lstm return {lstm}");
+    assert!(fc.abs() < 0.25, "sac (fc) return {fc}: it cannot see the bit");
 }

@@ -116,7 +116,7 @@ fn targets_are_the_ema_of_the_online_networks_on_delay_steps_only() {
 
 #[test]
 fn checkpoint_round_trip_continues_bit_exactly() {
-    for algo in ["td3-tcl", "td3-lstm", "td3"] {
+    for algo in ["td3-tcl", "td3-lstm", "td3", "sac", "sac-lstm"] {
         let dir = std::env::temp_dir().join(format!("learner-ckpt-{}-{algo}", std::process::id()));
         let mut a = learner(algo, 11);
         let batches: Vec<Batch> = (0..6).map(|i| batch(&a, 20 + i)).collect();
@@ -166,7 +166,7 @@ fn checkpoint_of_another_network_or_corrupt_file_is_rejected_without_changes() {
 
 #[test]
 fn acting_net_reproduces_the_learner_policy_step_by_step() {
-    for algo in ["td3-tcl", "td3-lstm", "td3"] {
+    for algo in ["td3-tcl", "td3-lstm", "td3", "sac", "sac-lstm"] {
         let mut l = learner(algo, 7);
         let b = batch(&l, 8);
         l.update(&b).unwrap();

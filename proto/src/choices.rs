@@ -75,6 +75,10 @@ choice! {
         Td3BcTcl = "td3-bc-tcl",
         Td3BcLstm = "td3-bc-lstm",
         Td3Bc = "td3-bc",
+        Sac = "sac",
+        SacLstm = "sac-lstm",
+        SacBc = "sac-bc",
+        SacBcLstm = "sac-bc-lstm",
     }
 }
 
@@ -94,14 +98,22 @@ impl Algo {
     pub fn arch(self) -> Arch {
         match self {
             Algo::Td3Tcl | Algo::Td3BcTcl => Arch::Tcl,
-            Algo::Td3Lstm | Algo::Td3BcLstm => Arch::Lstm,
-            Algo::Td3 | Algo::Td3Bc => Arch::Fc,
+            Algo::Td3Lstm | Algo::Td3BcLstm | Algo::SacLstm | Algo::SacBcLstm => Arch::Lstm,
+            Algo::Td3 | Algo::Td3Bc | Algo::Sac | Algo::SacBc => Arch::Fc,
         }
     }
 
-    /// TD3+BC (offline) actor loss?
+    /// Offline, with a behaviour-cloning term in the actor loss (TD3+BC,
+    /// SAC+BC)?
     pub fn behaviour_cloning(self) -> bool {
-        matches!(self, Algo::Td3BcTcl | Algo::Td3BcLstm | Algo::Td3Bc)
+        matches!(self, Algo::Td3BcTcl | Algo::Td3BcLstm | Algo::Td3Bc | Algo::SacBc | Algo::SacBcLstm)
+    }
+
+    /// SAC: a tanh-squashed Gaussian policy that actors sample from, a
+    /// soft target and a learned temperature (the TD3 family acts with a
+    /// deterministic policy plus the actor's Gaussian noise).
+    pub fn stochastic(self) -> bool {
+        matches!(self, Algo::Sac | Algo::SacLstm | Algo::SacBc | Algo::SacBcLstm)
     }
 }
 
@@ -164,5 +176,7 @@ mod tests {
         assert_eq!(Algo::Td3BcTcl.arch(), Arch::Tcl);
         assert_eq!(Algo::Td3Lstm.arch(), Arch::Lstm);
         assert!(Algo::Td3Bc.behaviour_cloning() && !Algo::Td3.behaviour_cloning());
+        assert_eq!((Algo::Sac.arch(), Algo::SacBcLstm.arch()), (Arch::Fc, Arch::Lstm));
+        assert!(Algo::SacBc.behaviour_cloning() && Algo::SacBc.stochastic() && !Algo::Td3Lstm.stochastic());
     }
 }

@@ -271,7 +271,7 @@ section! {
 section! {
     /// The learner: TD3+TCL (Algorithms 1-2, equations (1)-(7)) and baselines.
     Learner = "learner" {
-        /// Algorithm: td3-tcl (ours), td3-lstm, td3 (fc, frame stack), and the offline variants.
+        /// Algorithm: td3-tcl (ours), td3-lstm, td3 (fc, frame stack), sac, sac-lstm, and the offline variants (td3-bc-tcl, td3-bc-lstm, td3-bc, sac-bc, sac-bc-lstm).
         algo: Algo = Algo::Td3Tcl, Rule::OneOf(Algo::NAMES);
         /// Device for updates.
         device: Device = Device::Cpu, Rule::OneOf(Device::NAMES);
@@ -305,6 +305,10 @@ section! {
         target_noise_clip: f64 = 0.5, Rule::Range(0.0, 10.0);
         /// TD3+BC weight of the Q term (offline algorithms only).
         bc_alpha: f64 = 2.5, Rule::Range(0.0, 1e3);
+        /// SAC: initial temperature alpha of the entropy term (learned from there).
+        init_temperature: f64 = 1.0, Rule::Range(1e-6, 1e6);
+        /// SAC: target entropy per action dimension; the temperature is tuned toward this times |A| (-1 = SAC's -|A|).
+        target_entropy_per_action: f64 = -1.0, Rule::Range(-100.0, 100.0);
         /// Width of the hidden layers of f, g, actor and critics.
         hidden: usize = 128usize, Rule::Range(1.0, 65536.0);
         /// Size of z = f(o).
@@ -407,6 +411,13 @@ impl Config {
                 key: "env.actors".into(),
                 value: "0".into(),
                 allowed: "0 only for offline runs, which need replay.dataset and learner.max_updates > 0".into(),
+            });
+        }
+        if self.learner.algo.behaviour_cloning() && self.replay.dataset.is_empty() {
+            return Err(ConfigError::Invalid {
+                key: "learner.algo".into(),
+                value: self.learner.algo.to_string(),
+                allowed: "an offline algorithm (with behaviour cloning) only with replay.dataset set".into(),
             });
         }
         if (1..1024).contains(&self.metrics.base_port) {
@@ -565,6 +576,10 @@ mod tests {
         let e = parse("[env]\nactors = 0\n").unwrap_err().to_string();
         assert!(e.contains("env.actors") && e.contains("replay.dataset"), "{e}");
         parse("[env]\nactors = 0\n[replay]\ndataset = \"d.tclr\"\n[learner]\nmax_updates = 10\nalgo = \"td3-bc-tcl\"\n").unwrap();
+        for algo in ["td3-bc", "sac-bc-lstm"] {
+            let e = parse(&format!("[learner]\nalgo = \"{algo}\"\n")).unwrap_err().to_string();
+            assert!(e.contains("learner.algo") && e.contains("replay.dataset"), "{algo}: {e}");
+        }
     }
 
     #[test]

@@ -115,6 +115,8 @@ process_metrics! {
         info_nce_accuracy: GaugeF = "InfoNCE top-1 accuracy",
         regularizer: GaugeF = "Regulariser (6)",
         q_mean: GaugeF = "Mean Q1 on batch actions",
+        temperature: GaugeF = "SAC's temperature alpha",
+        entropy: GaugeF = "SAC's policy entropy estimate on the last actor step",
         grad_norm_encoder: GaugeF = "Gradient norm of the encoders",
         grad_norm_critic: GaugeF = "Gradient norm of the critics",
         grad_norm_actor: GaugeF = "Gradient norm of the actor",

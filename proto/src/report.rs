@@ -10,7 +10,7 @@ use std::fmt;
 use std::str::FromStr;
 
 /// Version of the line format; bumped when a kind's keys change.
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 
 /// One report line.
 #[derive(Debug, Clone, PartialEq)]
@@ -74,6 +74,10 @@ pub struct UpdateReport {
     pub tcl: f64,
     /// TD3+BC's lambda (NaN for online algorithms).
     pub bc_lambda: f64,
+    /// SAC's temperature alpha (NaN for TD3).
+    pub temperature: f64,
+    /// SAC's policy entropy estimate on the actor step (NaN otherwise).
+    pub entropy: f64,
     /// Gradient norms of the encoders, critics and actor (NaN where not updated).
     pub grad_encoder: f64,
     pub grad_critic: f64,
@@ -123,8 +127,8 @@ impl fmt::Display for Report {
             Report::Done { steps } => write!(f, "steps={steps}"),
             Report::Update(u) => write!(
                 f,
-                "updates={} version={} updates_per_s={:.2} critic={:.6e} actor={:.6e} info_nce={:.6e} nce_acc={:.4} reg={:.6e} q={:.6e} q2={:.6e} target={:.6e} tcl={:.6e} bc_lambda={:.6e} grad_encoder={:.6e} grad_critic={:.6e} grad_actor={:.6e}",
-                u.updates, u.version, u.updates_per_s, u.critic, u.actor, u.info_nce, u.nce_acc, u.reg, u.q, u.q2, u.target, u.tcl, u.bc_lambda, u.grad_encoder, u.grad_critic, u.grad_actor
+                "updates={} version={} updates_per_s={:.2} critic={:.6e} actor={:.6e} info_nce={:.6e} nce_acc={:.4} reg={:.6e} q={:.6e} q2={:.6e} target={:.6e} tcl={:.6e} bc_lambda={:.6e} temperature={:.6e} entropy={:.6e} grad_encoder={:.6e} grad_critic={:.6e} grad_actor={:.6e}",
+                u.updates, u.version, u.updates_per_s, u.critic, u.actor, u.info_nce, u.nce_acc, u.reg, u.q, u.q2, u.target, u.tcl, u.bc_lambda, u.temperature, u.entropy, u.grad_encoder, u.grad_critic, u.grad_actor
             ),
             Report::Replay(r) => write!(
                 f,
@@ -210,6 +214,8 @@ impl FromStr for Report {
                 target: f.f64("target")?,
                 tcl: f.f64("tcl")?,
                 bc_lambda: f.f64("bc_lambda")?,
+                temperature: f.f64("temperature")?,
+                entropy: f.f64("entropy")?,
                 grad_encoder: f.f64("grad_encoder")?,
                 grad_critic: f.f64("grad_critic")?,
                 grad_actor: f.f64("grad_actor")?,
@@ -243,6 +249,8 @@ mod tests {
                 target: -12.625,
                 tcl: 2.0794,
                 bc_lambda: f64::NAN,
+                temperature: 0.25,
+                entropy: -1.5,
                 grad_encoder: 0.5,
                 grad_critic: 1.25,
                 grad_actor: f64::NAN,
@@ -266,7 +274,7 @@ mod tests {
     #[test]
     fn undefined_losses_survive_as_nan() {
         let nan = f64::NAN;
-        let u = UpdateReport { updates: 1, version: 1, updates_per_s: 0.0, critic: 1.0, actor: nan, info_nce: nan, nce_acc: nan, reg: nan, q: 0.0, q2: 0.0, target: 0.0, tcl: nan, bc_lambda: nan, grad_encoder: nan, grad_critic: 1.0, grad_actor: nan };
+        let u = UpdateReport { updates: 1, version: 1, updates_per_s: 0.0, critic: 1.0, actor: nan, info_nce: nan, nce_acc: nan, reg: nan, q: 0.0, q2: 0.0, target: 0.0, tcl: nan, bc_lambda: nan, temperature: nan, entropy: nan, grad_encoder: nan, grad_critic: 1.0, grad_actor: nan };
         let Report::Update(back) = Report::Update(u).to_string().parse().unwrap() else { panic!() };
         assert!(back.actor.is_nan() && back.info_nce.is_nan() && back.critic == 1.0);
     }
@@ -281,9 +289,9 @@ mod tests {
 
     #[test]
     fn bad_values_versions_and_kinds_are_errors() {
-        let e = "done v=2 steps=lots".parse::<Report>().unwrap_err();
+        let e = "done v=3 steps=lots".parse::<Report>().unwrap_err();
         assert!(matches!(e, ReportError::Value { key: "steps", .. }), "{e}");
-        let e = "done v=1 steps=3".parse::<Report>().unwrap_err();
+        let e = "done v=2 steps=3".parse::<Report>().unwrap_err();
         assert!(matches!(e, ReportError::Version { .. }), "{e}");
         let e = "done steps=3".parse::<Report>().unwrap_err();
         assert!(matches!(e, ReportError::Version { .. }), "{e}");
