@@ -11,8 +11,8 @@ normalisation). This module rebuilds the network kind of every algorithm:
 - td3-lstm, td3-bc-lstm: the actor LSTM `a_rnn` over [o, a_{t-1}]; pi(h).
 - td3, td3-bc: pi on the stack [o_{t-2}, o_{t-1}, o_t] (zeros before an
   episode's start).
-- sac, sac-bc (the stack) and sac-lstm, sac-bc-lstm (`a_rnn`): the same
-  trunks; pi's last layer gives 2 act_dim outputs, the mean and log std of
+- sac, sac-bc, ppo (the stack) and sac-lstm, sac-bc-lstm, ppo-lstm
+  (`a_rnn`): the same trunks; pi's last layer gives 2 act_dim outputs, the mean and log std of
   a Gaussian over the pre-tanh action. `step` acts with the mode
   tanh(mean) (as evaluation does); `step(..., sample=True)` draws from it.
 
@@ -64,7 +64,7 @@ class TclPolicy:
         low = torch.tensor(json.loads(m["action_low"]), dtype=torch.float32, device=device)
         high = torch.tensor(json.loads(m["action_high"]), dtype=torch.float32, device=device)
         self.mid, self.half = (high + low) * 0.5, (high - low) * 0.5
-        self.stochastic = self.algo.startswith("sac")
+        self.stochastic = self.algo.startswith(("sac", "ppo"))
         if self.algo.endswith("tcl"):
             self.kind = "tcl"
         elif self.algo.endswith("lstm"):

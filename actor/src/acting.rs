@@ -39,10 +39,12 @@ pub trait Policy {
         false
     }
     /// Sampled actions of a stochastic policy, with `std_normal` [E,
-    /// act_dim] drawn by the caller; a policy that does not sample ignores
-    /// it and acts deterministically.
-    fn act_sampled(&mut self, obs: &[f32], prev_action: &[f32], std_normal: &[f32], out: &mut [f32]) {
+    /// act_dim] drawn by the caller, and their log-probabilities [E]; a
+    /// policy that does not sample ignores the noise, acts
+    /// deterministically and reports log-probability 0.
+    fn act_sampled(&mut self, obs: &[f32], prev_action: &[f32], std_normal: &[f32], out: &mut [f32], log_prob: &mut [f32]) {
         let _ = std_normal;
+        log_prob.fill(0.0);
         self.act(obs, prev_action, out)
     }
     /// The memory representation of env 0 after the last `act` (the LSTM
@@ -67,6 +69,11 @@ pub struct ActingOptions {
     /// Run `eval_episodes` deterministic episodes every this many steps (0 = never).
     pub eval_every: u64,
     pub eval_episodes: usize,
+    /// On-policy: episodes (all envs together) this actor finishes with
+    /// one snapshot before it waits for a newer one — its share of a
+    /// learner batch, so acting runs no further ahead of learning than
+    /// synchronous PPO does (0 = never wait).
+    pub episodes_per_snapshot: u64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -104,26 +111,30 @@ fn add_exploration_noise(spec: &EnvSpec, std: f64, rng: &mut Rng, a: &mut [f32])
 }
 
 /// Exploring actions for all envs into `out`: a stochastic policy's
-/// samples (standard normal noise drawn here), or a deterministic policy's
-/// actions plus Gaussian noise of std `expl_noise` half-ranges, clipped.
-/// With `expl_noise = 0` both act deterministically.
+/// samples (standard normal noise drawn here; its mode unless `sample`)
+/// with their log-probabilities in `log_prob`, or a deterministic policy's
+/// actions plus Gaussian noise of std `expl_noise` half-ranges, clipped
+/// (log-probability 0).
 #[allow(clippy::too_many_arguments)]
 fn explore(
     policy: &mut dyn Policy,
     spec: &EnvSpec,
     expl_noise: f64,
+    sample: bool,
     rng: &mut Rng,
     obs: &[f32],
     prev_action: &[f32],
     noise: &mut [f32],
     out: &mut [f32],
+    log_prob: &mut [f32],
 ) {
-    if policy.samples() && expl_noise > 0.0 {
+    if policy.samples() && sample {
         for n in noise.iter_mut() {
             *n = rng.normal() as f32;
         }
-        policy.act_sampled(obs, prev_action, noise, out);
+        policy.act_sampled(obs, prev_action, noise, out, log_prob);
     } else {
+        log_prob.fill(0.0);
         policy.act(obs, prev_action, out);
         if !policy.samples() {
             for a in out.chunks_mut(spec.action_dim) {
@@ -218,8 +229,10 @@ pub fn run(
     let mut version = 0u64;
     let mut steps = 0u64;
     let mut next_eval = opts.eval_every;
+    let mut episodes_this_version = 0u64;
     let (mut obs_b, mut prev_b, mut act_b) = (vec![0.0; e_count * od], vec![0.0; e_count * ad], vec![0.0; e_count * ad]);
     let mut noise_b = vec![0.0f32; e_count * ad];
+    let mut logp_b = vec![0.0f32; e_count];
     while !stop.load(Ordering::Relaxed) && (opts.max_steps == 0 || steps < opts.max_steps) {
         let adopted = match eval.as_mut() {
             Some(ev) => adopt(params, &mut [&mut *policy, &mut *ev.policy])?,
@@ -227,7 +240,13 @@ pub fn run(
         };
         if let Some(v) = adopted {
             version = v;
+            episodes_this_version = 0;
             report(&Report::Adopted { version, steps });
+        }
+        if opts.episodes_per_snapshot > 0 && version > 0 && episodes_this_version >= opts.episodes_per_snapshot {
+            // This snapshot's share is done: wait for the learner's next.
+            params.wait(std::time::Duration::from_millis(100))?;
+            continue;
         }
         if let Some(s) = safety.as_mut() {
             if adopted.is_some() {
@@ -259,10 +278,13 @@ pub fn run(
         }
         let random = version == 0 || steps < opts.start_steps;
         if !random {
-            explore(policy, &spec, opts.expl_noise, &mut rng, &obs_b, &prev_b, &mut noise_b, &mut act_b);
-        } else if version > 0 {
-            // Random phase: the policy still advances its memory.
-            policy.act(&obs_b, &prev_b, &mut act_b);
+            explore(policy, &spec, opts.expl_noise, true, &mut rng, &obs_b, &prev_b, &mut noise_b, &mut act_b, &mut logp_b);
+        } else {
+            logp_b.fill(0.0);
+            if version > 0 {
+                // Random phase: the policy still advances its memory.
+                policy.act(&obs_b, &prev_b, &mut act_b);
+            }
         }
         // Episodes that end on this step, reported once their frame is sent.
         let mut ended = Vec::new();
@@ -280,7 +302,7 @@ pub fn run(
             if st.truncated {
                 f |= flags::TRUNCATED;
             }
-            let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: f, reward: st.reward, ..Default::default() };
+            let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: f, reward: st.reward, log_prob: logp_b[e], ..Default::default() };
             if !queue_reliably(tx, h, &s.obs, a, stop)? {
                 return Ok(steps);
             }
@@ -294,6 +316,7 @@ pub fn run(
                     return Ok(steps);
                 }
                 ended.push(Report::Episode { env: e, ret: s.ret, length: s.step, steps: steps + 1, version });
+                episodes_this_version += 1;
                 s.episode += 1;
                 s.step = 0;
                 s.ret = 0.0;
@@ -409,7 +432,7 @@ pub fn visit_rollouts(
         let mut prev = vec![0.0; spec.action_dim];
         let mut t = 0;
         while done_steps < steps {
-            explore(policy, &spec, expl_noise, &mut rng, &obs, &prev, &mut noise, &mut a);
+            explore(policy, &spec, expl_noise, expl_noise > 0.0, &mut rng, &obs, &prev, &mut noise, &mut a, &mut [0.0]);
             let memory = policy.memory();
             let st = env.step(&a)?;
             visit(Visit { obs: &obs, memory, info: &info, action: &a, outcome: &st, episode: episodes - 1, t });

@@ -102,6 +102,7 @@ impl ActorCmd {
             max_steps: self.max_steps.unwrap_or(cfg.actor.total_env_steps.div_ceil(actors)),
             eval_every: cfg.actor.eval_every.div_ceil(actors),
             eval_episodes: cfg.actor.eval_episodes,
+            episodes_per_snapshot: if cfg.learner.algo.on_policy() { (cfg.learner.batch_size as u64).div_ceil(actors) } else { 0 },
         };
         let mut registry = proto::metrics::run_registry(&self.run_id);
         let metrics = ActorMetrics::register(&mut registry);

@@ -17,7 +17,8 @@ impl ConfigCmd {
     pub fn run(self) -> Result<()> {
         match self {
             ConfigCmd::Check { file } => {
-                Config::from_file(&file)?;
+                // The keys, then what follows from the task (its spec).
+                crate::plan::load(&file)?;
                 println!("{}: ok", file.display());
             }
             ConfigCmd::Show { file } => {

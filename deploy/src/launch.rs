@@ -170,6 +170,8 @@ fn tb_scalars(tb: &mut EventWriter, steps: u64, steps_per_s: f64, s: &Status, ba
             ("learner/bc_lambda", u.bc_lambda),
             ("learner/temperature", u.temperature),
             ("learner/entropy", u.entropy),
+            ("learner/approx_kl", u.approx_kl),
+            ("learner/clip_fraction", u.clip_fraction),
             ("learner/grad_norm_encoder", u.grad_encoder),
             ("learner/grad_norm_critic", u.grad_critic),
             ("learner/grad_norm_actor", u.grad_actor),

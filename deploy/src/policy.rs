@@ -25,18 +25,19 @@ impl TorchPolicy {
 }
 
 impl TorchPolicy {
-    fn step(&mut self, obs: &[f32], prev_action: &[f32], std_normal: Option<&[f32]>, out: &mut [f32]) {
+    fn step(&mut self, obs: &[f32], prev_action: &[f32], std_normal: Option<&[f32]>, out: &mut [f32], log_prob: &mut [f32]) {
         let e = self.first.len() as i64;
         let o = Tensor::from_slice(obs).view([e, self.obs_dim]);
         let p = Tensor::from_slice(prev_action).view([e, self.act_dim]);
         let (a, s) = match std_normal {
             Some(n) => {
                 let n = Tensor::from_slice(n).view([e, self.act_dim]);
-                self.net.act_step_sampled(&o, &p, &self.first, &self.state, &n)
+                let (a, lp, s) = self.net.act_step_sampled(&o, &p, &self.first, &self.state, &n).expect("shapes fixed at construction");
+                lp.contiguous().copy_data(log_prob, log_prob.len());
+                (a, s)
             }
-            None => self.net.act_step(&o, &p, &self.first, &self.state),
-        }
-        .expect("shapes fixed at construction");
+            None => self.net.act_step(&o, &p, &self.first, &self.state).expect("shapes fixed at construction"),
+        };
         self.state = s;
         self.first.fill(false);
         a.contiguous().view([-1]).copy_data(out, out.len());
@@ -59,13 +60,13 @@ impl Policy for TorchPolicy {
         self.first[e] = true;
     }
     fn act(&mut self, obs: &[f32], prev_action: &[f32], out: &mut [f32]) {
-        self.step(obs, prev_action, None, out)
+        self.step(obs, prev_action, None, out, &mut [])
     }
     fn samples(&self) -> bool {
         self.net.stochastic()
     }
-    fn act_sampled(&mut self, obs: &[f32], prev_action: &[f32], std_normal: &[f32], out: &mut [f32]) {
-        self.step(obs, prev_action, Some(std_normal), out)
+    fn act_sampled(&mut self, obs: &[f32], prev_action: &[f32], std_normal: &[f32], out: &mut [f32], log_prob: &mut [f32]) {
+        self.step(obs, prev_action, Some(std_normal), out, log_prob)
     }
     fn memory(&self) -> Option<Vec<f32>> {
         let h = self.net.memory(&self.state)?.get(0).contiguous();

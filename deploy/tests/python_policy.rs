@@ -101,4 +101,6 @@ fn the_frame_stack_baseline_acts_alike_in_python() {
 fn sac_policies_act_with_their_mode_alike_in_python() {
     check(Algo::Sac, false);
     check(Algo::SacLstm, false);
+    check(Algo::Ppo, false);
+    check(Algo::PpoLstm, false);
 }

@@ -140,7 +140,8 @@ impl ActingNet {
         first: &[bool],
         state: &ActState,
     ) -> Result<(Tensor, ActState)> {
-        self.step(obs, prev_action, first, state, None)
+        let (a, _, st) = self.step(obs, prev_action, first, state, None)?;
+        Ok((a, st))
     }
 
     /// Whether the policy is a distribution to sample from (SAC) rather
@@ -151,7 +152,9 @@ impl ActingNet {
 
     /// One step of a stochastic policy: as [`ActingNet::act_step`], but the
     /// action is sampled, `mid + half tanh(mean + std * noise)` with
-    /// `std_normal [E, act_dim]` drawn by the caller.
+    /// `std_normal [E, act_dim]` drawn by the caller. Also returns the
+    /// behaviour log-probability of each sampled action `[E]`
+    /// ([`crate::layers::Policy::log_prob_of`]).
     pub fn act_step_sampled(
         &self,
         obs: &Tensor,
@@ -159,11 +162,12 @@ impl ActingNet {
         first: &[bool],
         state: &ActState,
         std_normal: &Tensor,
-    ) -> Result<(Tensor, ActState)> {
+    ) -> Result<(Tensor, Tensor, ActState)> {
         if !self.stochastic() {
             return Err(LearnerError::Acting { what: "policy", reason: format!("{} has no distribution to sample", self.algo) });
         }
-        self.step(obs, prev_action, first, state, Some(std_normal))
+        let (a, lp, st) = self.step(obs, prev_action, first, state, Some(std_normal))?;
+        Ok((a, lp.expect("a sampled step has a log-probability"), st))
     }
 
     fn step(
@@ -173,7 +177,7 @@ impl ActingNet {
         first: &[bool],
         state: &ActState,
         std_normal: Option<&Tensor>,
-    ) -> Result<(Tensor, ActState)> {
+    ) -> Result<(Tensor, Option<Tensor>, ActState)> {
         let e = first.len() as i64;
         let check = |what: &'static str, x: &Tensor, want: [i64; 2]| -> Result<()> {
             if x.size() != want {
@@ -193,8 +197,12 @@ impl ActingNet {
             check("std_normal", n, [e, self.dims.act])?;
         }
         let head = |feat: &Tensor| match std_normal {
-            Some(n) => self.pi.sample(feat, &n.to_device(self.device).to_kind(Kind::Float)).action,
-            None => self.pi.forward(feat),
+            Some(n) => {
+                let a = self.pi.sample(feat, &n.to_device(self.device).to_kind(Kind::Float)).action;
+                let lp = self.pi.log_prob_of(feat, &a);
+                (a, Some(lp))
+            }
+            None => (self.pi.forward(feat), None),
         };
         tch::no_grad(|| {
             let obs = obs.to_device(self.device).to_kind(Kind::Float);
@@ -207,16 +215,19 @@ impl ActingNet {
                     let z = f.forward(&obs);
                     let (hn, cn) = h.lstm.step(&Tensor::cat(&[z.shallow_clone(), prev_a], 1), &h0, &c0);
                     let q = h.head.forward(&hn);
-                    (head(&Tensor::cat(&[z, q], 1)), ActState { h: hn, c: cn })
+                    let (a, lp) = head(&Tensor::cat(&[z, q], 1));
+                    (a, lp, ActState { h: hn, c: cn })
                 }
                 Trunk::Lstm { rnn } => {
                     let (hn, cn) = rnn.step(&Tensor::cat(&[obs, prev_a], 1), &h0, &c0);
-                    (head(&hn), ActState { h: hn.shallow_clone(), c: cn })
+                    let (a, lp) = head(&hn);
+                    (a, lp, ActState { h: hn.shallow_clone(), c: cn })
                 }
                 Trunk::Fc => {
                     let feat = Tensor::cat(&[h0, obs], 1);
                     let hist = feat.narrow(1, self.dims.obs, (nets::FRAME_STACK - 1) * self.dims.obs).contiguous();
-                    (head(&feat), ActState { h: hist, c: c0 })
+                    let (a, lp) = head(&feat);
+                    (a, lp, ActState { h: hist, c: c0 })
                 }
             })
         })

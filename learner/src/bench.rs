@@ -32,6 +32,7 @@ pub fn synthetic_batch(n: i64, t: i64, obs: i64, act: i64, episode_len: i64, see
         action: uniform(&mut rng, &[n, t, act]),
         prev_action: uniform(&mut rng, &[n, t, act]),
         reward: rng.normal(&[n, t], Device::Cpu),
+        log_prob: rng.normal(&[n, t], Device::Cpu) - 1.0,
         terminated: Tensor::zeros([n, t], (Kind::Float, Device::Cpu)),
         truncated: flag(pos.eq(episode_len - 1)),
         mask: 1.0 - flag(pos.eq(episode_len)),

@@ -187,6 +187,31 @@ impl Policy {
     }
 }
 
+/// How close to the box's edge an action is taken when its density is
+/// evaluated (tanh reaches +-1 in f32 for |u| > ~9).
+const EDGE: f64 = 1e-6;
+
+impl Policy {
+    /// log pi(a|o) of a given action `a` (action units, `[.., act]`): u =
+    /// atanh of a in the unit box (clamped `EDGE` inside it), then
+    /// [`squashed_gaussian_log_prob`]. Actors record the behaviour
+    /// probability this way and PPO recomputes it the same way, so the
+    /// ratio of a policy to itself is exactly 1.
+    pub fn log_prob_of(&self, feat: &Tensor, action: &Tensor) -> Tensor {
+        let (mean, log_std) = self.gaussian(feat);
+        let x = ((action - &self.mid) / &self.half).clamp(-1.0 + EDGE, 1.0 - EDGE);
+        squashed_gaussian_log_prob(&x.atanh(), &mean, &log_std)
+    }
+
+    /// The entropy of the Gaussian over u (before tanh), summed over the
+    /// action dimensions: `sum (log_std + (1 + log 2 pi) / 2)`; PPO's
+    /// entropy bonus (the squashed density has no closed form).
+    pub fn gaussian_entropy(&self, feat: &Tensor) -> Tensor {
+        let (_, log_std) = self.gaussian(feat);
+        (log_std + 0.5 * (1.0 + (2.0 * std::f64::consts::PI).ln())).sum_dim_intlist(-1, false, tch::Kind::Float)
+    }
+}
+
 /// log pi(a|o) for `a = tanh(u)`, `u ~ N(mean, exp(log_std)^2)`, summed over
 /// the action dimensions (SAC, Haarnoja et al. 2018b, appendix C, eq. (21)):
 /// `sum_i [log N(u_i) - log(1 - tanh(u_i)^2)]`, the Jacobian term in the

@@ -49,6 +49,7 @@ use crate::nets::{self, Algo, Arch, Dims, Groups, Nets, Trunk};
 use crate::params::{layout_hash, ParamGroup};
 use crate::rng::SplitMix64;
 use crate::temperature::Temperature;
+use proto::choices::Family;
 use proto::config::{Config, Learner as LearnerConfig};
 use proto::spec::EnvSpec;
 use std::collections::HashMap;
@@ -97,8 +98,14 @@ pub struct UpdateStats {
     /// SAC's temperature alpha used in this update (NaN for TD3).
     pub temperature: f32,
     /// SAC: the policy's entropy estimate -mean log pi(a|o) on the actor
-    /// step's samples (NaN for TD3 and when the actor did not step).
+    /// step's samples; PPO: the mean entropy of its Gaussian (NaN for TD3
+    /// and when the actor did not step).
     pub entropy: f32,
+    /// PPO: mean approximate KL divergence of the updated policy from the
+    /// behaviour policy, `E[(r - 1) - log r]` (NaN otherwise).
+    pub approx_kl: f32,
+    /// PPO: fraction of steps whose ratio left the clip range (NaN otherwise).
+    pub clip_fraction: f32,
     /// L2 norms of the gradients (NaN where the group was not updated).
     pub grad_norm_encoder: f32,
     pub grad_norm_critic: f32,
@@ -184,16 +191,16 @@ struct TclTerms {
     k_t: Tensor,
 }
 
-enum Manual {
+pub(crate) enum Manual {
     None,
     Tcl { z: Tensor, z_leaf: Tensor, hs_leaf: Tensor, trace: LstmTrace },
     Lstm { hc_leaf: Tensor, trace_c: LstmTrace, actor: Option<(Tensor, LstmTrace)> },
 }
 
 /// Group indices.
-const ENC: usize = 0;
-const CRIT: usize = 1;
-const ACT: usize = 2;
+pub(crate) const ENC: usize = 0;
+pub(crate) const CRIT: usize = 1;
+pub(crate) const ACT: usize = 2;
 
 /// Multiplies the gradient flowing through `x` by `s`, leaving its value.
 fn scale_grad(x: &Tensor, s: f64) -> Tensor {
@@ -246,7 +253,7 @@ impl Learner {
             critic: adam(&online_groups.critic, lc.critic_lr),
             actor: adam(&online_groups.actor, lc.actor_lr),
         };
-        let temperature = algo.stochastic().then(|| {
+        let temperature = (algo.family() == Family::Sac).then(|| {
             let target = lc.target_entropy_per_action * dims.act as f64;
             Temperature::new(lc.init_temperature, target, lc.actor_lr, device)
         });
@@ -304,7 +311,7 @@ impl Learner {
     }
 
     /// The online or target groups by index (encoder, critic, actor).
-    fn groups(&self, target: bool) -> [Option<&ParamGroup>; 3] {
+    pub(crate) fn groups(&self, target: bool) -> [Option<&ParamGroup>; 3] {
         let g = if target { &self.target_groups } else { &self.online_groups };
         [g.encoder.as_ref(), Some(&g.critic), Some(&g.actor)]
     }
@@ -316,13 +323,16 @@ impl Learner {
 
     /// One update applying only the chosen losses.
     pub fn update_with(&mut self, batch: &Batch, losses: Losses) -> Result<UpdateStats> {
+        if self.algo.on_policy() {
+            return self.update_ppo(batch, losses);
+        }
         let t_len = self.window();
         batch.validate(t_len, self.dims.obs, self.dims.act)?;
         let batch = batch.to_device(self.device);
         let arch = self.algo.arch();
         let delay_step = self.updates.is_multiple_of(self.cfg.policy_delay as u64);
         let actor_on = delay_step && losses.actor;
-        let sac = self.algo.stochastic();
+        let sac = self.algo.family() == Family::Sac;
         let alpha = self.temperature.as_ref().map(|t| t.alpha());
         let tcl_on = losses.tcl && arch == Arch::Tcl;
         if !(losses.critic || actor_on || tcl_on) {
@@ -358,8 +368,8 @@ impl Learner {
         // --- (1)-(2): critics.
         let a_data = train(&batch.action).narrow(1, 0, tq - 1);
         let crit_in = fwd.critic_feat.narrow(1, 0, tq - 1);
-        let q1 = self.online.critic.q1.forward(&crit_in, &a_data);
-        let q2 = self.online.critic.q2.forward(&crit_in, &a_data);
+        let q1 = self.online.twin().q1.forward(&crit_in, &a_data);
+        let q2 = self.online.twin().q2.forward(&crit_in, &a_data);
         let noise = |stream: u64, like: &Tensor| {
             let mut size = like.size();
             *size.last_mut().expect("features have a last dim") = self.dims.act;
@@ -372,7 +382,7 @@ impl Learner {
                     let feat = fwd.actor_feat.as_ref().expect("SAC computes the online actor features");
                     let feat = feat.narrow(1, 1, tq - 1);
                     let next = self.online.pi.sample(&feat, &noise(NOISE_STREAM, &feat));
-                    let next_q = self.target.critic.min(&next_critic_feat, &next.action);
+                    let next_q = self.target.twin().min(&next_critic_feat, &next.action);
                     losses::soft_value(&next_q, &next.log_prob, alpha)
                 }
                 None => {
@@ -384,7 +394,7 @@ impl Learner {
                         &self.half,
                     );
                     let next_a = (next_a + eps).maximum(&self.low).minimum(&self.high);
-                    self.target.critic.min(&next_critic_feat, &next_a)
+                    self.target.twin().min(&next_critic_feat, &next_a)
                 }
             };
             let r = train(&batch.reward).narrow(1, 0, tq - 1);
@@ -414,7 +424,7 @@ impl Learner {
             (Some(feat), true) if sac => {
                 let alpha = alpha.as_ref().expect("SAC has a temperature");
                 let s = self.online.pi.sample(feat, &noise(ACTOR_NOISE_STREAM, feat));
-                let q_pi = self.online.critic.min_detached(&fwd.critic_feat.detach(), &s.action);
+                let q_pi = self.online.twin().min_detached(&fwd.critic_feat.detach(), &s.action);
                 log_prob = Some(s.log_prob.detach());
                 if self.algo.behaviour_cloning() {
                     let (l, lambda) = losses::sac_bc_actor_loss(
@@ -434,7 +444,7 @@ impl Learner {
             }
             (Some(feat), true) => {
                 let a_pi = self.online.pi.forward(feat);
-                let q_pi = self.online.critic.q1.forward_detached(&fwd.critic_feat.detach(), &a_pi);
+                let q_pi = self.online.twin().q1.forward_detached(&fwd.critic_feat.detach(), &a_pi);
                 if self.algo.behaviour_cloning() {
                     let (l, lambda) = losses::td3_bc_actor_loss(
                         &q_pi,
@@ -546,6 +556,8 @@ impl Learner {
             bc_lambda: v[9],
             temperature: v[10],
             entropy: v[11],
+            approx_kl: f32::NAN,
+            clip_fraction: f32::NAN,
             grad_norm_encoder: norms[ENC],
             grad_norm_critic: norms[CRIT],
             grad_norm_actor: norms[ACT],
@@ -662,7 +674,7 @@ impl Learner {
     /// Gradients of `total` for every entry of every online group:
     /// autograd for the MLPs (and the LSTM outputs / z as leaves), then
     /// the LSTMs by hand, then f from dz.
-    fn backward(&self, total: &Tensor, manual: &Manual) -> Result<[Option<Vec<Option<Tensor>>>; 3]> {
+    pub(crate) fn backward(&self, total: &Tensor, manual: &Manual) -> Result<[Option<Vec<Option<Tensor>>>; 3]> {
         let groups = self.groups(false);
         let mut inputs: Vec<Tensor> = Vec::new();
         let mut slots: Vec<(usize, usize)> = Vec::new();

@@ -10,7 +10,7 @@
 //! (building blocks; the LSTM with in-window resets and a hand-written
 //! backward), [`params`] (flat parameter groups), [`rng`] (seeded streams),
 //! [`losses`] (one function per equation), [`adam`], [`temperature`] (SAC's alpha), [`batch`] (the input),
-//! [`learner`] (the update), [`acting`] (batched inference for actors),
+//! [`learner`] (the update), [`ppo`] (PPO's update), [`acting`] (batched inference for actors),
 //! [`acting_file`] (the published snapshot on disk), [`checkpoint`] (save /
 //! resume), [`versions`] (snapshot versions that survive a crash),
 //! [`server`] (the process loop), [`metrics`] (its Prometheus metrics),
@@ -25,6 +25,8 @@ pub mod bench;
 pub mod checkpoint;
 pub mod conv;
 pub mod error;
+#[cfg(test)]
+mod gradient_check;
 pub mod latent_probe;
 pub mod layers;
 pub mod learner;
@@ -33,8 +35,11 @@ pub mod metrics;
 pub mod lstm;
 pub mod nets;
 pub mod params;
+pub mod ppo;
 pub mod rng;
 pub mod server;
+#[cfg(test)]
+mod target_check;
 pub mod temperature;
 pub mod versions;
 

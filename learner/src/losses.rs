@@ -226,6 +226,57 @@ pub fn temperature_loss(log_alpha: &Tensor, log_prob: &Tensor, target_entropy: f
     -masked_mean(&(log_alpha * (log_prob.detach() + target_entropy)), mask)
 }
 
+/// GAE(lambda) (Schulman et al. 2016, eqs. (11)-(16)) over windows `[N, T]`:
+/// `delta_t = r_t + gamma (1 - terminated_t) V_{t+1} - V_t` and
+/// `A_t = delta_t + gamma lambda (1 - done_t) A_{t+1}`, done = terminated or
+/// truncated. A truncated step bootstraps from V of the frame after it
+/// (its final observation); a terminated one does not; the recursion stops
+/// at either. Returns (advantages, returns = A + V) for steps `0..T-1`
+/// (`[N, T-1]`), zero where `mask` is 0.
+pub fn gae(
+    reward: &Tensor,
+    value: &Tensor,
+    terminated: &Tensor,
+    truncated: &Tensor,
+    mask: &Tensor,
+    gamma: f64,
+    lambda: f64,
+) -> (Tensor, Tensor) {
+    let t_len = value.size()[1];
+    let done = terminated.maximum(truncated);
+    let mut next_adv = value.select(1, 0).zeros_like();
+    let mut out = Vec::with_capacity((t_len - 1) as usize);
+    for t in (0..t_len - 1).rev() {
+        let not_term = 1.0 - terminated.select(1, t);
+        let delta = reward.select(1, t) + value.select(1, t + 1) * not_term * gamma - value.select(1, t);
+        let a: Tensor = (delta + (1.0 - done.select(1, t)) * &next_adv * (gamma * lambda)) * mask.select(1, t);
+        out.push(a.shallow_clone());
+        next_adv = a;
+    }
+    out.reverse();
+    let adv = Tensor::stack(&out, 1);
+    let ret = (&adv + value.narrow(1, 0, t_len - 1)) * mask.narrow(1, 0, t_len - 1);
+    (adv, ret)
+}
+
+/// PPO's clipped surrogate objective (Schulman et al. 2017, eq. (7)) as a
+/// loss: `-mean min(r A, clip(r, 1 - eps, 1 + eps) A)` with the probability
+/// ratio `r = exp(log_prob - behaviour_log_prob)`, its log bounded to
+/// +-20 so that a near-deterministic policy cannot overflow it (far
+/// outside the clip range either way; the clipped side has no gradient).
+/// Returns (loss, ratio).
+pub fn ppo_clip_loss(log_prob: &Tensor, behaviour_log_prob: &Tensor, advantage: &Tensor, clip: f64, mask: &Tensor) -> (Tensor, Tensor) {
+    let ratio = (log_prob - behaviour_log_prob).clamp(-20.0, 20.0).exp();
+    let surrogate = (&ratio * advantage).minimum(&(ratio.clamp(1.0 - clip, 1.0 + clip) * advantage));
+    (-masked_mean(&surrogate, mask), ratio)
+}
+
+/// PPO's value loss (the squared-error term of Schulman et al. 2017,
+/// eq. (9)): `mean (V - R)^2 / 2` against the GAE returns R.
+pub fn value_loss(value: &Tensor, returns: &Tensor, mask: &Tensor) -> Tensor {
+    masked_mean(&(value - returns.detach()).square(), mask) * 0.5
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -233,6 +284,88 @@ mod tests {
 
     fn t3(data: &[f32], s: [i64; 3]) -> Tensor {
         Tensor::from_slice(data).view(s)
+    }
+
+    #[test]
+    fn critic_loss_is_the_sum_of_both_masked_mean_squared_errors() {
+        // (1) by hand: Q1 = [1, 2, 9], Q2 = [0, 4, 9], y = [1, 1, 0], mask [1, 1, 0].
+        let t = |v: &[f32]| Tensor::from_slice(v);
+        let l = critic_loss(&t(&[1., 2., 9.]), &t(&[0., 4., 9.]), &t(&[1., 1., 0.]), &t(&[1., 1., 0.]));
+        // Q1: (0 + 1) / 2; Q2: (1 + 9) / 2.
+        assert!((l.double_value(&[]) - 5.5).abs() < 1e-6);
+        // The target is not differentiated.
+        let y = t(&[1., 1., 0.]).set_requires_grad(true);
+        let q = t(&[1., 2., 9.]).set_requires_grad(true);
+        let l = critic_loss(&q, &q, &y, &t(&[1., 1., 0.]));
+        let g = Tensor::run_backward(&[l], &[&q, &y], false, false);
+        assert_eq!(Vec::<f32>::try_from(&g[0]).unwrap(), [0.0, 2.0, 0.0]);
+        assert!(!g[1].defined() || g[1].abs().sum(Kind::Float).double_value(&[]) == 0.0);
+    }
+
+    #[test]
+    fn the_actor_loss_descends_toward_higher_q() {
+        // (3): L = -mean Q; a gradient step on L raises Q.
+        let q = Tensor::from_slice(&[1f32, -2.0, 3.0]).set_requires_grad(true);
+        let mask = Tensor::from_slice(&[1f32, 1.0, 0.0]);
+        let l = actor_loss(&q, &mask);
+        assert!((l.double_value(&[]) - 0.5).abs() < 1e-6);
+        let g = Tensor::run_backward(&[l], &[&q], false, false).remove(0);
+        assert_eq!(Vec::<f32>::try_from(&g).unwrap(), [-0.5, -0.5, 0.0], "dL/dQ < 0 on the masked-in steps");
+    }
+
+    #[test]
+    fn tcl_loss_adds_alpha_times_the_regulariser() {
+        // (7) by hand: L_C = 2, L_R = 0.5, alpha = 3.
+        let l = tcl_loss(&Tensor::from(2f32), &Tensor::from(0.5f32), 3.0);
+        assert!((l.double_value(&[]) - 3.5).abs() < 1e-6);
+    }
+
+    #[test]
+    fn the_temperature_loss_raises_alpha_below_the_target_entropy() {
+        // (18): entropy -log pi = 1 < H = 2: d loss / d log alpha < 0 (alpha rises).
+        let log_alpha = Tensor::from_slice(&[0.3f32]).set_requires_grad(true);
+        let log_prob = Tensor::from_slice(&[-1f32, -1.0]);
+        let l = temperature_loss(&log_alpha, &log_prob, 2.0, &Tensor::ones([2], (Kind::Float, tch::Device::Cpu)));
+        let g = Tensor::run_backward(&[l], &[&log_alpha], false, false).remove(0);
+        assert!((g.double_value(&[0]) + 1.0).abs() < 1e-6, "{g}");
+    }
+
+    #[test]
+    fn gae_bootstraps_on_truncation_not_on_termination() {
+        // Two rows of 4 frames, gamma 0.5, lambda 0.5, V = [1, 2, 3, 4].
+        // Row 0: truncated after step 1 (frame 2 is its final observation,
+        // frame 3 padding). Row 1: terminated after step 1.
+        let t2 = |v: &[f32]| Tensor::from_slice(v).view([2, 4]);
+        let value = t2(&[1., 2., 3., 4., 1., 2., 3., 4.]);
+        let reward = t2(&[1., 1., 0., 0., 1., 1., 0., 0.]);
+        let trunc = t2(&[0., 1., 0., 0., 0., 0., 0., 0.]);
+        let term = t2(&[0., 0., 0., 0., 0., 1., 0., 0.]);
+        let mask = t2(&[1., 1., 0., 0., 1., 1., 0., 0.]);
+        let (adv, ret) = gae(&reward, &value, &term, &trunc, &mask, 0.5, 0.5);
+        let a = Vec::<f32>::try_from(adv.reshape([-1])).unwrap();
+        // Row 0: delta_1 = 1 + 0.5 * 3 - 2 = 0.5 (bootstrap from the final
+        // observation's V); A_1 = 0.5 (done). delta_0 = 1 + 0.5 * 2 - 1 = 1;
+        // A_0 = 1 + 0.25 * 0.5 = 1.125.
+        // Row 1: delta_1 = 1 - 2 = -1 (no bootstrap); A_0 = 1 + 0.25 * -1 = 0.75.
+        assert_eq!(a, [1.125, 0.5, 0.0, 0.75, -1.0, 0.0]);
+        let r = Vec::<f32>::try_from(ret.reshape([-1])).unwrap();
+        assert_eq!(r, [2.125, 2.5, 0.0, 1.75, 1.0, 0.0]);
+    }
+
+    #[test]
+    fn the_clipped_surrogate_takes_the_pessimistic_side() {
+        // eps = 0.2; ratios 1.5, 0.5, 1.1 with advantages +1, +1, -1.
+        let old = Tensor::zeros([3], (Kind::Float, tch::Device::Cpu));
+        let lp = Tensor::from_slice(&[1.5f32.ln(), 0.5f32.ln(), 1.1f32.ln()]).set_requires_grad(true);
+        let adv = Tensor::from_slice(&[1f32, 1.0, -1.0]);
+        let mask = Tensor::ones([3], (Kind::Float, tch::Device::Cpu));
+        let (l, _) = ppo_clip_loss(&lp, &old, &adv, 0.2, &mask);
+        // min(1.5, 1.2) = 1.2; min(0.5, 0.8) = 0.5; min(-1.1, -1.1) = -1.1.
+        assert!((l.double_value(&[]) + (1.2 + 0.5 - 1.1) / 3.0).abs() < 1e-6, "{l}");
+        // The clipped term has no gradient; the others do.
+        let g = Vec::<f32>::try_from(Tensor::run_backward(&[l], &[&lp], false, false).remove(0)).unwrap();
+        assert_eq!(g[0], 0.0);
+        assert!((g[1] + 0.5 / 3.0).abs() < 1e-6 && (g[2] - 1.1 / 3.0).abs() < 1e-6, "{g:?}");
     }
 
     /// InfoNCE by explicit loops in f64 over the valid pairs only.

@@ -16,6 +16,8 @@ pub fn record(m: &LearnerMetrics, s: &UpdateStats) {
         (&m.q_mean, s.q1_mean),
         (&m.temperature, s.temperature),
         (&m.entropy, s.entropy),
+        (&m.approx_kl, s.approx_kl),
+        (&m.clip_fraction, s.clip_fraction),
         (&m.grad_norm_encoder, s.grad_norm_encoder),
         (&m.grad_norm_critic, s.grad_norm_critic),
         (&m.grad_norm_actor, s.grad_norm_actor),

@@ -18,6 +18,9 @@
 //! The `td3-bc*` variants use the same networks with the TD3+BC actor loss.
 //! `sac` and `sac-lstm` (and their `-bc` variants) use the fc and LSTM
 //! networks with a Gaussian policy head ([`crate::layers::Policy`]).
+//! `ppo` and `ppo-lstm` have the same actors, and instead of the twin
+//! critics a state-value net V on the frame stack (resp. on the critic
+//! LSTM `c_rnn` over [o_t, a_{t-1}]).
 //!
 //! The acting part — the trunk (f and h for TCL, the actor LSTM for
 //! td3-lstm, nothing for fc) and the policy pi — is declared by the same
@@ -141,10 +144,20 @@ pub struct Nets {
     pub g: Option<KeyNet>,
     /// W of (5), `[d_q, d_k]`.
     pub w: Option<Tensor>,
-    /// The critics' LSTM of td3-lstm.
+    /// The critics' LSTM of td3-lstm (the value net's of ppo-lstm).
     pub critic_rnn: Option<Lstm>,
-    pub critic: TwinCritic,
+    /// The twin Q critics (off-policy algorithms).
+    pub critic: Option<TwinCritic>,
+    /// PPO's state-value net V(features) (`v.*`, to one output).
+    pub value: Option<Mlp>,
     pub pi: Policy,
+}
+
+impl Nets {
+    /// The twin critics of an off-policy algorithm.
+    pub fn twin(&self) -> &TwinCritic {
+        self.critic.as_ref().expect("off-policy algorithms have twin critics")
+    }
 }
 
 /// The parameter groups of one learner copy. `encoder` exists for TCL only:
@@ -193,10 +206,14 @@ pub fn build(algo: Algo, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
         }
         Arch::Fc => (Trunk::Fc, None, None, None, None),
     };
-    let critic = TwinCritic::new(&mut crit, d.critic_features(arch), d.act, d.hidden);
+    let (critic, value) = if algo.on_policy() {
+        (None, Some(Mlp::new(&mut crit, "v", &[d.critic_features(arch), d.hidden, d.hidden, 1])))
+    } else {
+        (Some(TwinCritic::new(&mut crit, d.critic_features(arch), d.act, d.hidden)), None)
+    };
     let pi = Policy::new(&mut act, "pi", feat, d.hidden, mid, half, algo.stochastic());
     let groups = Groups { encoder: encoder.map(|e| e.finish()), trunk_len, critic: crit.finish(), actor: act.finish() };
-    (Nets { trunk, g, w, critic_rnn, critic, pi }, groups)
+    (Nets { trunk, g, w, critic_rnn, critic, value, pi }, groups)
 }
 
 /// The fc baseline's stacked features `[N, T, 3 obs]` of a window: for step

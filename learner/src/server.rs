@@ -14,6 +14,7 @@ use crate::Batch;
 use proto::plan::Plan;
 use proto::report::{Report, UpdateReport};
 use proto::transport::{ParamsPublisher, Transport};
+use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -97,10 +98,23 @@ fn update_report(l: &Learner, version: u64, updates_per_s: f64, s: &UpdateStats)
         bc_lambda: s.bc_lambda as f64,
         temperature: s.temperature as f64,
         entropy: s.entropy as f64,
+        approx_kl: s.approx_kl as f64,
+        clip_fraction: s.clip_fraction as f64,
         grad_encoder: s.grad_norm_encoder as f64,
         grad_critic: s.grad_norm_critic as f64,
         grad_actor: s.grad_norm_actor as f64,
     })
+}
+
+/// The oldest version among `published` (version, updates at publish) whose
+/// policy is at most `max_lag` updates behind `updates`; older entries are
+/// forgotten (the list keeps the newest).
+fn min_fresh_version(published: &mut VecDeque<(u64, u64)>, updates: u64, max_lag: u64) -> u64 {
+    // The newest stays: it is the policy actors act with now.
+    while published.len() > 1 && published[0].1 + max_lag < updates {
+        published.pop_front();
+    }
+    published.front().map(|&(v, _)| v).unwrap_or(0)
 }
 
 /// Runs the learner until `stop` or `learner.max_updates`; `say` gets the
@@ -139,6 +153,9 @@ pub fn run(
         last: Instant::now(),
     };
     snaps.publish(&l, metrics)?;
+    // On-policy: (version, updates) of recent snapshots, so the replay can
+    // drop episodes acted more than max_policy_lag updates ago.
+    let mut published: VecDeque<(u64, u64)> = VecDeque::from([(snaps.version, l.updates())]);
     let (mut last_report, mut last_updates) = (Instant::now(), l.updates());
     let mut last_stats = None;
     while !stop.load(Ordering::Relaxed) && (lc.max_updates == 0 || l.updates() < lc.max_updates) {
@@ -157,6 +174,10 @@ pub fn run(
         last_stats = Some(stats);
         if l.updates() % snapshot_every == 0 || snaps.last.elapsed() >= HEARTBEAT {
             snaps.publish(&l, metrics)?;
+            if lc.algo.on_policy() {
+                published.push_back((snaps.version, l.updates()));
+                rx.set_min_policy_version(min_fresh_version(&mut published, l.updates(), lc.max_policy_lag));
+            }
         }
         if lc.checkpoint_every > 0 && l.updates() % lc.checkpoint_every as u64 == 0 {
             save(opts, &l, &snaps)?;
@@ -175,4 +196,20 @@ pub fn run(
     }
     say(&format!("stopped at {} updates, snapshot version {}", l.updates(), snaps.version));
     Ok(Summary { restored_updates, updates: l.updates(), version: snaps.version })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fresh_versions_are_those_at_most_max_lag_updates_behind() {
+        // Versions 1 and 2 published at update 0 (2: a heartbeat, same
+        // weights), 3 at update 5, 4 at update 9.
+        let mut p: VecDeque<(u64, u64)> = [(1, 0), (2, 0), (3, 5), (4, 9)].into();
+        assert_eq!(min_fresh_version(&mut p.clone(), 4, 4), 1, "updates 0 is 4 behind 4: fresh");
+        assert_eq!(min_fresh_version(&mut p.clone(), 5, 4), 3, "updates 0 is 5 behind: versions 1, 2 stale");
+        assert_eq!(min_fresh_version(&mut p, 30, 4), 4, "the newest stays fresh");
+        assert_eq!(p.len(), 1);
+    }
 }

@@ -54,6 +54,8 @@ struct Episode {
     obs: Vec<[f32; 2]>,
     actions: Vec<f32>,
     rewards: Vec<f32>,
+    /// The behaviour log pi(a|o) of sampled actions (0 otherwise).
+    log_probs: Vec<f32>,
 }
 
 /// Runs `envs` episodes in lockstep with the acting net (or uniform random
@@ -62,11 +64,12 @@ struct Episode {
 /// and their mean return.
 fn collect(net: Option<&ActingNet>, envs: usize, noise: f32, rng: &mut SplitMix64) -> (Vec<Episode>, f64) {
     let bits: Vec<f32> = (0..envs).map(|_| if rng.next_u64() & 1 == 1 { 1.0 } else { -1.0 }).collect();
-    let mut eps: Vec<Episode> = (0..envs).map(|_| Episode { obs: vec![], actions: vec![], rewards: vec![] }).collect();
+    let mut eps: Vec<Episode> = (0..envs).map(|_| Episode { obs: vec![], actions: vec![], rewards: vec![], log_probs: vec![] }).collect();
     let mut state = net.map(|n| n.initial_state(envs as i64));
     let mut prev = vec![0f32; envs];
     for t in 0..LEN {
         let obs: Vec<[f32; 2]> = bits.iter().map(|b| observe(*b, t)).collect();
+        let mut log_probs = vec![0f32; envs];
         let actions: Vec<f32> = match (net, &state) {
             (Some(n), Some(st)) => {
                 let o = Tensor::from_slice(&obs.concat()).view([envs as i64, 2]);
@@ -76,8 +79,9 @@ fn collect(net: Option<&ActingNet>, envs: usize, noise: f32, rng: &mut SplitMix6
                     // SAC explores by sampling its own distribution.
                     let z: Vec<f32> = (0..envs).map(|_| gauss(rng)).collect();
                     let z = Tensor::from_slice(&z).view([envs as i64, 1]);
-                    let (a, next) = n.act_step_sampled(&o, &p, &first, st, &z).unwrap();
+                    let (a, lp, next) = n.act_step_sampled(&o, &p, &first, st, &z).unwrap();
                     state = Some(next);
+                    log_probs = Vec::<f32>::try_from(lp).unwrap();
                     Vec::<f32>::try_from(a.view([-1])).unwrap()
                 } else {
                     let (a, next) = n.act_step(&o, &p, &first, st).unwrap();
@@ -93,6 +97,7 @@ fn collect(net: Option<&ActingNet>, envs: usize, noise: f32, rng: &mut SplitMix6
             eps[e].obs.push(obs[e]);
             eps[e].actions.push(actions[e]);
             eps[e].rewards.push(r);
+            eps[e].log_probs.push(log_probs[e]);
         }
         prev = actions;
     }
@@ -112,16 +117,23 @@ fn evaluate(net: &ActingNet, episodes: usize, rng: &mut SplitMix64) -> f64 {
 /// 0..LEN are the steps, frame LEN the final observation (mask 0), the rest
 /// padding (mask 0).
 fn sample(buffer: &[Episode], n: usize, rng: &mut SplitMix64) -> Batch {
-    let (mut obs, mut act, mut prev, mut rew) = (vec![], vec![], vec![], vec![]);
+    let picks: Vec<&Episode> = (0..n).map(|_| &buffer[(rng.next_u64() % buffer.len() as u64) as usize]).collect();
+    windows(&picks)
+}
+
+/// The windows of `episodes`, in order.
+fn windows(episodes: &[&Episode]) -> Batch {
+    let n = episodes.len();
+    let (mut obs, mut act, mut prev, mut rew, mut logp) = (vec![], vec![], vec![], vec![], vec![]);
     let (mut term, mut trunc, mut mask, mut first) = (vec![], vec![], vec![], vec![]);
-    for _ in 0..n {
-        let ep = &buffer[(rng.next_u64() % buffer.len() as u64) as usize];
+    for ep in episodes {
         for j in 0..WINDOW {
             let step = j < LEN;
             obs.extend_from_slice(&if j <= LEN { ep.obs[j] } else { [0.0, 0.0] });
             act.push(if step { ep.actions[j] } else { 0.0 });
             prev.push(if (1..=LEN).contains(&j) { ep.actions[j - 1] } else { 0.0 });
             rew.push(if step { ep.rewards[j] } else { 0.0 });
+            logp.push(if step { ep.log_probs[j] } else { 0.0 });
             term.push(if j == LEN - 1 { 1.0 } else { 0.0 });
             trunc.push(0.0);
             mask.push(if step { 1.0 } else { 0.0 });
@@ -133,6 +145,7 @@ fn sample(buffer: &[Episode], n: usize, rng: &mut SplitMix64) -> Batch {
         action: &act,
         prev_action: &prev,
         reward: &rew,
+        log_prob: &logp,
         terminated: &term,
         truncated: &trunc,
         mask: &mask,
@@ -165,7 +178,32 @@ fn config(algo: &str) -> Config {
         // SAC steps its actor (and temperature) with every critic step.
         l.policy_delay = 1;
     }
+    if l.algo.on_policy() {
+        // Episodes are short and the reward sparse: no discount cut, and
+        // minibatches of 16 episodes.
+        (l.gamma, l.gae_lambda, l.ppo_minibatches, l.ppo_epochs) = (1.0, 0.95, 4, 10);
+        l.critic_lr = 3e-3;
+    }
     c
+}
+
+/// Trains an on-policy `algo` for `rounds` rounds of (64 fresh episodes of
+/// its newest policy, one update on exactly those) and returns the final
+/// evaluation return.
+fn train_on_policy(algo: &str, rounds: usize, seed: u64) -> f64 {
+    let cfg = config(algo);
+    let spec = spec();
+    let mut learner = Learner::new(&cfg, &spec, Device::Cpu, seed).unwrap();
+    let mut net = ActingNet::new(&cfg.learner, &spec, Device::Cpu).unwrap();
+    let mut rng = SplitMix64::new(seed, 77);
+    for round in 0..rounds {
+        net.load_flat(&learner.acting_snapshot(SnapshotSource::Online)).unwrap();
+        let fresh = collect(Some(&net), cfg.learner.batch_size, 1.0, &mut rng).0;
+        let s = learner.update(&windows(&fresh.iter().collect::<Vec<_>>())).unwrap();
+        assert!(s.critic_loss.is_finite() && s.actor_loss.is_finite(), "{algo} round {round}: {s:?}");
+    }
+    net.load_flat(&learner.acting_snapshot(SnapshotSource::Online)).unwrap();
+    evaluate(&net, 1000, &mut rng)
 }
 
 /// Trains `algo` online for `rounds` rounds of (16 episodes, 16 updates) and
@@ -214,4 +252,14 @@ fn sac_lstm_solves_the_memory_task_and_sac_with_a_frame_stack_cannot() {
     // boundary (the mode reaches ~0.86 of the best return 1 on seeds 1-4).
     assert!(lstm > 0.8, "sac-lstm return {lstm}");
     assert!(fc.abs() < 0.25, "sac (fc) return {fc}: it cannot see the bit");
+}
+
+#[test]
+fn ppo_lstm_solves_the_memory_task_and_ppo_with_a_frame_stack_cannot() {
+    let start = std::time::Instant::now();
+    let lstm = train_on_policy("ppo-lstm", 150, 1);
+    let fc = train_on_policy("ppo", 150, 1);
+    eprintln!("return: ppo-lstm {lstm:.3}, ppo (fc) {fc:.3}; {:.1} s", start.elapsed().as_secs_f64());
+    assert!(lstm > 0.8, "ppo-lstm return {lstm}");
+    assert!(fc.abs() < 0.25, "ppo (fc) return {fc}: it cannot see the bit");
 }

@@ -79,7 +79,20 @@ choice! {
         SacLstm = "sac-lstm",
         SacBc = "sac-bc",
         SacBcLstm = "sac-bc-lstm",
+        Ppo = "ppo",
+        PpoLstm = "ppo-lstm",
     }
+}
+
+/// The objective an algorithm optimises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Family {
+    /// TD3 (and TD3+BC, TD3+TCL): a deterministic policy, the actor adds noise.
+    Td3,
+    /// SAC (and SAC+BC): a sampled policy, soft target, learned temperature.
+    Sac,
+    /// PPO: on-policy, clipped surrogate over GAE advantages.
+    Ppo,
 }
 
 /// The network family of an algorithm.
@@ -98,8 +111,8 @@ impl Algo {
     pub fn arch(self) -> Arch {
         match self {
             Algo::Td3Tcl | Algo::Td3BcTcl => Arch::Tcl,
-            Algo::Td3Lstm | Algo::Td3BcLstm | Algo::SacLstm | Algo::SacBcLstm => Arch::Lstm,
-            Algo::Td3 | Algo::Td3Bc | Algo::Sac | Algo::SacBc => Arch::Fc,
+            Algo::Td3Lstm | Algo::Td3BcLstm | Algo::SacLstm | Algo::SacBcLstm | Algo::PpoLstm => Arch::Lstm,
+            Algo::Td3 | Algo::Td3Bc | Algo::Sac | Algo::SacBc | Algo::Ppo => Arch::Fc,
         }
     }
 
@@ -109,11 +122,25 @@ impl Algo {
         matches!(self, Algo::Td3BcTcl | Algo::Td3BcLstm | Algo::Td3Bc | Algo::SacBc | Algo::SacBcLstm)
     }
 
-    /// SAC: a tanh-squashed Gaussian policy that actors sample from, a
-    /// soft target and a learned temperature (the TD3 family acts with a
-    /// deterministic policy plus the actor's Gaussian noise).
+    /// Its objective.
+    pub fn family(self) -> Family {
+        match self {
+            Algo::Sac | Algo::SacLstm | Algo::SacBc | Algo::SacBcLstm => Family::Sac,
+            Algo::Ppo | Algo::PpoLstm => Family::Ppo,
+            _ => Family::Td3,
+        }
+    }
+
+    /// A tanh-squashed Gaussian policy that actors sample from (SAC, PPO);
+    /// the TD3 family acts with a deterministic policy plus the actor's
+    /// Gaussian noise.
     pub fn stochastic(self) -> bool {
-        matches!(self, Algo::Sac | Algo::SacLstm | Algo::SacBc | Algo::SacBcLstm)
+        self.family() != Family::Td3
+    }
+
+    /// Trains on fresh episodes of its own snapshots only (PPO).
+    pub fn on_policy(self) -> bool {
+        self.family() == Family::Ppo
     }
 }
 
@@ -178,5 +205,7 @@ mod tests {
         assert!(Algo::Td3Bc.behaviour_cloning() && !Algo::Td3.behaviour_cloning());
         assert_eq!((Algo::Sac.arch(), Algo::SacBcLstm.arch()), (Arch::Fc, Arch::Lstm));
         assert!(Algo::SacBc.behaviour_cloning() && Algo::SacBc.stochastic() && !Algo::Td3Lstm.stochastic());
+        assert!(Algo::PpoLstm.on_policy() && Algo::PpoLstm.stochastic() && !Algo::Sac.on_policy());
+        assert_eq!((Algo::Ppo.arch(), Algo::PpoLstm.arch(), Algo::Ppo.family()), (Arch::Fc, Arch::Lstm, Family::Ppo));
     }
 }

@@ -229,7 +229,7 @@ section! {
     Actor = "actor" {
         /// Env steps (all actors together) of uniform random actions before the policy acts.
         start_steps: u64 = 1000u64, Rule::Range(0.0, 1e9);
-        /// Std of the Gaussian exploration noise, as a fraction of the action half-range.
+        /// Std of the Gaussian exploration noise, as a fraction of the action half-range (TD3; SAC and PPO actors sample their own policy instead).
         expl_noise: f64 = 0.1, Rule::Range(0.0, 10.0);
         /// Total env steps of the run (all actors together); 0 = until stopped.
         total_env_steps: u64 = 15000u64, Rule::Range(0.0, 1e12);
@@ -309,6 +309,22 @@ section! {
         init_temperature: f64 = 1.0, Rule::Range(1e-6, 1e6);
         /// SAC: target entropy per action dimension; the temperature is tuned toward this times |A| (-1 = SAC's -|A|).
         target_entropy_per_action: f64 = -1.0, Rule::Range(-100.0, 100.0);
+        /// PPO: passes over each batch of episodes.
+        ppo_epochs: usize = 10usize, Rule::Range(1.0, 1000.0);
+        /// PPO: minibatches per pass (the batch's episodes split among them).
+        ppo_minibatches: usize = 4usize, Rule::Range(1.0, 65536.0);
+        /// PPO: clip range epsilon of the probability ratio.
+        ppo_clip: f64 = 0.2, Rule::Range(0.0, 10.0);
+        /// PPO: lambda of GAE(lambda).
+        gae_lambda: f64 = 0.95, Rule::Range(0.0, 1.0);
+        /// PPO: weight of the entropy bonus.
+        entropy_coef: f64 = 0.0, Rule::Range(0.0, 100.0);
+        /// PPO: weight of the value loss.
+        value_coef: f64 = 0.5, Rule::Range(0.0, 1000.0);
+        /// PPO: clip of the global gradient norm of actor and value net; 0 = none.
+        max_grad_norm: f64 = 0.5, Rule::Range(0.0, 1e6);
+        /// PPO: episodes acted by a snapshot more than this many versions behind the learner's newest are dropped (and counted).
+        max_policy_lag: u64 = 4u64, Rule::Range(0.0, 1e9);
         /// Width of the hidden layers of f, g, actor and critics.
         hidden: usize = 128usize, Rule::Range(1.0, 65536.0);
         /// Size of z = f(o).
@@ -413,6 +429,9 @@ impl Config {
                 allowed: "0 only for offline runs, which need replay.dataset and learner.max_updates > 0".into(),
             });
         }
+        if self.learner.algo.on_policy() {
+            self.validate_on_policy()?;
+        }
         if self.learner.algo.behaviour_cloning() && self.replay.dataset.is_empty() {
             return Err(ConfigError::Invalid {
                 key: "learner.algo".into(),
@@ -433,6 +452,34 @@ impl Config {
                 value: self.replay.min_size.to_string(),
                 allowed: format!("<= replay.capacity = {}", self.replay.capacity),
             });
+        }
+        Ok(())
+    }
+
+    /// What an on-policy algorithm needs: fresh episodes of its own
+    /// snapshots, served once each.
+    fn validate_on_policy(&self) -> Result<(), ConfigError> {
+        let algo = self.learner.algo;
+        let invalid = |key: &str, value: String, why: &str| {
+            Err(ConfigError::Invalid { key: key.into(), value, allowed: format!("{why} for the on-policy learner.algo = {algo}") })
+        };
+        if self.replay.samples_per_insert != 0.0 {
+            return invalid("replay.samples_per_insert", self.replay.samples_per_insert.to_string(), "0 (each episode is served once; there is no ratio to keep)");
+        }
+        if !self.replay.dataset.is_empty() {
+            return invalid("replay.dataset", self.replay.dataset.clone(), "empty (it trains on its own fresh episodes)");
+        }
+        if self.replay.burn_in != 0 {
+            return invalid("replay.burn_in", self.replay.burn_in.to_string(), "0 (windows start at an episode's first step)");
+        }
+        if self.actor.start_steps != 0 {
+            return invalid("actor.start_steps", self.actor.start_steps.to_string(), "0 (random actions carry no behaviour probability)");
+        }
+        if self.learner.snapshot_source != SnapshotSource::Online {
+            return invalid("learner.snapshot_source", self.learner.snapshot_source.to_string(), "online (actors act with the policy being optimised)");
+        }
+        if self.learner.ppo_minibatches > self.learner.batch_size {
+            return invalid("learner.ppo_minibatches", self.learner.ppo_minibatches.to_string(), &format!("<= learner.batch_size = {} (a minibatch holds whole episodes)", self.learner.batch_size));
         }
         Ok(())
     }
@@ -580,6 +627,24 @@ mod tests {
             let e = parse(&format!("[learner]\nalgo = \"{algo}\"\n")).unwrap_err().to_string();
             assert!(e.contains("learner.algo") && e.contains("replay.dataset"), "{algo}: {e}");
         }
+    }
+
+    #[test]
+    fn on_policy_algorithms_refuse_what_they_cannot_use() {
+        let base = "[actor]\nstart_steps = 0\n[learner]\nalgo = \"ppo\"\nsnapshot_source = \"online\"\n";
+        parse(base).unwrap();
+        for (extra, key) in [
+            ("[replay]\nsamples_per_insert = 8.0\n", "replay.samples_per_insert"),
+            ("[replay]\ndataset = \"d.tclr\"\n", "replay.dataset"),
+            ("[replay]\nburn_in = 4\n", "replay.burn_in"),
+        ] {
+            let e = parse(&format!("{base}{extra}")).unwrap_err().to_string();
+            assert!(e.contains(key) && e.contains("on-policy"), "{key}: {e}");
+        }
+        let e = parse("[learner]\nalgo = \"ppo-lstm\"\nsnapshot_source = \"online\"\n").unwrap_err().to_string();
+        assert!(e.contains("actor.start_steps"), "{e}");
+        let e = parse("[actor]\nstart_steps = 0\n[learner]\nalgo = \"ppo\"\n").unwrap_err().to_string();
+        assert!(e.contains("learner.snapshot_source"), "{e}");
     }
 
     #[test]

@@ -47,21 +47,33 @@ pub struct Plan {
     pub spec: EnvSpec,
 }
 
-/// A spec that is not the config's task's.
+/// A config and spec that do not go together.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("env.task is `{task}` but the spec given is of `{spec}`")]
-pub struct PlanError {
-    pub task: String,
-    pub spec: String,
+pub enum PlanError {
+    #[error("env.task is `{task}` but the spec given is of `{spec}`")]
+    Task { task: String, spec: String },
+    #[error("learner.l1 + learner.l2 = {window} is shorter than an episode of {task} ({steps} steps and its final observation): the on-policy learner.algo = {algo} trains on whole episodes; set l1 + l2 >= {need}")]
+    Window { algo: String, task: String, window: usize, steps: u32, need: usize },
 }
 
 impl Plan {
     /// Pairs a validated config with the spec of its `env.task`.
     pub fn new(config: Config, spec: EnvSpec) -> Result<Plan, PlanError> {
         if spec.name != config.env.task.name() {
-            return Err(PlanError { task: config.env.task.to_string(), spec: spec.name });
+            return Err(PlanError::Task { task: config.env.task.to_string(), spec: spec.name });
         }
-        Ok(Plan { config, spec })
+        let plan = Plan { config, spec };
+        let need = plan.spec.max_episode_steps as usize + 1;
+        if plan.config.learner.algo.on_policy() && plan.window() < need {
+            return Err(PlanError::Window {
+                algo: plan.config.learner.algo.to_string(),
+                task: plan.spec.name.clone(),
+                window: plan.window(),
+                steps: plan.spec.max_episode_steps,
+                need,
+            });
+        }
+        Ok(plan)
     }
 
     /// Steps per sampled window: burn-in + L1 + L2.
@@ -113,6 +125,19 @@ mod tests {
 
     fn spec(name: &str, obs: usize, act: usize) -> EnvSpec {
         EnvSpec::boxed(name, obs, act)
+    }
+
+    #[test]
+    fn an_on_policy_window_must_hold_a_whole_episode() {
+        let mut c = Config::default();
+        c.learner.algo = crate::choices::Algo::Ppo;
+        c.learner.l1 = 150;
+        c.learner.l2 = 50;
+        let e = Plan::new(c.clone(), spec("pendulum-p", 2, 1)).unwrap_err();
+        assert!(matches!(e, PlanError::Window { window: 200, steps: 200, need: 201, .. }), "{e}");
+        assert!(e.to_string().contains("l1 + l2 >= 201"), "{e}");
+        c.learner.l2 = 51;
+        Plan::new(c, spec("pendulum-p", 2, 1)).unwrap();
     }
 
     #[test]

@@ -76,8 +76,12 @@ pub struct UpdateReport {
     pub bc_lambda: f64,
     /// SAC's temperature alpha (NaN for TD3).
     pub temperature: f64,
-    /// SAC's policy entropy estimate on the actor step (NaN otherwise).
+    /// The policy's entropy estimate (SAC, PPO; NaN otherwise).
     pub entropy: f64,
+    /// PPO's approximate KL from the behaviour policy (NaN otherwise).
+    pub approx_kl: f64,
+    /// PPO's fraction of clipped ratios (NaN otherwise).
+    pub clip_fraction: f64,
     /// Gradient norms of the encoders, critics and actor (NaN where not updated).
     pub grad_encoder: f64,
     pub grad_critic: f64,
@@ -127,8 +131,8 @@ impl fmt::Display for Report {
             Report::Done { steps } => write!(f, "steps={steps}"),
             Report::Update(u) => write!(
                 f,
-                "updates={} version={} updates_per_s={:.2} critic={:.6e} actor={:.6e} info_nce={:.6e} nce_acc={:.4} reg={:.6e} q={:.6e} q2={:.6e} target={:.6e} tcl={:.6e} bc_lambda={:.6e} temperature={:.6e} entropy={:.6e} grad_encoder={:.6e} grad_critic={:.6e} grad_actor={:.6e}",
-                u.updates, u.version, u.updates_per_s, u.critic, u.actor, u.info_nce, u.nce_acc, u.reg, u.q, u.q2, u.target, u.tcl, u.bc_lambda, u.temperature, u.entropy, u.grad_encoder, u.grad_critic, u.grad_actor
+                "updates={} version={} updates_per_s={:.2} critic={:.6e} actor={:.6e} info_nce={:.6e} nce_acc={:.4} reg={:.6e} q={:.6e} q2={:.6e} target={:.6e} tcl={:.6e} bc_lambda={:.6e} temperature={:.6e} entropy={:.6e} approx_kl={:.6e} clip_fraction={:.4} grad_encoder={:.6e} grad_critic={:.6e} grad_actor={:.6e}",
+                u.updates, u.version, u.updates_per_s, u.critic, u.actor, u.info_nce, u.nce_acc, u.reg, u.q, u.q2, u.target, u.tcl, u.bc_lambda, u.temperature, u.entropy, u.approx_kl, u.clip_fraction, u.grad_encoder, u.grad_critic, u.grad_actor
             ),
             Report::Replay(r) => write!(
                 f,
@@ -216,6 +220,8 @@ impl FromStr for Report {
                 bc_lambda: f.f64("bc_lambda")?,
                 temperature: f.f64("temperature")?,
                 entropy: f.f64("entropy")?,
+                approx_kl: f.f64("approx_kl")?,
+                clip_fraction: f.f64("clip_fraction")?,
                 grad_encoder: f.f64("grad_encoder")?,
                 grad_critic: f.f64("grad_critic")?,
                 grad_actor: f.f64("grad_actor")?,
@@ -251,6 +257,8 @@ mod tests {
                 bc_lambda: f64::NAN,
                 temperature: 0.25,
                 entropy: -1.5,
+                approx_kl: 0.0125,
+                clip_fraction: 0.25,
                 grad_encoder: 0.5,
                 grad_critic: 1.25,
                 grad_actor: f64::NAN,
@@ -274,7 +282,7 @@ mod tests {
     #[test]
     fn undefined_losses_survive_as_nan() {
         let nan = f64::NAN;
-        let u = UpdateReport { updates: 1, version: 1, updates_per_s: 0.0, critic: 1.0, actor: nan, info_nce: nan, nce_acc: nan, reg: nan, q: 0.0, q2: 0.0, target: 0.0, tcl: nan, bc_lambda: nan, temperature: nan, entropy: nan, grad_encoder: nan, grad_critic: 1.0, grad_actor: nan };
+        let u = UpdateReport { updates: 1, version: 1, updates_per_s: 0.0, critic: 1.0, actor: nan, info_nce: nan, nce_acc: nan, reg: nan, q: 0.0, q2: 0.0, target: 0.0, tcl: nan, bc_lambda: nan, temperature: nan, entropy: nan, approx_kl: nan, clip_fraction: nan, grad_encoder: nan, grad_critic: 1.0, grad_actor: nan };
         let Report::Update(back) = Report::Update(u).to_string().parse().unwrap() else { panic!() };
         assert!(back.actor.is_nan() && back.info_nce.is_nan() && back.critic == 1.0);
     }

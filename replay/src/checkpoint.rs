@@ -7,7 +7,8 @@
 //! meta_len u64      length of meta
 //! meta     bincode 2 (standard config) of `Meta`
 //! arrays   for each stored slot, oldest first: obs f32 x obs_dim, then
-//!          action f32 x act_dim, reward f32, flags u32, policy_version u64,
+//!          action f32 x act_dim, reward f32, log_prob f32 (format 2 on;
+//!          format 1 files load with 0), flags u32, policy_version u64,
 //!          next u32 (age of the stream's next step, u32::MAX = none)
 //! crc32    u32      CRC-32 of every byte before it
 //! ```
@@ -23,6 +24,8 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"TCLRPLY1";
+/// The format this build writes; it reads this and format 1 (no log_prob).
+const FORMAT: u32 = 2;
 
 /// Why a checkpoint could not be written or read.
 #[derive(Debug, thiserror::Error)]
@@ -87,7 +90,7 @@ pub fn save(path: &Path, store: &SequenceStore, limiter: LimiterState, rng: [u64
     let io = |source| CheckpointError::Io { path: path.to_owned(), source };
     let tmp = path.with_extension("tmp");
     let meta = Meta {
-        format: 1,
+        format: FORMAT,
         dims: store.dims(),
         capacity: store.capacity(),
         written: store.inserted(),
@@ -111,6 +114,7 @@ pub fn save(path: &Path, store: &SequenceStore, limiter: LimiterState, rng: [u64
         write_f32s(&mut w, &store.obs[s * d.obs..(s + 1) * d.obs]).map_err(io)?;
         write_f32s(&mut w, &store.action[s * d.act..(s + 1) * d.act]).map_err(io)?;
         w.write_all(&store.reward[s].to_le_bytes()).map_err(io)?;
+        w.write_all(&store.log_prob[s].to_le_bytes()).map_err(io)?;
         w.write_all(&store.flags[s].to_le_bytes()).map_err(io)?;
         w.write_all(&store.policy_version[s].to_le_bytes()).map_err(io)?;
         let next = store.next_age(s).map(|a| a as u32).unwrap_or(u32::MAX);
@@ -164,8 +168,12 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
     let (meta, _): (Meta, usize) = bincode::serde::decode_from_slice(&body[16..16 + meta_len], bincode::config::standard())
         .map_err(|e| CheckpointError::Meta { path: path.to_owned(), msg: e.to_string() })
         .map_err(|e| if got != want { CheckpointError::Checksum { path: path.to_owned(), got, want } } else { e })?;
+    if meta.format == 0 || meta.format > FORMAT {
+        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("format {} (this build reads 1 and {FORMAT})", meta.format) });
+    }
+    let has_log_prob = meta.format >= 2;
     let d = meta.dims;
-    let per = 4 * (d.obs + d.act) + 4 + 4 + 8 + 4;
+    let per = 4 * (d.obs + d.act) + 4 + if has_log_prob { 4 } else { 0 } + 4 + 8 + 4;
     let need = 16 + meta_len + meta.stored * per;
     if body.len() != need {
         return Err(truncated(&format!("{} bytes of arrays, {} expected for {} transitions", body.len() as i64 - 16 - meta_len as i64, need - 16 - meta_len, meta.stored)));
@@ -191,11 +199,19 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
         at += 4 * d.act;
         let word = |o: usize| u32::from_le_bytes(body[at + o..at + o + 4].try_into().unwrap());
         let reward = f32::from_bits(word(0));
-        let flags = word(4);
-        let policy_version = u64::from_le_bytes(body[at + 8..at + 16].try_into().unwrap());
-        let next = word(16);
-        at += 20;
-        store.push_restored(&obs, &action, reward, flags, policy_version);
+        at += 4;
+        let log_prob = if has_log_prob {
+            at += 4;
+            f32::from_bits(u32::from_le_bytes(body[at - 4..at].try_into().unwrap()))
+        } else {
+            0.0
+        };
+        let word = |o: usize| u32::from_le_bytes(body[at + o..at + o + 4].try_into().unwrap());
+        let flags = word(0);
+        let policy_version = u64::from_le_bytes(body[at + 4..at + 12].try_into().unwrap());
+        let next = word(12);
+        at += 16;
+        store.push_restored(&obs, &action, reward, log_prob, flags, policy_version);
         next_ages.push(if next == u32::MAX { None } else { Some(next as usize) });
     }
     store.finish_restore(&next_ages, skip, &meta.tails, meta.written, meta.breaks);
@@ -263,6 +279,46 @@ mod tests {
             let obs = l.range(proto::wire::BatchArray::Obs);
             assert_eq!(x[obs.clone()], y[obs], "window at age {} differs", 30 + i);
         }
+    }
+
+    /// The file of `save` rewritten as format 1: no log_prob word per slot.
+    fn as_format_1(v2: &[u8]) -> Vec<u8> {
+        let meta_len = u64::from_le_bytes(v2[8..16].try_into().unwrap()) as usize;
+        let (mut meta, _): (Meta, usize) = bincode::serde::decode_from_slice(&v2[16..16 + meta_len], bincode::config::standard()).unwrap();
+        meta.format = 1;
+        let m = bincode::serde::encode_to_vec(&meta, bincode::config::standard()).unwrap();
+        let mut out = MAGIC.to_vec();
+        out.extend((m.len() as u64).to_le_bytes());
+        out.extend(&m);
+        let head = 4 * (meta.dims.obs + meta.dims.act) + 4;
+        let per = head + 4 + 16;
+        for rec in v2[16 + meta_len..v2.len() - 4].chunks_exact(per) {
+            out.extend(&rec[..head]);
+            out.extend(&rec[head + 4..]);
+        }
+        let crc = crc32fast::hash(&out);
+        out.extend(crc.to_le_bytes());
+        out
+    }
+
+    #[test]
+    fn log_probs_round_trip_and_format_1_files_still_load() {
+        let mut s = SequenceStore::new(50, Dims { obs: 3, act: 1 });
+        for step in 0..=9u64 {
+            let mut h = crate::store::tests::header(0, 0, 0, step, 9);
+            h.log_prob = -(step as f32) - 0.5;
+            s.insert(&h, &[0.0, 0.0, step as f32], &[0.1]);
+        }
+        let p = temp("logp.ckpt");
+        save(&p, &s, LimiterState::default(), [0; 4], "").unwrap();
+        let r = load(&p, None, None).unwrap();
+        assert_eq!(r.store.log_prob[..10], s.log_prob[..10]);
+        assert_eq!(r.store.log_prob[3], -3.5);
+        let v1 = temp("logp-v1.ckpt");
+        std::fs::write(&v1, as_format_1(&std::fs::read(&p).unwrap())).unwrap();
+        let old = load(&v1, None, None).unwrap();
+        assert_eq!((old.store.obs.clone(), old.store.flags.clone(), old.store.reward.clone()), (s.obs.clone(), s.flags.clone(), s.reward.clone()));
+        assert!(old.store.log_prob.iter().all(|x| *x == 0.0), "format 1 has no log-probabilities: 0");
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //!
 //! - [`store`]: the [`SequenceStore`] (FIFO ring of transitions with stream links).
 //! - [`sample`]: uniform window starts and windows written into a batch view.
+//! - [`on_policy`]: the FIFO of fresh complete episodes that PPO trains on.
 //! - [`limiter`]: the [`RateLimiter`] (Reverb's SampleToInsertRatio).
 //! - [`staging`]: frames drained from shared memory, waiting for the limiter.
 //! - [`checkpoint`]: the crash-safe buffer file (also the `tclr` dataset format).
@@ -14,6 +15,7 @@
 pub mod checkpoint;
 pub mod limiter;
 pub mod minari;
+pub mod on_policy;
 pub mod sample;
 pub mod server;
 pub mod staging;

@@ -48,7 +48,7 @@ pub fn write_window(store: &SequenceStore, start: usize, row: usize, layout: &Ba
             v.obs[obs].fill(0.0);
             v.action[act].fill(0.0);
             v.prev_action[prev].fill(0.0);
-            for a in [&mut *v.reward, &mut *v.terminated, &mut *v.truncated, &mut *v.mask, &mut *v.first] {
+            for a in [&mut *v.reward, &mut *v.log_prob, &mut *v.terminated, &mut *v.truncated, &mut *v.mask, &mut *v.first] {
                 a[k] = 0.0;
             }
             continue;
@@ -64,6 +64,7 @@ pub fn write_window(store: &SequenceStore, start: usize, row: usize, layout: &Ba
         }
         let bit = |b: u32| if f & b != 0 { 1.0 } else { 0.0 };
         v.reward[k] = store.reward[c];
+        v.log_prob[k] = store.log_prob[c];
         v.terminated[k] = bit(flags::TERMINATED);
         v.truncated[k] = bit(flags::TRUNCATED);
         v.mask[k] = if real && store.trainable(c) { 1.0 } else { 0.0 };

@@ -7,6 +7,7 @@ use crate::limiter::{LimiterError, RateLimiter};
 use proto::metrics::{ActorLabel, ReasonLabel, ReplayMetrics};
 use crate::sample;
 use crate::staging::Staging;
+use crate::on_policy::EpisodeQueue;
 use crate::store::{Dims, SequenceStore};
 use proto::config::Replay as ReplayConfig;
 use proto::plan::Plan;
@@ -36,6 +37,10 @@ pub struct ServerOptions {
     /// No actors: the rate limiter is off, batches are served as fast as
     /// the learner takes them.
     pub offline: bool,
+    /// On-policy (PPO): serve fresh complete episodes once each
+    /// ([`crate::on_policy`]), dropping those acted by snapshots older than
+    /// the learner's credits allow; the rate limiter is off.
+    pub on_policy: bool,
     pub seed: u64,
     /// Stored in checkpoints (task, run).
     pub note: String,
@@ -68,6 +73,7 @@ impl ServerOptions {
             checkpoint,
             dataset: (!c.replay.dataset.is_empty()).then(|| PathBuf::from(&c.replay.dataset)),
             offline: plan.offline(),
+            on_policy: c.learner.algo.on_policy(),
             seed: c.run.seed,
             note: format!("task={} run={run_id}", c.env.task),
         }
@@ -103,6 +109,8 @@ pub struct Replay {
     pub rng: Rng,
     pub layout: BatchLayout,
     pub burn_in: usize,
+    /// On-policy: the episodes not yet served.
+    pub episodes: Option<EpisodeQueue>,
 }
 
 impl Replay {
@@ -112,7 +120,7 @@ impl Replay {
         let layout = opts.layout;
         let dims = opts.dims();
         let per_batch = (layout.n * layout.t) as f64;
-        let spi = if opts.offline {
+        let spi = if opts.offline || opts.on_policy {
             0.0
         } else if r.samples_per_insert > 0.0 {
             r.samples_per_insert
@@ -152,7 +160,8 @@ impl Replay {
             }
             (None, None) => SequenceStore::new(r.capacity, dims),
         };
-        Ok((Replay { store, limiter, rng, layout, burn_in: r.burn_in }, restored))
+        let episodes = opts.on_policy.then(EpisodeQueue::new);
+        Ok((Replay { store, limiter, rng, layout, burn_in: r.burn_in, episodes }, restored))
     }
 
     /// Transitions one batch samples.
@@ -232,8 +241,13 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
             }
             let store = &mut replay.store;
             let limiter = &mut replay.limiter;
+            let mut episodes = replay.episodes.as_mut();
+            let max_steps = replay.layout.t - 1;
             let n = staging.pop_fair(budget, |h, obs, act| {
                 store.insert(h, obs, act);
+                if let Some(q) = episodes.as_deref_mut() {
+                    q.on_insert(store, max_steps);
+                }
                 limiter.on_insert();
                 metrics.inserted_by_actor.get_or_create(&ActorLabel { actor: h.actor }).inc();
             });
@@ -242,7 +256,29 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
             insert_blocked = Some(Instant::now());
         }
         // Serve the learner.
-        if tx.has_room()? {
+        if let (Some(q), true) = (replay.episodes.as_mut(), tx.has_room()?) {
+            if let Some(starts) = q.take(&replay.store, replay.layout.n, tx.min_policy_version()) {
+                let (store, layout) = (&replay.store, replay.layout);
+                let sent = tx.send_with(store.inserted(), 0, |out| {
+                    for (row, &s) in starts.iter().enumerate() {
+                        sample::write_window(store, s, row, &layout, out);
+                    }
+                    true
+                })?;
+                if sent {
+                    summary.batches += 1;
+                    metrics.sampled_batches.inc();
+                    metrics.sampled_transitions.inc_by(k);
+                    metrics.episodes_served.inc_by(starts.len() as u64);
+                    progress = true;
+                }
+            }
+            let c = q.counts;
+            metrics.episodes_queued.set(q.len() as i64);
+            for (reason, v) in [("stale", c.stale), ("evicted", c.evicted), ("unusable", c.unusable)] {
+                metrics.episodes_dropped.get_or_create(&ReasonLabel { reason }).inner().store(v, Ordering::Relaxed);
+            }
+        } else if replay.episodes.is_none() && tx.has_room()? {
             if replay.limiter.can_sample(replay.store.len(), k) {
                 if let Some(s) = sample_blocked.take() {
                     metrics.sample_blocked_seconds.inc_by(s.elapsed().as_secs_f64());

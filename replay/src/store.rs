@@ -50,6 +50,8 @@ pub struct SequenceStore {
     pub(crate) obs: Vec<f32>,
     pub(crate) action: Vec<f32>,
     pub(crate) reward: Vec<f32>,
+    /// The behaviour policy's log pi(a|o) as sent (0 where not sampled).
+    pub(crate) log_prob: Vec<f32>,
     pub(crate) flags: Vec<u32>,
     pub(crate) policy_version: Vec<u64>,
     /// Value of `written` when the slot was last written.
@@ -76,6 +78,7 @@ impl SequenceStore {
             obs: vec![0.0; capacity * dims.obs],
             action: vec![0.0; capacity * dims.act],
             reward: vec![0.0; capacity],
+            log_prob: vec![0.0; capacity],
             flags: vec![0; capacity],
             policy_version: vec![0; capacity],
             generation: vec![0; capacity],
@@ -123,7 +126,7 @@ impl SequenceStore {
 
     /// Bytes of storage one transition takes.
     pub fn bytes_per_transition(dims: Dims) -> usize {
-        4 * (dims.obs + dims.act) + 4 + 4 + 8 + 8 + 4 + 4
+        4 * (dims.obs + dims.act) + 4 + 4 + 4 + 8 + 8 + 4 + 4
     }
 
     /// The streams seen, with their insert counts.
@@ -153,6 +156,7 @@ impl SequenceStore {
             a.fill(0.0);
         }
         self.reward[slot] = if h.flags & flags::FINAL_OBS == 0 { h.reward } else { 0.0 };
+        self.log_prob[slot] = if h.flags & flags::FINAL_OBS == 0 { h.log_prob } else { 0.0 };
         self.flags[slot] = h.flags;
         self.policy_version[slot] = h.policy_version;
         self.generation[slot] = self.written;
@@ -234,13 +238,14 @@ impl SequenceStore {
 
     /// Appends a slot read back from a checkpoint (oldest first) without
     /// linking; [`Self::finish_restore`] links them.
-    pub(crate) fn push_restored(&mut self, obs: &[f32], action: &[f32], reward: f32, flags: u32, policy_version: u64) {
+    pub(crate) fn push_restored(&mut self, obs: &[f32], action: &[f32], reward: f32, log_prob: f32, flags: u32, policy_version: u64) {
         let slot = (self.written % self.capacity as u64) as usize;
         assert!(self.written < self.capacity as u64, "restore into a store that is too small");
         let d = self.dims;
         self.obs[slot * d.obs..(slot + 1) * d.obs].copy_from_slice(obs);
         self.action[slot * d.act..(slot + 1) * d.act].copy_from_slice(action);
         self.reward[slot] = reward;
+        self.log_prob[slot] = log_prob;
         self.flags[slot] = flags;
         self.policy_version[slot] = policy_version;
         self.generation[slot] = self.written;

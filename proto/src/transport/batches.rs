@@ -53,6 +53,7 @@ impl Transport {
             sent: 0,
             receiver: 0,
             consumed: 0,
+            min_policy_version: 0,
             base: (0, 0),
             _svc: svc,
             _csvc: csvc,
@@ -70,10 +71,10 @@ impl Transport {
         let (ev_name, ev) = self.batches_ready()?;
         let listener = listener(&ev_name, &ev)?;
         let (cname, csvc) = self.board_service("batches.credits", 4)?;
-        let credits = Self::board_publisher(&cname, &csvc, 2)?;
+        let credits = Self::board_publisher(&cname, &csvc, 3)?;
         let (wname, wev) = self.transitions_ready()?;
         let wake_replay = notifier(&wname, &wev)?;
-        let r = BatchReceiver { subscriber, listener, credits, wake_replay, service, layout, id: random_u64(), consumed: 0, _svc: svc, _csvc: csvc };
+        let r = BatchReceiver { subscriber, listener, credits, wake_replay, service, layout, id: random_u64(), consumed: 0, version: 0, _svc: svc, _csvc: csvc };
         // Announce this learner so the replay forgets batches sent to an old one.
         r.give_credit()?;
         Ok(r)
@@ -96,6 +97,9 @@ pub struct BatchSender {
     /// Id of the learner's receiver whose credits we count.
     receiver: u64,
     consumed: u64,
+    /// The oldest snapshot version the learner still trains on (on-policy),
+    /// as its last credit said.
+    min_policy_version: u64,
     /// (sent, consumed) when that receiver was first seen.
     base: (u64, u64),
     _svc: PubSub<BatchHeader>,
@@ -110,18 +114,26 @@ impl BatchSender {
             .receive()
             .map_err(|e| TransportError::Receive { service: format!("{}.credits", self.service), msg: err_string(e) })?
         {
-            if let &[receiver, consumed] = s.payload() {
+            if let &[receiver, consumed, version] = s.payload() {
                 if receiver != self.receiver {
                     // A new learner: what was in flight went with the old one.
                     self.receiver = receiver;
                     self.base = (self.sent, consumed);
                 }
                 self.consumed = consumed;
+                self.min_policy_version = version;
             }
         }
         let sent = self.sent - self.base.0;
         let consumed = self.consumed.saturating_sub(self.base.1);
         Ok(sent.saturating_sub(consumed))
+    }
+
+    /// The oldest snapshot version whose episodes the learner still
+    /// trains on (on-policy algorithms), as its credits report it (0 before
+    /// the first credit; call after [`Self::in_flight`] or [`Self::has_room`]).
+    pub fn min_policy_version(&self) -> u64 {
+        self.min_policy_version
     }
 
     /// True when the learner has room for another batch.
@@ -173,6 +185,8 @@ pub struct BatchReceiver {
     layout: BatchLayout,
     id: u64,
     consumed: u64,
+    /// The oldest snapshot version still fresh enough, sent with every credit.
+    version: u64,
     _svc: PubSub<BatchHeader>,
     _csvc: AckService,
 }
@@ -216,10 +230,16 @@ impl BatchReceiver {
 
     fn give_credit(&self) -> Result<(), TransportError> {
         let err = |e: String| TransportError::Send { service: format!("{}.credits", self.service), msg: e };
-        let s = self.credits.loan_slice_uninit(2).map_err(|e| err(err_string(e)))?;
-        s.write_from_slice(&[self.id, self.consumed]).send().map_err(|e| err(err_string(e)))?;
+        let s = self.credits.loan_slice_uninit(3).map_err(|e| err(err_string(e)))?;
+        s.write_from_slice(&[self.id, self.consumed, self.version]).send().map_err(|e| err(err_string(e)))?;
         self.wake_replay.notify().map_err(|e| err(err_string(e)))?;
         Ok(())
+    }
+
+    /// Tells the replay (with the next credit) the oldest snapshot version
+    /// whose episodes are still fresh (on-policy lag).
+    pub fn set_min_policy_version(&mut self, version: u64) {
+        self.version = version;
     }
 
     /// Batches consumed so far.

@@ -1,4 +1,4 @@
-//! The batch payload (replay -> learner): N windows of T steps as eight
+//! The batch payload (replay -> learner): N windows of T steps as nine
 //! arrays in one flat `[f32]`. [`BatchArray`] names the arrays once, in
 //! payload order; [`BatchLayout`] says where each lies; [`BatchArrays`]
 //! holds one value per array, so the sampler writes through a
@@ -7,6 +7,8 @@
 //! All arrays are `[n, t, width]`, row-major; flags are 0.0 / 1.0.
 //! - `obs`, `action`: o_t, a_t; `reward`: r_{t+1}.
 //! - `prev_action`: a_{t-1} (zero at an episode's first step).
+//! - `log_prob`: the behaviour policy's log pi(a_t|o_t) as the actor sent it
+//!   (0 where the action was not sampled from the policy).
 //! - `terminated`, `truncated`: the episode ended after this step.
 //! - `mask`: 1 where the step is a real step (action and reward valid). The
 //!   step after an episode's last one carries its final observation with
@@ -24,6 +26,7 @@ pub enum BatchArray {
     Action,
     PrevAction,
     Reward,
+    LogProb,
     Terminated,
     Truncated,
     Mask,
@@ -32,11 +35,12 @@ pub enum BatchArray {
 
 impl BatchArray {
     /// Every array, in payload order.
-    pub const ALL: [BatchArray; 8] = [
+    pub const ALL: [BatchArray; 9] = [
         BatchArray::Obs,
         BatchArray::Action,
         BatchArray::PrevAction,
         BatchArray::Reward,
+        BatchArray::LogProb,
         BatchArray::Terminated,
         BatchArray::Truncated,
         BatchArray::Mask,
@@ -50,6 +54,7 @@ impl BatchArray {
             BatchArray::Action => "action",
             BatchArray::PrevAction => "prev_action",
             BatchArray::Reward => "reward",
+            BatchArray::LogProb => "log_prob",
             BatchArray::Terminated => "terminated",
             BatchArray::Truncated => "truncated",
             BatchArray::Mask => "mask",
@@ -79,6 +84,7 @@ pub struct BatchArrays<T> {
     pub action: T,
     pub prev_action: T,
     pub reward: T,
+    pub log_prob: T,
     pub terminated: T,
     pub truncated: T,
     pub mask: T,
@@ -92,13 +98,13 @@ pub type BatchViewMut<'a> = BatchArrays<&'a mut [f32]>;
 
 impl<T> BatchArrays<T> {
     /// From the values in payload order ([`BatchArray::ALL`]).
-    pub fn from_array([obs, action, prev_action, reward, terminated, truncated, mask, first]: [T; 8]) -> Self {
-        BatchArrays { obs, action, prev_action, reward, terminated, truncated, mask, first }
+    pub fn from_array([obs, action, prev_action, reward, log_prob, terminated, truncated, mask, first]: [T; 9]) -> Self {
+        BatchArrays { obs, action, prev_action, reward, log_prob, terminated, truncated, mask, first }
     }
 
     /// The values in payload order.
-    pub fn into_array(self) -> [T; 8] {
-        [self.obs, self.action, self.prev_action, self.reward, self.terminated, self.truncated, self.mask, self.first]
+    pub fn into_array(self) -> [T; 9] {
+        [self.obs, self.action, self.prev_action, self.reward, self.log_prob, self.terminated, self.truncated, self.mask, self.first]
     }
 
     /// One value per array.
@@ -109,12 +115,12 @@ impl<T> BatchArrays<T> {
     /// Each value through `f`, with its array.
     pub fn map<U>(self, mut f: impl FnMut(BatchArray, T) -> U) -> BatchArrays<U> {
         let mut names = BatchArray::ALL.into_iter();
-        BatchArrays::from_array(self.into_array().map(|x| f(names.next().expect("eight arrays"), x)))
+        BatchArrays::from_array(self.into_array().map(|x| f(names.next().expect("nine arrays"), x)))
     }
 
     /// Each value through a fallible `f`; the first error wins.
     pub fn try_map<U, E>(self, mut f: impl FnMut(BatchArray, T) -> Result<U, E>) -> Result<BatchArrays<U>, E> {
-        let mut out: [Option<U>; 8] = Default::default();
+        let mut out: [Option<U>; 9] = Default::default();
         for ((a, x), o) in BatchArray::ALL.into_iter().zip(self.into_array()).zip(out.iter_mut()) {
             *o = Some(f(a, x)?);
         }
@@ -128,6 +134,7 @@ impl<T> BatchArrays<T> {
             action: &self.action,
             prev_action: &self.prev_action,
             reward: &self.reward,
+            log_prob: &self.log_prob,
             terminated: &self.terminated,
             truncated: &self.truncated,
             mask: &self.mask,
@@ -230,7 +237,7 @@ mod tests {
             end = r.end;
         }
         assert_eq!(end, l.len());
-        assert_eq!(l.len(), 12 * (5 + 2 + 2 + 5));
+        assert_eq!(l.len(), 12 * (5 + 2 + 2 + 6));
     }
 
     #[test]
@@ -251,7 +258,7 @@ mod tests {
         assert_eq!(p[0], 99.0);
         assert_eq!(p[l.range(BatchArray::Mask)].last(), Some(&((l.range(BatchArray::Mask).end - 1) as f32)));
         let names: Vec<&str> = BatchArrays::from_fn(|a| a.name()).into_array().to_vec();
-        assert_eq!(names, ["obs", "action", "prev_action", "reward", "terminated", "truncated", "mask", "first"]);
+        assert_eq!(names, ["obs", "action", "prev_action", "reward", "log_prob", "terminated", "truncated", "mask", "first"]);
     }
 
     #[test]

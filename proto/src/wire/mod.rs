@@ -56,6 +56,10 @@ pub struct TransitionHeader {
     pub act_dim: u32,
     /// r_{t+1}.
     pub reward: f32,
+    /// log pi(a_t|o_t) of the behaviour policy, where the action was
+    /// sampled from it (SAC, PPO: the tanh-Gaussian density in the unit
+    /// box); 0 where it was not (TD3's noise, the random phase).
+    pub log_prob: f32,
 }
 
 impl TransitionHeader {
@@ -70,7 +74,7 @@ impl TransitionHeader {
 /// ([`record_len`] floats). An actor with E envs sends one frame per step.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tcl::FrameHeader.v2")]
+#[type_name("tcl::FrameHeader.v3")]
 pub struct FrameHeader {
     /// Hash of the run id ([`run_hash`]), so a stray publisher is recognised.
     pub run: u64,
@@ -88,9 +92,9 @@ pub struct FrameHeader {
 }
 
 /// Words in front of each record's obs and action: episode, step and
-/// policy version (u64 each, low word first), env, flags (u32) and the
-/// reward (f32), all as f32 bit patterns.
-pub const RECORD_META: usize = 9;
+/// policy version (u64 each, low word first), env, flags (u32), the
+/// reward and the behaviour log-probability (f32), all as f32 bit patterns.
+pub const RECORD_META: usize = 10;
 
 /// Floats of one record.
 pub fn record_len(obs_dim: usize, act_dim: usize) -> usize {
@@ -113,6 +117,7 @@ pub fn record_meta(h: &TransitionHeader) -> [f32; RECORD_META] {
         word(h.env),
         word(h.flags),
         h.reward,
+        h.log_prob,
     ]
 }
 
@@ -142,6 +147,7 @@ pub fn decode_record(f: &FrameHeader, rec: &[f32]) -> TransitionHeader {
         obs_dim: f.obs_dim,
         act_dim: f.act_dim,
         reward: rec[8],
+        log_prob: rec[9],
     }
 }
 
@@ -167,7 +173,7 @@ pub struct ParamsHeader {
 /// `[f32]` laid out as [`BatchLayout`] says.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tcl::BatchHeader.v1")]
+#[type_name("tcl::BatchHeader.v2")]
 pub struct BatchHeader {
     /// Batches the replay has sent before this one.
     pub seq: u64,
@@ -313,6 +319,9 @@ pub fn check_record(h: &TransitionHeader, obs: &[f32], act: &[f32]) -> Result<()
     if !h.reward.is_finite() {
         return Err(FrameError::NonFinite { actor, at, field: "reward", index: 0, value: h.reward });
     }
+    if !h.log_prob.is_finite() {
+        return Err(FrameError::NonFinite { actor, at, field: "log_prob", index: 0, value: h.log_prob });
+    }
     if let Some((index, value)) = first_non_finite(obs) {
         return Err(FrameError::NonFinite { actor, at, field: "obs", index, value });
     }
@@ -345,12 +354,13 @@ mod tests {
             env: u32::MAX,
             flags: flags::FIRST | flags::TRUNCATED,
             reward: -0.25,
+            log_prob: -3.5,
             ..Default::default()
         };
         let mut rec = vec![0.0; record_len(2, 1)];
         encode_record(&h, &[1.5, f32::MIN_POSITIVE], &[-3.0], &mut rec);
         let back = decode_record(&f, &rec);
-        assert_eq!((back.episode, back.step, back.policy_version, back.env, back.flags, back.reward), (h.episode, h.step, h.policy_version, h.env, h.flags, h.reward));
+        assert_eq!((back.episode, back.step, back.policy_version, back.env, back.flags, back.reward, back.log_prob), (h.episode, h.step, h.policy_version, h.env, h.flags, h.reward, h.log_prob));
         assert_eq!((back.run, back.sender, back.seq, back.stamp_ns, back.actor, back.obs_dim, back.act_dim), (1, 2, 3, 4, 5, 2, 1));
         assert_eq!(&rec[RECORD_META..], &[1.5, f32::MIN_POSITIVE, -3.0]);
     }
@@ -368,11 +378,11 @@ mod tests {
     fn rejects_each_kind_of_bad_frame() {
         let (f, h, p, s) = good();
         let e = check_frame(&f, &vec![0.0; record_len(3, 2) - 1], &s).unwrap_err();
-        assert_eq!(e, FrameError::Length { actor: 4, got: 13, want: 14 });
+        assert_eq!(e, FrameError::Length { actor: 4, got: 14, want: 15 });
         let e = check_frame(&FrameHeader { count: 0, ..f }, &[], &s).unwrap_err();
         assert_eq!(e.reason(), "length");
-        assert_eq!(check_frame(&FrameHeader { obs_dim: 4, ..f }, &[0.0; 15], &s).unwrap_err().reason(), "dims");
-        assert_eq!(check_frame(&FrameHeader { run: 7, ..f }, &[0.0; 14], &s).unwrap_err().reason(), "wrong_run");
+        assert_eq!(check_frame(&FrameHeader { obs_dim: 4, ..f }, &[0.0; 16], &s).unwrap_err().reason(), "dims");
+        assert_eq!(check_frame(&FrameHeader { run: 7, ..f }, &[0.0; 15], &s).unwrap_err().reason(), "wrong_run");
         let mut p2 = p.clone();
         p2[4] = f32::NAN;
         let e = check_record(&TransitionHeader { env: 2, episode: 5, step: 9, ..h }, &p2[..3], &p2[3..]).unwrap_err();
@@ -386,6 +396,8 @@ mod tests {
         assert!(matches!(e, FrameError::NonFinite { field: "obs", index: 1, .. }), "{e}");
         let bad = TransitionHeader { reward: f32::NEG_INFINITY, ..h };
         assert!(matches!(check_record(&bad, &p[..3], &p[3..]), Err(FrameError::NonFinite { field: "reward", .. })));
+        let bad = TransitionHeader { log_prob: f32::NAN, ..h };
+        assert!(matches!(check_record(&bad, &p[..3], &p[3..]), Err(FrameError::NonFinite { field: "log_prob", .. })));
         let bad = TransitionHeader { flags: 64, ..h };
         assert_eq!(check_record(&bad, &p[..3], &p[3..]).unwrap_err().reason(), "flags");
     }
