@@ -19,8 +19,10 @@ normalisation). This module rebuilds the network kind of every algorithm:
 Conventions of the tensors: linear weights are `[in, out]` (y = x W + b);
 MLPs put ReLU between layers; LSTM weights are `w_ih [in, 4H]`,
 `w_hh [H, 4H]`, one bias `b [4H]`, gates in the order [i, f, o, g]; pi is
-tanh(MLP) scaled onto [action_low, action_high]. Observations are raw (the
-metadata says `obs_normalisation = none`).
+tanh(MLP) scaled onto [action_low, action_high]. Observations are raw
+(`obs_normalisation = none`), or for the offline algorithms normalised by
+the dataset's statistics (`obs_normalisation = dataset`: (o - obs_norm.mean)
+/ obs_norm.std, both tensors in the file).
 
 Use:
 
@@ -54,8 +56,11 @@ class TclPolicy:
             self.t = {k: f.get_tensor(k) for k in f.keys()}
         if self.meta.get("format") != FORMAT:
             raise ValueError(f"{path}: not a {FORMAT} file (metadata format {self.meta.get('format')!r})")
-        if self.meta.get("obs_normalisation", "none") != "none":
-            raise ValueError(f"{path}: observation normalisation {self.meta['obs_normalisation']!r} is not known to this loader")
+        self.norm = self.meta.get("obs_normalisation", "none")
+        if self.norm not in ("none", "dataset"):
+            raise ValueError(f"{path}: observation normalisation {self.norm!r} is not known to this loader")
+        if self.norm == "dataset" and "obs_norm.mean" not in self.t:
+            raise ValueError(f"{path}: obs_normalisation = dataset but no obs_norm.mean / obs_norm.std tensors")
         m = self.meta
         self.algo = m["algo"]
         self.obs_dim, self.act_dim = int(m["obs_dim"]), int(m["act_dim"])
@@ -124,6 +129,8 @@ class TclPolicy:
         (a_{t-1}), first[e] = env e starts an episode now (its state and
         a_{t-1} are zeroed). Returns (action [E, act_dim], new state).
         A SAC policy acts with its mode unless `sample`."""
+        if self.norm == "dataset":
+            obs = (obs - self.t["obs_norm.mean"]) / self.t["obs_norm.std"]
         keep = torch.tensor([0.0 if f else 1.0 for f in first], dtype=torch.float32).unsqueeze(1)
         prev_a = prev_action * keep
         h0, c0 = state[0] * keep, state[1] * keep

@@ -26,6 +26,20 @@ pub struct LearnerCmd {
     metrics_port: Option<u16>,
 }
 
+/// Offline algorithms: the mean and std (+ 1e-3, as TD3+BC) of the
+/// dataset's observations.
+fn dataset_obs_stats(plan: &proto::plan::Plan) -> Result<Option<(Vec<f32>, Vec<f32>)>> {
+    let c = &plan.config;
+    if !c.learner.algo.behaviour_cloning() || c.replay.dataset.is_empty() {
+        return Ok(None);
+    }
+    let dims = replay::store::Dims { obs: plan.spec.obs_dim(), act: plan.spec.action_dim };
+    let path = std::path::Path::new(&c.replay.dataset);
+    let store = replay::server::load_dataset(path, dims, c.replay.capacity).with_context(|| format!("replay.dataset {}", path.display()))?;
+    let (mean, std) = store.obs_mean_std();
+    Ok(Some((mean, std.into_iter().map(|s| s + 1e-3).collect())))
+}
+
 impl LearnerCmd {
     pub fn run(self) -> Result<()> {
         let plan = plan::load(&self.config)?;
@@ -34,7 +48,8 @@ impl LearnerCmd {
         let mut registry = proto::metrics::run_registry(&self.run_id);
         let metrics = LearnerMetrics::register(&mut registry);
         serve::serve_metrics(registry, self.metrics_port.unwrap_or(plan.metrics_port(Process::Learner)))?;
-        let opts = ServerOptions { plan, run_id: self.run_id, checkpoint_dir: self.checkpoint_dir };
+        let obs_stats = dataset_obs_stats(&plan)?;
+        let opts = ServerOptions { plan, run_id: self.run_id, checkpoint_dir: self.checkpoint_dir, obs_stats };
         let mut out = std::io::stdout();
         server::run(
             &opts,

@@ -3,7 +3,8 @@
 //! resolved configs agree but for the run section (name, seed, ids) and the
 //! metrics ports are one group, drawn as their mean with a ±1 std band
 //! across seeds (the paper's Fig. 4 style); each group's label is its
-//! algorithm and the keys in which it differs from the task's other groups.
+//! algorithm and the keys in which it differs from the task's other groups
+//! of that algorithm.
 
 use anyhow::{bail, Context, Result};
 use plotters::prelude::*;
@@ -104,8 +105,9 @@ fn groups(runs: &[PathBuf], train: bool) -> Result<Vec<Group>> {
     Ok(out)
 }
 
-/// Labels of a task's groups: the algorithm, and the keys (other than the
-/// algorithm) in which the group differs from the others.
+/// Labels of a task's groups: the algorithm, and the keys in which the
+/// group differs from the task's other groups of the same algorithm (each
+/// algorithm has its own shipped config; their differences are not news).
 fn labels(groups: &[&Group]) -> Vec<String> {
     groups
         .iter()
@@ -113,7 +115,7 @@ fn labels(groups: &[&Group]) -> Vec<String> {
             let diffs: Vec<String> = g
                 .key
                 .iter()
-                .filter(|(k, v)| k.as_str() != "learner.algo" && groups.iter().any(|o| o.key.get(*k) != Some(v)))
+                .filter(|(k, v)| groups.iter().filter(|o| o.algo == g.algo).any(|o| o.key.get(*k) != Some(v)))
                 .map(|(k, v)| format!("{}={v}", k.rsplit('.').next().unwrap_or(k)))
                 .collect();
             if diffs.is_empty() { g.algo.clone() } else { format!("{} ({})", g.algo, diffs.join(", ")) }
@@ -299,7 +301,7 @@ mod tests {
         let sizes: Vec<(String, usize)> = g.iter().map(|g| (g.task.clone(), g.curves.len())).collect();
         assert_eq!(sizes, [("pendulum-p".into(), 2), ("pendulum-p".into(), 1), ("pendulum-p".into(), 1), ("lunar-lander-p".into(), 1)]);
         let pend: Vec<&Group> = g.iter().filter(|g| g.task == "pendulum-p").collect();
-        assert_eq!(labels(&pend), ["td3-tcl (critic_lr=0.0003)", "td3-lstm (critic_lr=0.0003)", "td3-tcl (critic_lr=0.01)"]);
+        assert_eq!(labels(&pend), ["td3-tcl (critic_lr=0.0003)", "td3-lstm", "td3-tcl (critic_lr=0.01)"]);
         let out = dir.join("p.svg");
         plot(&runs, &out, false).unwrap();
         let svg = std::fs::read_to_string(&out).unwrap();

@@ -173,11 +173,34 @@ fn targets(task: &str) -> &'static [(&'static str, usize, f64)] {
     }
 }
 
-/// The first env step at which each target was reached, from eval.csv.
-fn first_at(run: &Path, task: &str) -> Vec<(&'static str, Option<u64>)> {
+/// When a target was first reached: env steps and the run's wall clock then.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Reached {
+    steps: u64,
+    wall_s: f64,
+}
+
+impl std::fmt::Display for Reached {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} ({:.0} s)", self.steps, self.wall_s)
+    }
+}
+
+fn show(r: Option<Reached>) -> String {
+    r.map(|r| r.to_string()).unwrap_or_else(|| "-".into())
+}
+
+/// The first evaluation at which each target was reached, from eval.csv.
+fn first_at(run: &Path, task: &str) -> Vec<(&'static str, Option<Reached>)> {
     let text = std::fs::read_to_string(run.join("eval.csv")).unwrap_or_default();
     let rows: Vec<Vec<f64>> = text.lines().skip(1).filter_map(|l| l.split(',').map(|c| c.parse().ok()).collect()).collect();
-    targets(task).iter().map(|&(label, col, thr)| (label, rows.iter().find(|r| r.get(col).is_some_and(|v| *v >= thr)).map(|r| r[1] as u64))).collect()
+    targets(task)
+        .iter()
+        .map(|&(label, col, thr)| {
+            let hit = rows.iter().find(|r| r.get(col).is_some_and(|v| *v >= thr));
+            (label, hit.map(|r| Reached { steps: r[1] as u64, wall_s: r[0] }))
+        })
+        .collect()
 }
 
 /// A finished cell's figures.
@@ -187,7 +210,7 @@ struct Row {
     cell: Cell,
     progress: Progress,
     eval: FinalEval,
-    first: Vec<(&'static str, Option<u64>)>,
+    first: Vec<(&'static str, Option<Reached>)>,
 }
 
 fn row(index: usize, cell: &Cell, run: &Path) -> Result<Row> {
@@ -206,7 +229,7 @@ fn write_results(dir: &Path, spec: &Spec, rows: &mut [Row]) -> Result<()> {
         let c = &r.cell;
         let mut sets: Vec<String> = spec.set.clone();
         sets.extend(spec.variants.get(&c.variant).cloned().unwrap_or_default());
-        let first: Vec<String> = r.first.iter().map(|(l, s)| format!("{l}:{}", s.map(|s| s.to_string()).unwrap_or_else(|| "-".into()))).collect();
+        let first: Vec<String> = r.first.iter().map(|(l, s)| format!("{l}:{}", s.map(|s| format!("{}@{:.1}s", s.steps, s.wall_s)).unwrap_or_else(|| "-".into()))).collect();
         csv.push_str(&format!(
             "{},{},{},{},\"{}\",{},{:.1},{:.3},{:.3},{:.4},\"{}\"\n",
             c.task,
@@ -228,7 +251,7 @@ fn write_results(dir: &Path, spec: &Spec, rows: &mut [Row]) -> Result<()> {
         groups.entry((r.cell.task.clone(), r.cell.algo.clone(), r.cell.variant.clone())).or_default().push(r);
     }
     let mut md = format!("# Sweep {}\n\nFinal evaluation (10 episodes at the end of each run): mean ± std over seeds of the runs' means.\n\n", spec.name);
-    md.push_str("| task | algo | variant | seeds | env steps | final return | final success | first env step at target (per seed) |\n|---|---|---|---|---|---|---|---|\n");
+    md.push_str("| task | algo | variant | seeds | env steps | final return | final success | first env step (wall clock) at target, per seed |\n|---|---|---|---|---|---|---|---|\n");
     for ((task, algo, variant), rs) in &groups {
         let n = rs.len() as f64;
         let mean = rs.iter().map(|r| r.eval.mean).sum::<f64>() / n;
@@ -239,7 +262,7 @@ fn write_results(dir: &Path, spec: &Spec, rows: &mut [Row]) -> Result<()> {
             .iter()
             .enumerate()
             .map(|(i, (label, _, _))| {
-                let per: Vec<String> = rs.iter().map(|r| r.first[i].1.map(|s| s.to_string()).unwrap_or_else(|| "-".into())).collect();
+                let per: Vec<String> = rs.iter().map(|r| show(r.first[i].1)).collect();
                 format!("{label}: {}", per.join(", "))
             })
             .collect();

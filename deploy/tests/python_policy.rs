@@ -104,3 +104,10 @@ fn sac_policies_act_with_their_mode_alike_in_python() {
     check(Algo::Ppo, false);
     check(Algo::PpoLstm, false);
 }
+
+#[test]
+fn offline_policies_normalise_observations_alike_in_python() {
+    check(Algo::Td3Bc, false);
+    check(Algo::SacBcLstm, false);
+    check(Algo::Td3BcTcl, false);
+}

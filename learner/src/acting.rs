@@ -28,6 +28,7 @@ pub struct ActState {
 pub struct ActingNet {
     algo: Algo,
     dims: Dims,
+    obs_norm: Option<nets::ObsNorm>,
     trunk: Trunk,
     pi: Policy,
     group: ParamGroup,
@@ -46,6 +47,7 @@ impl ActingNet {
         }
         let (mid, half) = nets::action_box(spec, device);
         let mut b = GroupBuilder::new("acting", device, 0);
+        let obs_norm = nets::obs_norm(&mut b, algo, &dims);
         let trunk = Trunk::new(&mut b, algo.arch(), &dims);
         let pi = Policy::new(&mut b, "pi", dims.actor_features(algo.arch()), dims.hidden, &mid, &half, algo.stochastic());
         let group = b.finish();
@@ -53,7 +55,7 @@ impl ActingNet {
             let _ = t.set_requires_grad(false);
         }
         let hash = layout_hash(&group.layout());
-        Ok(ActingNet { algo, dims, trunk, pi, group, device, hash })
+        Ok(ActingNet { algo, dims, obs_norm, trunk, pi, group, device, hash })
     }
 
     pub fn algo(&self) -> Algo {
@@ -206,6 +208,10 @@ impl ActingNet {
         };
         tch::no_grad(|| {
             let obs = obs.to_device(self.device).to_kind(Kind::Float);
+            let obs = match &self.obs_norm {
+                Some(n) => n.apply(&obs),
+                None => obs,
+            };
             let keep: Vec<f32> = first.iter().map(|f| if *f { 0.0 } else { 1.0 }).collect();
             let keep = Tensor::f_from_slice(&keep)?.to_device(self.device).unsqueeze(1);
             let prev_a = prev_action.to_device(self.device).to_kind(Kind::Float) * &keep;

@@ -84,8 +84,10 @@ pub fn acting_metadata(cfg: &proto::config::Learner, spec: &proto::spec::EnvSpec
         ("image", image.to_string()),
         ("action_low", list(&spec.action_low)),
         ("action_high", list(&spec.action_high)),
-        // The learner trains on raw observations (no running or dataset statistics).
-        ("obs_normalisation", "none".to_string()),
+        // Offline algorithms normalise by the dataset's statistics
+        // (the tensors obs_norm.mean / obs_norm.std); the others act on raw
+        // observations.
+        ("obs_normalisation", if cfg.algo.behaviour_cloning() { "dataset" } else { "none" }.to_string()),
         ("version", version.to_string()),
         ("updates", updates.to_string()),
         ("layout_hash", format!("{layout_hash:#018x}")),

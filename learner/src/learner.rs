@@ -328,7 +328,7 @@ impl Learner {
         }
         let t_len = self.window();
         batch.validate(t_len, self.dims.obs, self.dims.act)?;
-        let batch = batch.to_device(self.device);
+        let batch = self.normalised(batch.to_device(self.device));
         let arch = self.algo.arch();
         let delay_step = self.updates.is_multiple_of(self.cfg.policy_delay as u64);
         let actor_on = delay_step && losses.actor;
@@ -566,6 +566,41 @@ impl Learner {
         Ok(stats)
     }
 
+    /// `batch` with its observations normalised by the dataset's statistics
+    /// (offline algorithms; others get it back as it is).
+    fn normalised(&self, mut batch: Batch) -> Batch {
+        if let Some(n) = &self.online.obs_norm {
+            batch.obs = n.apply(&batch.obs);
+        }
+        batch
+    }
+
+    /// Sets the observation normalisation of an offline algorithm (online
+    /// and target copies) to a dataset's per-dimension mean and std (TD3+BC
+    /// adds 1e-3 to the std; pass it so). Refuses other algorithms, wrong
+    /// lengths and non-finite or non-positive stds.
+    pub fn set_obs_normalisation(&mut self, mean: &[f32], std: &[f32]) -> Result<()> {
+        let bad = |reason: String| LearnerError::Config { key: "replay.dataset".into(), value: String::new(), reason };
+        let obs = self.dims.obs as usize;
+        if mean.len() != obs || std.len() != obs {
+            return Err(bad(format!("observation statistics of {} / {} values for {obs} observation dims", mean.len(), std.len())));
+        }
+        if mean.iter().any(|m| !m.is_finite()) || std.iter().any(|s| !s.is_finite() || *s <= 0.0) {
+            return Err(bad("observation statistics must be finite with std > 0".into()));
+        }
+        let (Some(o), Some(t)) = (&self.online.obs_norm, &self.target.obs_norm) else {
+            return Err(bad(format!("{} does not normalise observations (offline algorithms do)", self.algo)));
+        };
+        let (m, s) = (Tensor::from_slice(mean).to_device(self.device), Tensor::from_slice(std).to_device(self.device));
+        tch::no_grad(|| {
+            for n in [o, t] {
+                n.mean.shallow_clone().copy_(&m);
+                n.std.shallow_clone().copy_(&s);
+            }
+        });
+        Ok(())
+    }
+
     /// EMA of the targets: encoders f', g', h' with `encoder_tau`, critics
     /// and actor with `tau` (W has no target).
     fn update_targets(&self) {
@@ -798,7 +833,7 @@ impl Learner {
     /// same frames one by one.
     pub fn window_actions(&self, batch: &Batch, source: SnapshotSource) -> Result<Tensor> {
         batch.validate(batch.t(), self.dims.obs, self.dims.act)?;
-        let b = batch.to_device(self.device);
+        let b = self.normalised(batch.to_device(self.device));
         let nets = match source {
             SnapshotSource::Ema => &self.target,
             SnapshotSource::Online => &self.online,

@@ -178,9 +178,17 @@ pub fn td3_bc_actor_loss(
     mask: &Tensor,
     bc_alpha: f64,
 ) -> (Tensor, Tensor) {
-    let lambda = (bc_alpha / masked_mean(&q_pi.abs(), mask).clamp_min(1e-6)).detach();
-    let bc = ((pi - action) / half).square().mean_dim(-1, false, Kind::Float);
-    (-masked_mean(q_pi, mask) * &lambda + masked_mean(&bc, mask), lambda)
+    let (lambda, bc) = behaviour_cloning_terms(q_pi, pi, action, half, mask, bc_alpha);
+    (-masked_mean(q_pi, mask) * &lambda + bc, lambda)
+}
+
+/// What the BC losses share: TD3+BC's `lambda = bc_alpha / mean |Q|` (not
+/// differentiated) and the cloning term, the mean squared distance of the
+/// policy's action to the dataset's in half-ranges. Returns (lambda, term).
+fn behaviour_cloning_terms(q: &Tensor, policy_action: &Tensor, action: &Tensor, half: &Tensor, mask: &Tensor, bc_alpha: f64) -> (Tensor, Tensor) {
+    let lambda = (bc_alpha / masked_mean(&q.abs(), mask).clamp_min(1e-6)).detach();
+    let bc = ((policy_action - action) / half).square().mean_dim(-1, false, Kind::Float);
+    (lambda, masked_mean(&bc, mask))
 }
 
 /// SAC's soft state value of the next step inside the target of its
@@ -214,9 +222,8 @@ pub fn sac_bc_actor_loss(
     mask: &Tensor,
     bc_alpha: f64,
 ) -> (Tensor, Tensor) {
-    let lambda = (bc_alpha / masked_mean(&min_q_pi.abs(), mask).clamp_min(1e-6)).detach();
-    let bc = ((mode - action) / half).square().mean_dim(-1, false, Kind::Float);
-    (sac_actor_loss(min_q_pi, log_prob, temperature, mask) * &lambda + masked_mean(&bc, mask), lambda)
+    let (lambda, bc) = behaviour_cloning_terms(min_q_pi, mode, action, half, mask, bc_alpha);
+    (sac_actor_loss(min_q_pi, log_prob, temperature, mask) * &lambda + bc, lambda)
 }
 
 /// SAC's temperature loss (Haarnoja et al. 2018b, eq. (18)) in log alpha:

@@ -102,6 +102,36 @@ pub fn action_box(spec: &EnvSpec, device: Device) -> (Tensor, Tensor) {
     (mid, half)
 }
 
+/// Offline algorithms' observation normalisation (TD3+BC, Fujimoto & Gu
+/// 2021): `(o - mean) / std` with the dataset's statistics, set once
+/// before training ([`crate::Learner::set_obs_normalisation`]). Two
+/// entries at the head of the acting layout (`obs_norm.mean`,
+/// `obs_norm.std`, `[obs]`), so snapshots, checkpoints and the acting files
+/// carry them; never trained (used detached, no gradient reaches them).
+#[derive(Debug)]
+pub struct ObsNorm {
+    pub mean: Tensor,
+    pub std: Tensor,
+}
+
+impl ObsNorm {
+    /// Declares the entries (mean 0, std 1: the identity until set).
+    pub fn new(b: &mut GroupBuilder, obs: i64) -> ObsNorm {
+        ObsNorm { mean: b.param("obs_norm.mean", &[obs], Init::Zeros), std: b.param("obs_norm.std", &[obs], Init::Ones) }
+    }
+
+    /// The normalised observations `[.., obs]`.
+    pub fn apply(&self, obs: &Tensor) -> Tensor {
+        (obs - self.mean.detach()) / self.std.detach()
+    }
+}
+
+/// The normalisation of an algorithm's acting networks, declared first in
+/// `b` (the group that starts the acting layout) for offline algorithms.
+pub fn obs_norm(b: &mut GroupBuilder, algo: Algo, d: &Dims) -> Option<ObsNorm> {
+    algo.behaviour_cloning().then(|| ObsNorm::new(b, d.obs))
+}
+
 /// The recurrent part of the query: LSTM over [z_t, a_{t-1}], then an MLP.
 #[derive(Debug)]
 pub struct QueryNet {
@@ -139,6 +169,8 @@ impl Trunk {
 
 /// Every network of one learner copy (online or target).
 pub struct Nets {
+    /// Offline algorithms: the dataset's observation statistics.
+    pub obs_norm: Option<ObsNorm>,
     pub trunk: Trunk,
     /// g of TD3+TCL.
     pub g: Option<KeyNet>,
@@ -190,9 +222,11 @@ pub fn build(algo: Algo, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
     let mut act = GroupBuilder::new("actor", device, seed);
     let feat = d.actor_features(arch);
     let mut trunk_len = 0;
+    let norm;
     let (trunk, g, w, critic_rnn, encoder) = match arch {
         Arch::Tcl => {
             let mut enc = GroupBuilder::new("encoder", device, seed);
+            norm = obs_norm(&mut enc, algo, d);
             let trunk = Trunk::new(&mut enc, arch, d);
             trunk_len = enc.len();
             let g = KeyNet::new(&mut enc, "g", d.image, d.obs, d.hidden, d.d_k);
@@ -200,11 +234,15 @@ pub fn build(algo: Algo, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
             (trunk, Some(g), Some(w), None, Some(enc))
         }
         Arch::Lstm => {
+            norm = obs_norm(&mut act, algo, d);
             let trunk = Trunk::new(&mut act, arch, d);
             let rnn = Lstm::new(&mut crit, "c_rnn", d.obs + d.act, d.lstm);
             (trunk, None, None, Some(rnn), None)
         }
-        Arch::Fc => (Trunk::Fc, None, None, None, None),
+        Arch::Fc => {
+            norm = obs_norm(&mut act, algo, d);
+            (Trunk::Fc, None, None, None, None)
+        }
     };
     let (critic, value) = if algo.on_policy() {
         (None, Some(Mlp::new(&mut crit, "v", &[d.critic_features(arch), d.hidden, d.hidden, 1])))
@@ -213,7 +251,7 @@ pub fn build(algo: Algo, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
     };
     let pi = Policy::new(&mut act, "pi", feat, d.hidden, mid, half, algo.stochastic());
     let groups = Groups { encoder: encoder.map(|e| e.finish()), trunk_len, critic: crit.finish(), actor: act.finish() };
-    (Nets { trunk, g, w, critic_rnn, critic, value, pi }, groups)
+    (Nets { obs_norm: norm, trunk, g, w, critic_rnn, critic, value, pi }, groups)
 }
 
 /// The fc baseline's stacked features `[N, T, 3 obs]` of a window: for step

@@ -38,6 +38,9 @@ pub struct ServerOptions {
     /// Restored from when it holds a checkpoint; written every
     /// `learner.checkpoint_every` updates and at stop.
     pub checkpoint_dir: Option<PathBuf>,
+    /// Offline algorithms: the dataset's observation mean and std (std +
+    /// 1e-3), set into a fresh learner (a restored one has its own).
+    pub obs_stats: Option<(Vec<f32>, Vec<f32>)>,
 }
 
 /// What a run of the loop did.
@@ -137,6 +140,10 @@ pub fn run(
         }
     }
     let restored_updates = l.updates();
+    if let (0, Some((mean, std))) = (restored_updates, &opts.obs_stats) {
+        l.set_obs_normalisation(mean, std)?;
+        say(&format!("observations normalised by the dataset's statistics (mean {mean:.3?}, std {std:.3?})"));
+    }
     let layout = opts.plan.batch_layout();
     let t = Transport::open(&opts.run_id, "learner", opts.plan.sizing())?;
     let mut rx = t.batch_receiver(layout, cfg.replay.prefetch)?;

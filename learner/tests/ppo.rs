@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{changed, tiny_config};
+use common::{batch, changed, learner_with, tiny_config, ACT, OBS};
 
 use learner::bench::synthetic_batch;
 use learner::{ActingNet, Batch, Learner, Losses};
@@ -11,22 +11,11 @@ use proto::spec::EnvSpec;
 use proto::Config;
 use tch::{Device, Kind, Tensor};
 
-const OBS: usize = 3;
-const ACT: usize = 2;
-
 fn config(algo: &str) -> Config {
     let mut c = tiny_config(algo, 6, 3, 3);
     c.learner.ppo_minibatches = 2;
     c.learner.ppo_epochs = 2;
     c
-}
-
-fn learner_with(c: &Config, seed: u64) -> Learner {
-    Learner::new(c, &EnvSpec::boxed("t", OBS, ACT), Device::Cpu, seed).unwrap()
-}
-
-fn batch(l: &Learner, seed: u64) -> Batch {
-    synthetic_batch(6, l.window(), OBS as i64, ACT as i64, 4, seed)
 }
 
 const VALUE: Losses = Losses { critic: true, actor: false, tcl: false };

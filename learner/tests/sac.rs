@@ -3,29 +3,15 @@
 
 mod common;
 
-use common::{changed, tiny_config};
+use common::{batch, changed, learner_with, tiny_config, ACT};
 
-use learner::bench::synthetic_batch;
-use learner::{Batch, Learner, Losses};
-use proto::spec::EnvSpec;
+use learner::Losses;
 use proto::Config;
-use tch::Device;
-
-const OBS: usize = 3;
-const ACT: usize = 2;
 
 fn config(algo: &str) -> Config {
     let mut c = tiny_config(algo, 6, 3, 3);
     c.learner.policy_delay = 1;
     c
-}
-
-fn learner_with(c: &Config, seed: u64) -> Learner {
-    Learner::new(c, &EnvSpec::boxed("t", OBS, ACT), Device::Cpu, seed).unwrap()
-}
-
-fn batch(l: &Learner, seed: u64) -> Batch {
-    synthetic_batch(6, l.window(), OBS as i64, ACT as i64, 4, seed)
 }
 
 const CRITIC: Losses = Losses { critic: true, actor: false, tcl: false };
@@ -37,7 +23,9 @@ fn assert_changes(algo: &str, losses: Losses, expect: &[&str]) {
     let before = l.online_params();
     l.update_with(&b, losses).unwrap();
     let got = changed(&before, &l.online_params());
-    let mut want: Vec<String> = before.keys().filter(|k| expect.iter().any(|p| k.starts_with(p))).cloned().collect();
+    // (The offline variants' observation statistics are never trained.)
+    let mut want: Vec<String> =
+        before.keys().filter(|k| expect.iter().any(|p| k.starts_with(p)) && !k.contains("obs_norm.")).cloned().collect();
     want.sort();
     assert_eq!(got, want, "{algo} {losses:?}");
 }

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{assert_bit_equal, changed, state, tiny_config};
+use common::{assert_bit_equal, batch, changed, learner_with, state, tiny_config, ACT, OBS};
 
 use learner::bench::synthetic_batch;
 use learner::{ActingNet, Batch, Learner, LearnerError, Losses, SnapshotSource};
@@ -12,21 +12,14 @@ use proto::spec::EnvSpec;
 use proto::Config;
 use tch::{Device, Kind, Tensor};
 
-const OBS: usize = 3;
-const ACT: usize = 2;
-
 fn config(algo: &str) -> Config {
     tiny_config(algo, 6, 3, 3)
 }
 
 fn learner(algo: &str, seed: u64) -> Learner {
-    Learner::new(&config(algo), &EnvSpec::boxed("t", OBS, ACT), Device::Cpu, seed).unwrap()
+    learner_with(&config(algo), seed)
 }
 
-/// A batch with an episode start inside some windows (episodes of 4 steps).
-fn batch(l: &Learner, seed: u64) -> Batch {
-    synthetic_batch(6, l.window(), OBS as i64, ACT as i64, 4, seed)
-}
 
 /// Updates a fresh learner once with only `losses` and checks that exactly
 /// the parameters whose name starts with one of `expect` changed (each of
@@ -280,6 +273,51 @@ fn burn_in_frames_lengthen_the_window_and_train() {
     assert_ne!(sx.critic_loss, sz.critic_loss);
 }
 
-fn learner_with(c: &Config, seed: u64) -> Learner {
-    Learner::new(c, &EnvSpec::boxed("t", OBS, ACT), Device::Cpu, seed).unwrap()
+
+#[test]
+fn offline_learners_normalise_observations_by_the_dataset_and_actors_do_the_same() {
+    let (mean, std) = ([0.5f32, -1.0, 2.0], [2.0f32, 0.5, 4.0]);
+    for algo in ["td3-bc", "td3-bc-tcl", "sac-bc-lstm"] {
+        let mut l = learner(algo, 3);
+        l.set_obs_normalisation(&mean, &std).unwrap();
+        let b = batch(&l, 4);
+        for _ in 0..3 {
+            l.update(&b).unwrap();
+        }
+        // Never trained: the statistics are as set, online and target.
+        let lookup = |m: &std::collections::HashMap<String, Tensor>, name: &str| {
+            let (_, t) = m.iter().find(|(k, _)| k.ends_with(name)).unwrap_or_else(|| panic!("{algo}: no {name}"));
+            Vec::<f32>::try_from(t).unwrap()
+        };
+        for m in [l.online_params(), l.target_params()] {
+            assert_eq!(lookup(&m, "obs_norm.mean"), mean, "{algo}");
+            assert_eq!(lookup(&m, "obs_norm.std"), std, "{algo}");
+        }
+        // The acting net applies them: it reproduces the learner's actions.
+        let cfg = config(algo);
+        let mut net = ActingNet::new(&cfg.learner, &EnvSpec::boxed("t", OBS, ACT), Device::Cpu).unwrap();
+        assert_eq!(net.layout(), l.acting_layout(), "{algo}");
+        assert_eq!(net.layout()[0].0, "obs_norm.mean", "{algo}: the statistics head the acting layout");
+        net.load_flat(&l.acting_snapshot(SnapshotSource::Online)).unwrap();
+        let want = l.window_actions(&b, SnapshotSource::Online).unwrap();
+        let mut st = net.initial_state(b.n());
+        for t in 0..b.t() {
+            let first: Vec<bool> = Vec::<f32>::try_from(b.first.select(1, t)).unwrap().iter().map(|f| *f > 0.5).collect();
+            let (a, next) = net.act_step(&b.obs.select(1, t), &b.prev_action.select(1, t), &first, &st).unwrap();
+            assert!((a - want.select(1, t)).abs().max().double_value(&[]) < 1e-5, "{algo} step {t}");
+            st = next;
+        }
+        // And they change what the policy does (they are not ignored).
+        let mut plain = learner(algo, 3);
+        plain.update(&b).unwrap();
+        let mut other = learner(algo, 3);
+        other.set_obs_normalisation(&mean, &std).unwrap();
+        assert_ne!(format!("{:?}", plain.update(&b).unwrap()), format!("{:?}", other.update(&b).unwrap()), "{algo}");
+    }
+    let e = learner("td3", 1).set_obs_normalisation(&mean, &std).unwrap_err().to_string();
+    assert!(e.contains("does not normalise"), "{e}");
+    let e = learner("td3-bc", 1).set_obs_normalisation(&mean[..2], &std[..2]).unwrap_err().to_string();
+    assert!(e.contains("3 observation dims"), "{e}");
+    let e = learner("td3-bc", 1).set_obs_normalisation(&mean, &[1.0, 0.0, 1.0]).unwrap_err().to_string();
+    assert!(e.contains("std > 0"), "{e}");
 }

@@ -85,6 +85,16 @@ impl ServerOptions {
     }
 }
 
+/// The transitions of an offline dataset: a Minari dataset directory or a
+/// `tclr` file (the checkpoint format), the newest `capacity` of them.
+pub fn load_dataset(path: &std::path::Path, dims: Dims, capacity: usize) -> Result<SequenceStore, ServerError> {
+    Ok(if crate::minari::is_minari_dir(path) {
+        crate::minari::import(path, dims, capacity)?.0
+    } else {
+        checkpoint::load(path, Some(dims), Some(capacity))?.store
+    })
+}
+
 /// MemAvailable of /proc/meminfo in bytes (None where unreadable).
 fn available_memory() -> Option<u64> {
     let text = std::fs::read_to_string("/proc/meminfo").ok()?;
@@ -147,16 +157,11 @@ impl Replay {
                 restored = c.store.len();
                 c.store
             }
-            (None, Some(d)) if crate::minari::is_minari_dir(d) => {
-                let (store, _) = crate::minari::import(d, dims, r.capacity)?;
-                restored = store.len();
-                store
-            }
             (None, Some(d)) => {
                 // A dataset brings transitions, not the limiter or RNG of the run that made it.
-                let c = checkpoint::load(d, Some(dims), Some(r.capacity))?;
-                restored = c.store.len();
-                c.store
+                let store = load_dataset(d, dims, r.capacity)?;
+                restored = store.len();
+                store
             }
             (None, None) => SequenceStore::new(r.capacity, dims),
         };

@@ -292,6 +292,23 @@ impl SequenceStore {
         self.next[slot] != NONE || self.flags[slot] & flags::TERMINATED != 0
     }
 
+    /// Per-dimension mean and standard deviation of the stored
+    /// observations (final observations included), in f64 sums.
+    pub fn obs_mean_std(&self) -> (Vec<f32>, Vec<f32>) {
+        let (d, n) = (self.dims.obs, self.len().max(1) as f64);
+        let (mut sum, mut sq) = (vec![0f64; d], vec![0f64; d]);
+        for i in 0..self.len() {
+            let s = self.slot_of_age(i);
+            for (k, x) in self.obs[s * d..(s + 1) * d].iter().enumerate() {
+                sum[k] += *x as f64;
+                sq[k] += (*x as f64) * (*x as f64);
+            }
+        }
+        let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+        let std = sq.iter().zip(&mean).map(|(q, m)| ((q / n - m * m).max(0.0)).sqrt() as f32).collect();
+        (mean.into_iter().map(|m| m as f32).collect(), std)
+    }
+
     /// The complete episodes stored (first step to its terminated or
     /// truncated step), oldest first, as slots.
     pub fn episodes(&self) -> Vec<EpisodeSlots> {
@@ -377,6 +394,19 @@ pub(crate) mod tests {
     pub fn insert_step(s: &mut SequenceStore, actor: u32, env: u32, episode: u64, step: u64, len: u64) {
         let h = header(actor, env, episode, step, len);
         s.insert(&h, &obs_of(actor, env, episode, step), &[step as f32 + 0.5]);
+    }
+
+    #[test]
+    fn observation_statistics_are_per_dimension() {
+        let mut s = SequenceStore::new(8, Dims { obs: 3, act: 1 });
+        // obs_of: [actor * 100 + env, episode, step]; steps 0..=3 of actor 1.
+        for step in 0..=3 {
+            insert_step(&mut s, 1, 0, 0, step, 3);
+        }
+        let (mean, std) = s.obs_mean_std();
+        assert_eq!(mean, [100.0, 0.0, 1.5]);
+        assert_eq!(std[..2], [0.0, 0.0]);
+        assert!((std[2] - 1.25f32.sqrt()).abs() < 1e-6, "{std:?}");
     }
 
     #[test]

@@ -1,10 +1,27 @@
 //! Helpers shared by the learner's integration tests.
 #![allow(dead_code)]
 
-use learner::Learner;
+use learner::bench::synthetic_batch;
+use learner::{Batch, Learner};
+use proto::spec::EnvSpec;
 use proto::Config;
 use std::collections::HashMap;
-use tch::Tensor;
+use tch::{Device, Tensor};
+
+/// Observation and action sizes of the tests' box env.
+pub const OBS: usize = 3;
+pub const ACT: usize = 2;
+
+/// A learner for `c` on the tests' box env.
+pub fn learner_with(c: &Config, seed: u64) -> Learner {
+    Learner::new(c, &EnvSpec::boxed("t", OBS, ACT), Device::Cpu, seed).unwrap()
+}
+
+/// 6 synthetic windows of `l`'s length, episodes of 4 steps (so episode
+/// starts fall inside windows).
+pub fn batch(l: &Learner, seed: u64) -> Batch {
+    synthetic_batch(6, l.window(), OBS as i64, ACT as i64, 4, seed)
+}
 
 /// Names of the tensors that differ between two parameter maps, sorted.
 pub fn changed(before: &HashMap<String, Tensor>, after: &HashMap<String, Tensor>) -> Vec<String> {
