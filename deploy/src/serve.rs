@@ -42,7 +42,15 @@ pub fn forced() -> bool {
 /// in order) and sent SIGTERM when the supervisor dies.
 pub fn child_tcl() -> Result<std::process::Command> {
     use std::os::unix::process::CommandExt;
-    let mut cmd = std::process::Command::new(std::env::current_exe().context("locate the tcl binary")?);
+    let exe = std::env::current_exe().context("locate the tcl binary")?;
+    // Rebuilt while a launcher or sweep runs, the binary's file is replaced
+    // and the kernel names the running one "<path> (deleted)": start the
+    // new one at the same path.
+    let exe = match exe.to_str().and_then(|s| s.strip_suffix(" (deleted)")) {
+        Some(path) => std::path::PathBuf::from(path),
+        None => exe,
+    };
+    let mut cmd = std::process::Command::new(exe);
     cmd.process_group(0);
     // SAFETY: prctl is async-signal-safe; called between fork and exec.
     unsafe {
