@@ -243,11 +243,6 @@ pub fn run(
             episodes_this_version = 0;
             report(&Report::Adopted { version, steps });
         }
-        if opts.episodes_per_snapshot > 0 && version > 0 && episodes_this_version >= opts.episodes_per_snapshot {
-            // This snapshot's share is done: wait for the learner's next.
-            params.wait(std::time::Duration::from_millis(100))?;
-            continue;
-        }
         if let Some(s) = safety.as_mut() {
             if adopted.is_some() {
                 s.watchdog.feed();
@@ -265,6 +260,13 @@ pub fn run(
                     continue;
                 }
             }
+        }
+        // After the watchdog: a robot waiting here is still safe-stopped
+        // when the snapshots stop.
+        if opts.episodes_per_snapshot > 0 && version > 0 && episodes_this_version >= opts.episodes_per_snapshot {
+            // This snapshot's share is done: wait for the learner's next.
+            params.wait(std::time::Duration::from_millis(100))?;
+            continue;
         }
         if version == 0 && steps >= opts.start_steps {
             // Past the random phase an actor needs a policy: sleep until the

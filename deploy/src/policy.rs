@@ -22,9 +22,9 @@ impl TorchPolicy {
         let state = net.initial_state(envs as i64);
         Ok(TorchPolicy { net, state, first: vec![true; envs], obs_dim: spec.obs_dim() as i64, act_dim: spec.action_dim as i64 })
     }
-}
 
-impl TorchPolicy {
+    /// One step for every env: sampled (with log-probabilities into
+    /// `log_prob`) when `std_normal` is given, deterministic otherwise.
     fn step(&mut self, obs: &[f32], prev_action: &[f32], std_normal: Option<&[f32]>, out: &mut [f32], log_prob: &mut [f32]) {
         let e = self.first.len() as i64;
         let o = Tensor::from_slice(obs).view([e, self.obs_dim]);

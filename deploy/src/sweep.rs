@@ -404,6 +404,6 @@ mod tests {
     }
 
     fn cells_err(spec: &Spec) -> anyhow::Error {
-        cells(spec, Path::new("runs")).err().expect("refused")
+        cells(spec, Path::new("runs")).expect_err("refused")
     }
 }

@@ -156,7 +156,7 @@ impl ActingNet {
     /// action is sampled, `mid + half tanh(mean + std * noise)` with
     /// `std_normal [E, act_dim]` drawn by the caller. Also returns the
     /// behaviour log-probability of each sampled action `[E]`
-    /// ([`crate::layers::Policy::log_prob_of`]).
+    /// ([`crate::layers::Policy::sample_recorded`]).
     pub fn act_step_sampled(
         &self,
         obs: &Tensor,
@@ -200,8 +200,7 @@ impl ActingNet {
         }
         let head = |feat: &Tensor| match std_normal {
             Some(n) => {
-                let a = self.pi.sample(feat, &n.to_device(self.device).to_kind(Kind::Float)).action;
-                let lp = self.pi.log_prob_of(feat, &a);
+                let (a, lp) = self.pi.sample_recorded(feat, &n.to_device(self.device).to_kind(Kind::Float));
                 (a, Some(lp))
             }
             None => (self.pi.forward(feat), None),

@@ -185,31 +185,37 @@ impl Policy {
             mode: self.squash(&mean),
         }
     }
+
+    /// log pi(a|o) of a given action `a` (action units, `[.., act]`) under
+    /// the Gaussian `(mean, log_std)` of [`Policy::gaussian`]: u = atanh of
+    /// a in the unit box (clamped `EDGE` inside it), then
+    /// [`squashed_gaussian_log_prob`]. Actors record the behaviour
+    /// probability this way and PPO recomputes it the same way, so the
+    /// ratio of a policy to itself is exactly 1.
+    pub fn log_prob_of(&self, mean: &Tensor, log_std: &Tensor, action: &Tensor) -> Tensor {
+        let x = ((action - &self.mid) / &self.half).clamp(-1.0 + EDGE, 1.0 - EDGE);
+        squashed_gaussian_log_prob(&x.atanh(), mean, log_std)
+    }
+
+    /// A sampled action (action units) and its behaviour log-probability
+    /// as actors record it ([`Policy::log_prob_of`]), from one forward.
+    pub fn sample_recorded(&self, feat: &Tensor, std_normal: &Tensor) -> (Tensor, Tensor) {
+        let (mean, log_std) = self.gaussian(feat);
+        let action = self.squash(&(&mean + log_std.exp() * std_normal));
+        let log_prob = self.log_prob_of(&mean, &log_std, &action);
+        (action, log_prob)
+    }
 }
 
 /// How close to the box's edge an action is taken when its density is
 /// evaluated (tanh reaches +-1 in f32 for |u| > ~9).
 const EDGE: f64 = 1e-6;
 
-impl Policy {
-    /// log pi(a|o) of a given action `a` (action units, `[.., act]`): u =
-    /// atanh of a in the unit box (clamped `EDGE` inside it), then
-    /// [`squashed_gaussian_log_prob`]. Actors record the behaviour
-    /// probability this way and PPO recomputes it the same way, so the
-    /// ratio of a policy to itself is exactly 1.
-    pub fn log_prob_of(&self, feat: &Tensor, action: &Tensor) -> Tensor {
-        let (mean, log_std) = self.gaussian(feat);
-        let x = ((action - &self.mid) / &self.half).clamp(-1.0 + EDGE, 1.0 - EDGE);
-        squashed_gaussian_log_prob(&x.atanh(), &mean, &log_std)
-    }
-
-    /// The entropy of the Gaussian over u (before tanh), summed over the
-    /// action dimensions: `sum (log_std + (1 + log 2 pi) / 2)`; PPO's
-    /// entropy bonus (the squashed density has no closed form).
-    pub fn gaussian_entropy(&self, feat: &Tensor) -> Tensor {
-        let (_, log_std) = self.gaussian(feat);
-        (log_std + 0.5 * (1.0 + (2.0 * std::f64::consts::PI).ln())).sum_dim_intlist(-1, false, tch::Kind::Float)
-    }
+/// The entropy of a Gaussian over u (before tanh) with `log_std`, summed
+/// over the action dimensions: `sum (log_std + (1 + log 2 pi) / 2)`; PPO's
+/// entropy bonus (the squashed density has no closed form).
+pub fn gaussian_entropy(log_std: &Tensor) -> Tensor {
+    (log_std + 0.5 * (1.0 + (2.0 * std::f64::consts::PI).ln())).sum_dim_intlist(-1, false, tch::Kind::Float)
 }
 
 /// log pi(a|o) for `a = tanh(u)`, `u ~ N(mean, exp(log_std)^2)`, summed over

@@ -23,6 +23,7 @@
 
 use crate::batch::Batch;
 use crate::error::{LearnerError, Result};
+use crate::layers::gaussian_entropy;
 use crate::learner::{Learner, Losses, Manual, UpdateStats, ACT, CRIT};
 use crate::losses::{self, masked_mean};
 use crate::lstm::reset_steps;
@@ -148,10 +149,11 @@ impl Learner {
         let (actor_feat, critic_feat, manual) = self.ppo_features(b, rows, true);
         let af = actor_feat.narrow(1, 0, tq);
         let pi = &self.online.pi;
-        let log_prob = pi.log_prob_of(&af, &sel(&b.action).narrow(1, 0, tq));
+        let (mean, log_std) = pi.gaussian(&af);
+        let log_prob = pi.log_prob_of(&mean, &log_std, &sel(&b.action).narrow(1, 0, tq));
         let behaviour = sel(&b.log_prob).narrow(1, 0, tq);
         let (l_pi, ratio) = losses::ppo_clip_loss(&log_prob, &behaviour, &sel(adv), self.cfg.ppo_clip, &mask);
-        let entropy = masked_mean(&pi.gaussian_entropy(&af), &mask);
+        let entropy = masked_mean(&gaussian_entropy(&log_std), &mask);
         let value = self.online.value.as_ref().expect("PPO has a value net").forward(&critic_feat.narrow(1, 0, tq)).squeeze_dim(-1);
         let l_v = losses::value_loss(&value, &sel(ret), &mask);
         let zero = || Tensor::zeros([], (Kind::Float, self.device));

@@ -59,10 +59,10 @@ fn on_policy_batch(l: &Learner, cfg: &Config, seed: u64) -> Batch {
         let first = vec![t == 0; 6];
         let noise = Tensor::randn([6, ACT as i64], (Kind::Float, Device::Cpu));
         let (a, lp, next) = net.act_step_sampled(&b.obs.select(1, t), &b.prev_action.select(1, t), &first, &state, &noise).unwrap();
-        let _ = b.action.select(1, t).copy_(&a);
-        let _ = b.log_prob.select(1, t).copy_(&lp);
+        b.action.select(1, t).copy_(&a);
+        b.log_prob.select(1, t).copy_(&lp);
         if t + 1 < b.t() {
-            let _ = b.prev_action.select(1, t + 1).copy_(&a);
+            b.prev_action.select(1, t + 1).copy_(&a);
         }
         state = next;
     }

@@ -278,11 +278,6 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
                     progress = true;
                 }
             }
-            let c = q.counts;
-            metrics.episodes_queued.set(q.len() as i64);
-            for (reason, v) in [("stale", c.stale), ("evicted", c.evicted), ("unusable", c.unusable)] {
-                metrics.episodes_dropped.get_or_create(&ReasonLabel { reason }).inner().store(v, Ordering::Relaxed);
-            }
         } else if replay.episodes.is_none() && tx.has_room()? {
             if replay.limiter.can_sample(replay.store.len(), k) {
                 if let Some(s) = sample_blocked.take() {
@@ -314,6 +309,9 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
         metrics.transport_gaps.set(rx.gaps() as i64);
         if last_report.elapsed() >= REPORT_EVERY {
             last_report = Instant::now();
+            if let Some(q) = &replay.episodes {
+                record_episodes(q, metrics);
+            }
             report(&replay_report(&replay, &summary, metrics));
         }
         if let (Some(every), Some(path)) = (every, &opts.checkpoint) {
@@ -345,6 +343,15 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
     summary.inserted = replay.store.inserted();
     report(&replay_report(&replay, &summary, metrics));
     Ok(summary)
+}
+
+/// The on-policy queue's figures into the metrics (once a second).
+fn record_episodes(q: &EpisodeQueue, metrics: &ReplayMetrics) {
+    let c = q.counts;
+    metrics.episodes_queued.set(q.len() as i64);
+    for (reason, v) in [("stale", c.stale), ("evicted", c.evicted), ("unusable", c.unusable)] {
+        metrics.episodes_dropped.get_or_create(&ReasonLabel { reason }).inner().store(v, Ordering::Relaxed);
+    }
 }
 
 fn checkpoint_now(replay: &Replay, path: &std::path::Path, opts: &ServerOptions, metrics: &ReplayMetrics, summary: &mut Summary) -> Result<(), ServerError> {

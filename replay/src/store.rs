@@ -297,9 +297,9 @@ impl SequenceStore {
     pub fn obs_mean_std(&self) -> (Vec<f32>, Vec<f32>) {
         let (d, n) = (self.dims.obs, self.len().max(1) as f64);
         let (mut sum, mut sq) = (vec![0f64; d], vec![0f64; d]);
-        for i in 0..self.len() {
-            let s = self.slot_of_age(i);
-            for (k, x) in self.obs[s * d..(s + 1) * d].iter().enumerate() {
+        // The stored slots are the first len() (any order will do).
+        for o in self.obs[..self.len() * d].chunks_exact(d) {
+            for (k, x) in o.iter().enumerate() {
                 sum[k] += *x as f64;
                 sq[k] += (*x as f64) * (*x as f64);
             }
