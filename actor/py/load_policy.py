@@ -8,13 +8,17 @@ normalisation). This module rebuilds the network kind of every algorithm:
 - td3-tcl, td3-bc-tcl: z = f(o) (an MLP `f.l*`, or for 64x64 RGB the CNN
   `f.conv0`, `f.conv1`, `f.l0`, LayerNorm `f.ln`, tanh), the LSTM `h.lstm`
   over [z, a_{t-1}] and its head `h.head.l*` giving q; pi([z, q]).
-- td3-lstm, td3-bc-lstm: the actor LSTM `a_rnn` over [o, a_{t-1}]; pi(h).
-- td3, td3-bc: pi on the stack [o_{t-2}, o_{t-1}, o_t] (zeros before an
-  episode's start).
-- sac, sac-bc, ppo (the stack) and sac-lstm, sac-bc-lstm, ppo-lstm
-  (`a_rnn`): the same trunks; pi's last layer gives 2 act_dim outputs, the mean and log std of
-  a Gaussian over the pre-tanh action. `step` acts with the mode
-  tanh(mean) (as evaluation does); `step(..., sample=True)` draws from it.
+- td3-lstm, td3-bc-lstm: the actor's encoder `a_f` (f's shape: an MLP, or
+  the CNN for images) and its LSTM `a_rnn` over [a_f(o), a_{t-1}]; pi(h).
+  (Files written before the actor had an encoder have no `a_f`: the LSTM
+  reads o itself.)
+- td3, td3-bc: pi on the stack of the last 3 frames (zeros before an
+  episode's start): the observations, or for images their codes `a_f(o)`.
+- sac, sac-bc and sac-lstm, sac-bc-lstm: the same trunks; pi's last layer
+  gives 2 act_dim outputs, the mean and log std of a Gaussian over the
+  pre-tanh action. ppo, ppo-lstm: pi gives the mean, and the log std is the
+  learned vector `pi.log_std`. `step` acts with the mode tanh(mean) (as
+  evaluation does); `step(..., sample=True)` draws from it.
 
 Conventions of the tensors: linear weights are `[in, out]` (y = x W + b);
 MLPs put ReLU between layers; LSTM weights are `w_ih [in, 4H]`,
@@ -100,27 +104,38 @@ class TclPolicy:
         h = sig[:, 2 * hd : 3 * hd] * torch.tanh(c)
         return h, c
 
-    def encode(self, obs):
+    def encode(self, obs, name="f"):
         if not self.image:
-            return self.mlp(obs, "f")
+            return self.mlp(obs, name)
         x = obs.reshape(-1, 3, 64, 64)
         for i, s in enumerate(CONV_STRIDES):
-            x = torch.relu(F.conv2d(x, self.t[f"f.conv{i}.w"], self.t[f"f.conv{i}.b"], stride=s))
-        y = self.linear(x.reshape(x.shape[0], -1), "f.l0")
-        y = F.layer_norm(y, (y.shape[1],), self.t["f.ln.g"], self.t["f.ln.b"], LN_EPS)
+            x = torch.relu(F.conv2d(x, self.t[f"{name}.conv{i}.w"], self.t[f"{name}.conv{i}.b"], stride=s))
+        y = self.linear(x.reshape(x.shape[0], -1), f"{name}.l0")
+        y = F.layer_norm(y, (y.shape[1],), self.t[f"{name}.ln.g"], self.t[f"{name}.ln.b"], LN_EPS)
         return torch.tanh(y)
 
     def pi(self, feat, sample=False):
         u = self.mlp(feat, "pi")
         if self.stochastic:
-            mean, log_std = u[:, : self.act_dim], u[:, self.act_dim :].clamp(-20.0, 2.0)
+            if "pi.log_std" in self.t:
+                mean, log_std = u, self.t["pi.log_std"].clamp(-20.0, 2.0).expand_as(u)
+            else:
+                mean, log_std = u[:, : self.act_dim], u[:, self.act_dim :].clamp(-20.0, 2.0)
             u = mean + log_std.exp() * torch.randn_like(mean) if sample else mean
         return torch.tanh(u) * self.half + self.mid
 
     # Acting.
+    def actor_encode(self, obs):
+        """The baselines' frames: a_f(o) where the file has the encoder."""
+        has = "a_f.l0.w" in self.t
+        return self.encode(obs, "a_f") if has else obs
+
+    def frame_dim(self):
+        return self.t["a_f.l0.w"].shape[1] if "a_f.l0.w" in self.t else self.obs_dim
+
     def initial_state(self, envs):
         if self.kind == "fc":
-            return (torch.zeros(envs, (self.frame_stack - 1) * self.obs_dim), torch.zeros(envs, 0))
+            return (torch.zeros(envs, (self.frame_stack - 1) * self.frame_dim()), torch.zeros(envs, 0))
         return (torch.zeros(envs, self.lstm_hidden), torch.zeros(envs, self.lstm_hidden))
 
     @torch.no_grad()
@@ -140,10 +155,11 @@ class TclPolicy:
             q = self.mlp(h, "h.head")
             return self.pi(torch.cat([z, q], 1), sample), (h, c)
         if self.kind == "lstm":
-            h, c = self.lstm_step(torch.cat([obs, prev_a], 1), h0, c0, "a_rnn")
+            h, c = self.lstm_step(torch.cat([self.actor_encode(obs), prev_a], 1), h0, c0, "a_rnn")
             return self.pi(h, sample), (h, c)
-        feat = torch.cat([h0, obs], 1)
-        hist = feat[:, self.obs_dim : self.frame_stack * self.obs_dim]
+        w = self.frame_dim()
+        feat = torch.cat([h0, self.actor_encode(obs)], 1)
+        hist = feat[:, w : self.frame_stack * w]
         return self.pi(feat, sample), (hist, c0)
 
 

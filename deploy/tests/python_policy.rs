@@ -111,3 +111,9 @@ fn offline_policies_normalise_observations_alike_in_python() {
     check(Algo::SacBcLstm, false);
     check(Algo::Td3BcTcl, false);
 }
+
+#[test]
+fn baselines_with_the_cnn_encoder_act_alike_in_python() {
+    check(Algo::Td3, true);
+    check(Algo::SacLstm, true);
+}

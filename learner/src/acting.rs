@@ -1,5 +1,5 @@
-//! The acting network: the trunk (f and h for TD3+TCL, the actor LSTM for
-//! td3-lstm, the frame stack for td3) and the policy pi, for batched
+//! The acting network: the trunk (f and h for TD3+TCL, the actor's encoder
+//! and LSTM for td3-lstm, the frame stack for td3) and the policy pi, for batched
 //! inference over E environments with per-env recurrent state.
 //!
 //! Actors build it from the same config as the learner, load the learner's
@@ -9,7 +9,7 @@
 //! the learner resets it inside a replay window.
 
 use crate::error::{LearnerError, Result};
-use crate::layers::Policy;
+use crate::layers::{Policy, PolicyHead};
 use crate::nets::{self, Algo, Arch, Dims, Trunk};
 use crate::params::{layout_hash, GroupBuilder, ParamGroup};
 use proto::config::Learner as LearnerConfig;
@@ -17,7 +17,8 @@ use proto::spec::EnvSpec;
 use tch::{Device, Kind, Tensor};
 
 /// Per-env recurrent state: LSTM (h, c) `[E, H]` each, or for the fc
-/// baseline the two previous observations `[E, 2 obs]` (in `h`; `c` is empty).
+/// baseline the two previous frames `[E, 2 frame]` (observations, or their
+/// codes for images; in `h`; `c` is empty).
 #[derive(Debug)]
 pub struct ActState {
     pub h: Tensor,
@@ -49,7 +50,8 @@ impl ActingNet {
         let mut b = GroupBuilder::new("acting", device, 0);
         let obs_norm = nets::obs_norm(&mut b, algo, &dims);
         let trunk = Trunk::new(&mut b, algo.arch(), &dims);
-        let pi = Policy::new(&mut b, "pi", dims.actor_features(algo.arch()), dims.hidden, &mid, &half, algo.stochastic());
+        let head = PolicyHead::of(algo);
+        let pi = Policy::new(&mut b, "pi", dims.actor_features(algo.arch()), dims.hidden, &mid, &half, head);
         let group = b.finish();
         for t in group.tensors() {
             let _ = t.set_requires_grad(false);
@@ -108,7 +110,7 @@ impl ActingNet {
     fn state_widths(&self) -> (i64, i64) {
         match self.algo.arch() {
             Arch::Tcl | Arch::Lstm => (self.dims.lstm, self.dims.lstm),
-            Arch::Fc => ((nets::FRAME_STACK - 1) * self.dims.obs, 0),
+            Arch::Fc => ((nets::FRAME_STACK - 1) * self.dims.frame(), 0),
         }
     }
 
@@ -223,14 +225,15 @@ impl ActingNet {
                     let (a, lp) = head(&Tensor::cat(&[z, q], 1));
                     (a, lp, ActState { h: hn, c: cn })
                 }
-                Trunk::Lstm { rnn } => {
-                    let (hn, cn) = rnn.step(&Tensor::cat(&[obs, prev_a], 1), &h0, &c0);
+                Trunk::Lstm(m) => {
+                    let (hn, cn) = m.step(&obs, &prev_a, &h0, &c0);
                     let (a, lp) = head(&hn);
                     (a, lp, ActState { h: hn.shallow_clone(), c: cn })
                 }
-                Trunk::Fc => {
-                    let feat = Tensor::cat(&[h0, obs], 1);
-                    let hist = feat.narrow(1, self.dims.obs, (nets::FRAME_STACK - 1) * self.dims.obs).contiguous();
+                Trunk::Fc { .. } => {
+                    let w = self.dims.frame();
+                    let feat = Tensor::cat(&[h0, self.trunk.frames(&obs)], 1);
+                    let hist = feat.narrow(1, w, (nets::FRAME_STACK - 1) * w).contiguous();
                     let (a, lp) = head(&feat);
                     (a, lp, ActState { h: hist, c: c0 })
                 }

@@ -6,7 +6,7 @@
 //!   u64, the f32 parameters, CRC-32 of all before.
 //! - `acting.safetensors`, for Python (`actor/py/load_policy.py`): the same
 //!   parameters as named f32 tensors (the acting network's layout: `f.*`,
-//!   `h.lstm.*`, `h.head.*` for td3-tcl, `a_rnn.*` for td3-lstm, `pi.*` for
+//!   `h.lstm.*`, `h.head.*` for td3-tcl, `a_f.*`, `a_rnn.*` for td3-lstm, `pi.*` for
 //!   all; linear weights `[in, out]`, LSTM gates `[i, f, o, g]`) and a
 //!   `__metadata__` block ([`acting_metadata`]: task, algorithm, sizes,
 //!   action bounds, observation normalisation).

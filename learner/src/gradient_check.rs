@@ -94,7 +94,9 @@ fn check(algo: &str, burn_in: usize, losses: Losses, prefix: &str) {
         .collect();
     let norm = dirs.iter().map(|(_, d)| d.square().sum(Kind::Float).double_value(&[])).sum::<f64>().sqrt();
     assert!(norm > 1e-4, "{algo} {losses:?} {prefix}: no gradient to check ({norm})");
-    let eps = 1e-3;
+    // Large enough that f32 rounding of the losses (~1e-7 of their size)
+    // stays well under 2% of the smallest directional derivative checked.
+    let eps = 3e-3;
     let shift = |l: &mut Learner, s: f64| {
         tch::no_grad(|| {
             for (flat, d) in &dirs {
@@ -140,8 +142,10 @@ fn tcl_gradients_match_finite_differences() {
 fn lstm_and_fc_baseline_gradients_match_finite_differences() {
     for algo in ["td3-lstm", "sac-lstm"] {
         check(algo, 0, CRITIC, "critic/c_rnn.");
+        check(algo, 0, CRITIC, "critic/c_f.");
         check(algo, 0, CRITIC, "critic/q");
         check(algo, 0, ACTOR, "actor/a_rnn.");
+        check(algo, 0, ACTOR, "actor/a_f.");
         check(algo, 0, ACTOR, "actor/pi.");
     }
     check("td3-lstm", 2, CRITIC, "critic/q");
@@ -159,6 +163,8 @@ fn lstm_and_fc_baseline_gradients_match_finite_differences() {
 #[test]
 fn ppo_policy_gradients_match_finite_differences() {
     check("ppo", 0, ACTOR, "actor/");
+    check("ppo", 0, ACTOR, "actor/pi.log_std");
     check("ppo-lstm", 0, ACTOR, "actor/a_rnn.");
+    check("ppo-lstm", 0, ACTOR, "actor/a_f.");
     check("ppo-lstm", 0, ACTOR, "actor/pi.");
 }

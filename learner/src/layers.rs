@@ -99,11 +99,42 @@ impl Mlp {
 pub const LOG_STD_MIN: f64 = -20.0;
 pub const LOG_STD_MAX: f64 = 2.0;
 
+/// How the policy's MLP output becomes an action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PolicyHead {
+    /// TD3: the MLP gives the action's pre-tanh value u.
+    Deterministic,
+    /// SAC: the MLP gives the mean and log std of a Gaussian over u
+    /// (`2 act` outputs, means first).
+    Gaussian,
+    /// PPO: the MLP gives the mean; the log std is a learned vector
+    /// `{name}.log_std` `[act]` (initialised 0) of its own, independent of
+    /// the observation (as SB3's and CleanRL's PPO): a state-dependent one
+    /// lets a few large advantages push it to its clamp, where no gradient
+    /// brings it back.
+    GaussianLearnedStd,
+}
+
+impl PolicyHead {
+    /// The head of an algorithm's family.
+    pub fn of(algo: proto::choices::Algo) -> PolicyHead {
+        use proto::choices::Family;
+        match algo.family() {
+            Family::Td3 => PolicyHead::Deterministic,
+            Family::Sac => PolicyHead::Gaussian,
+            Family::Ppo => PolicyHead::GaussianLearnedStd,
+        }
+    }
+
+    pub fn stochastic(self) -> bool {
+        self != PolicyHead::Deterministic
+    }
+}
+
 /// The policy head: an MLP whose output goes through tanh onto the action
-/// box `[low, high]`. Deterministic (TD3): the MLP gives the action's
-/// pre-tanh value u. Stochastic (SAC): it gives the mean and log std of a
-/// Gaussian over u (`2 act` outputs, means first), and the action is
-/// `mid + half tanh(u)` for u sampled from it; its mode is `tanh(mean)`.
+/// box `[low, high]` ([`PolicyHead`]). Stochastic heads give a Gaussian over
+/// u, the action is `mid + half tanh(u)` for u sampled from it, and its
+/// mode is `tanh(mean)`.
 #[derive(Debug)]
 pub struct Policy {
     pub mlp: Mlp,
@@ -111,7 +142,9 @@ pub struct Policy {
     pub mid: Tensor,
     /// (high - low) / 2, `[act]`.
     pub half: Tensor,
-    pub stochastic: bool,
+    pub head: PolicyHead,
+    /// The learned log std of [`PolicyHead::GaussianLearnedStd`].
+    pub log_std: Option<Tensor>,
 }
 
 /// An action drawn from a stochastic policy.
@@ -127,24 +160,15 @@ pub struct Sample {
 
 impl Policy {
     /// A policy `{name}` from `feat` features through two hidden layers of
-    /// `hidden` to `mid.len()` actions (and as many log stds if `stochastic`).
-    pub fn new(
-        b: &mut GroupBuilder,
-        name: &str,
-        feat: i64,
-        hidden: i64,
-        mid: &Tensor,
-        half: &Tensor,
-        stochastic: bool,
-    ) -> Self {
+    /// `hidden` to `mid.len()` actions (and as many log stds for
+    /// [`PolicyHead::Gaussian`]; `{name}.log_std` after the MLP for
+    /// [`PolicyHead::GaussianLearnedStd`]).
+    pub fn new(b: &mut GroupBuilder, name: &str, feat: i64, hidden: i64, mid: &Tensor, half: &Tensor, head: PolicyHead) -> Self {
         let act = mid.size()[0];
-        let out = if stochastic { 2 * act } else { act };
-        Self {
-            mlp: Mlp::new(b, name, &[feat, hidden, hidden, out]),
-            mid: mid.shallow_clone(),
-            half: half.shallow_clone(),
-            stochastic,
-        }
+        let out = if head == PolicyHead::Gaussian { 2 * act } else { act };
+        let mlp = Mlp::new(b, name, &[feat, hidden, hidden, out]);
+        let log_std = (head == PolicyHead::GaussianLearnedStd).then(|| b.param(&format!("{name}.log_std"), &[act], Init::Zeros));
+        Self { mlp, mid: mid.shallow_clone(), half: half.shallow_clone(), head, log_std }
     }
 
     fn act_dim(&self) -> i64 {
@@ -155,23 +179,33 @@ impl Policy {
         u.tanh() * &self.half + &self.mid
     }
 
-    /// The deterministic action: pi(features) for TD3, the mode for SAC;
-    /// in action units.
+    /// Whether the policy is a distribution (SAC, PPO).
+    pub fn stochastic(&self) -> bool {
+        self.head.stochastic()
+    }
+
+    /// The deterministic action: pi(features) for TD3, the mode for SAC
+    /// and PPO; in action units.
     pub fn forward(&self, feat: &Tensor) -> Tensor {
         let out = self.mlp.forward(feat);
-        if self.stochastic {
-            self.squash(&out.narrow(-1, 0, self.act_dim()))
-        } else {
-            self.squash(&out)
+        match self.head {
+            PolicyHead::Gaussian => self.squash(&out.narrow(-1, 0, self.act_dim())),
+            PolicyHead::Deterministic | PolicyHead::GaussianLearnedStd => self.squash(&out),
         }
     }
 
     /// Mean and (clamped) log std of the Gaussian over u (stochastic only).
     pub fn gaussian(&self, feat: &Tensor) -> (Tensor, Tensor) {
-        assert!(self.stochastic, "a deterministic policy has no distribution");
         let out = self.mlp.forward(feat);
         let a = self.act_dim();
-        (out.narrow(-1, 0, a), out.narrow(-1, a, a).clamp(LOG_STD_MIN, LOG_STD_MAX))
+        match (self.head, &self.log_std) {
+            (PolicyHead::Gaussian, _) => (out.narrow(-1, 0, a), out.narrow(-1, a, a).clamp(LOG_STD_MIN, LOG_STD_MAX)),
+            (PolicyHead::GaussianLearnedStd, Some(ls)) => {
+                let log_std = ls.clamp(LOG_STD_MIN, LOG_STD_MAX).expand_as(&out);
+                (out, log_std)
+            }
+            _ => panic!("a deterministic policy has no distribution"),
+        }
     }
 
     /// A reparameterised sample `u = mean + std * noise` (noise standard

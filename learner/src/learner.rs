@@ -44,8 +44,8 @@ use crate::adam::Adam;
 use crate::batch::Batch;
 use crate::error::{LearnerError, Result};
 use crate::losses;
-use crate::lstm::{reset_steps, Lstm, LstmTrace};
-use crate::nets::{self, Algo, Arch, Dims, Groups, Nets, Trunk};
+use crate::lstm::{reset_steps, LstmTrace};
+use crate::nets::{self, Algo, Arch, Dims, Groups, MemoryForward, Nets, Trunk};
 use crate::params::{layout_hash, ParamGroup};
 use crate::rng::SplitMix64;
 use crate::temperature::Temperature;
@@ -53,7 +53,7 @@ use proto::choices::Family;
 use proto::config::{Config, Learner as LearnerConfig};
 use proto::spec::EnvSpec;
 use std::collections::HashMap;
-use tch::{Device, Kind, Tensor};
+use tch::{Device, Tensor};
 
 pub use proto::choices::SnapshotSource;
 
@@ -194,7 +194,9 @@ struct TclTerms {
 pub(crate) enum Manual {
     None,
     Tcl { z: Tensor, z_leaf: Tensor, hs_leaf: Tensor, trace: LstmTrace },
-    Lstm { hc_leaf: Tensor, trace_c: LstmTrace, actor: Option<(Tensor, LstmTrace)> },
+    /// The critics' memory forward and its output leaf, and the actor's
+    /// (when the actor is differentiated).
+    Lstm { critic: MemoryForward, hc_leaf: Tensor, actor: Option<(MemoryForward, Tensor)> },
 }
 
 /// Group indices.
@@ -259,7 +261,7 @@ impl Learner {
         });
         let manual_prefixes: &[&str] = match arch {
             Arch::Tcl => &["f.", "h.lstm."],
-            Arch::Lstm => &["a_rnn.", "c_rnn."],
+            Arch::Lstm => &["a_rnn.", "c_rnn.", "a_f.", "c_f."],
             Arch::Fc => &[],
         };
         let flags = |g: Option<&ParamGroup>| -> Vec<bool> {
@@ -353,7 +355,7 @@ impl Learner {
             Arch::Tcl => self.forward_tcl(&batch, &keep, &resets, &prev_a),
             // SAC's target samples the next action from the online actor.
             Arch::Lstm => self.forward_lstm(&batch, &keep, &resets, &prev_a, actor_on || sac),
-            Arch::Fc => self.forward_fc(&batch, &keep),
+            Arch::Fc => self.forward_fc(&batch, &keep, actor_on || sac),
         };
         let mut step_mask = train(&batch.mask);
         if let Some(k) = &fwd.known {
@@ -657,49 +659,47 @@ impl Learner {
         }
     }
 
-    /// td3-lstm: independent LSTMs over [o_t, a_{t-1}] for critic and actor.
+    /// td3-lstm: independent encoders and LSTMs over [enc(o_t), a_{t-1}]
+    /// for critic and actor.
     fn forward_lstm(&self, batch: &Batch, keep: &Tensor, resets: &[bool], prev_a: &Tensor, actor_on: bool) -> Forward {
         let (b, tq) = (self.burn_in, batch.t() - self.burn_in);
-        let x = Tensor::cat(&[batch.obs.shallow_clone(), prev_a.shallow_clone()], 2);
-        fn actor_rnn(n: &Nets) -> &Lstm {
-            match &n.trunk {
-                Trunk::Lstm { rnn } => rnn,
-                _ => unreachable!("LSTM trunk"),
-            }
-        }
-        let crnn = self.online.critic_rnn.as_ref().expect("critic LSTM");
-        let (hc, trace_c) = crnn.forward(&x, keep, resets);
-        let hc_leaf = hc.narrow(1, b, tq).detach().set_requires_grad(true);
+        let run = |t: &Trunk| t.memory().forward(&batch.obs, prev_a, keep, resets);
+        let critic = run(self.online.critic_trunk());
+        let hc_leaf = critic.hs.narrow(1, b, tq).detach().set_requires_grad(true);
         let actor = actor_on.then(|| {
-            let (ha, trace_a) = actor_rnn(&self.online).forward(&x, keep, resets);
-            (ha.narrow(1, b, tq).detach().set_requires_grad(true), trace_a)
+            let a = run(&self.online.trunk);
+            let leaf = a.hs.narrow(1, b, tq).detach().set_requires_grad(true);
+            (a, leaf)
         });
         let (hc_t, ha_t) = tch::no_grad(|| {
-            let (hc_t, _) = self.target.critic_rnn.as_ref().expect("critic LSTM").forward(&x, keep, resets);
-            let (ha_t, _) = actor_rnn(&self.target).forward(&x, keep, resets);
+            let hc_t = run(self.target.critic_trunk()).hs;
+            let ha_t = run(&self.target.trunk).hs;
             (hc_t.narrow(1, b, tq), ha_t.narrow(1, b, tq))
         });
         Forward {
             critic_feat: hc_leaf.shallow_clone(),
-            actor_feat: actor.as_ref().map(|(l, _)| l.shallow_clone()),
+            actor_feat: actor.as_ref().map(|(_, l)| l.shallow_clone()),
             critic_feat_t: hc_t,
             actor_feat_t: ha_t,
             known: None,
             tcl: None,
-            manual: Manual::Lstm { hc_leaf, trace_c, actor },
+            manual: Manual::Lstm { critic, hc_leaf, actor },
         }
     }
 
-    /// td3 (fc): a stack of the last 3 observations.
-    fn forward_fc(&self, batch: &Batch, keep: &Tensor) -> Forward {
+    /// td3 (fc): a stack of the last 3 frames (observations, or the codes
+    /// of each side's own image encoder).
+    fn forward_fc(&self, batch: &Batch, keep: &Tensor, actor_on: bool) -> Forward {
         let (b, tq) = (self.burn_in, batch.t() - self.burn_in);
-        let stack = nets::frame_stack(&batch.obs, keep).narrow(1, b, tq);
+        let stack = |t: &Trunk| nets::frame_stack(&t.frames(&batch.obs), keep).narrow(1, b, tq);
         let known = nets::stack_known(&batch.first).narrow(1, b, tq);
+        let (critic_feat_t, actor_feat_t) =
+            tch::no_grad(|| (stack(self.target.critic_trunk()), stack(&self.target.trunk)));
         Forward {
-            critic_feat: stack.shallow_clone(),
-            actor_feat: Some(stack.shallow_clone()),
-            critic_feat_t: stack.shallow_clone(),
-            actor_feat_t: stack,
+            critic_feat: stack(self.online.critic_trunk()),
+            actor_feat: actor_on.then(|| stack(&self.online.trunk)),
+            critic_feat_t,
+            actor_feat_t,
             known: Some(known),
             tcl: None,
             manual: Manual::None,
@@ -727,7 +727,7 @@ impl Learner {
             Manual::Tcl { z_leaf, hs_leaf, .. } => vec![z_leaf.shallow_clone(), hs_leaf.shallow_clone()],
             Manual::Lstm { hc_leaf, actor, .. } => {
                 let mut v = vec![hc_leaf.shallow_clone()];
-                if let Some((ha, _)) = actor {
+                if let Some((_, ha)) = actor {
                     v.push(ha.shallow_clone());
                 }
                 v
@@ -759,35 +759,23 @@ impl Learner {
                 put(ENC, "h.lstm.w_hh", lg.w_hh);
                 put(ENC, "h.lstm.b", lg.b);
                 let dz = or_zeros(&leaf_grads[0], z_leaf) + lg.x.expect("dx").narrow(2, 0, self.dims.z);
-                // f's parameters are the encoder entries `f.*`, declared in
-                // the order of `f.params()` (MLP or CNN alike).
-                let f_params = f.params();
-                let f_names: Vec<String> = groups[ENC]
-                    .expect("TCL has an encoder group")
-                    .entries()
-                    .iter()
-                    .filter(|e| e.name.starts_with("f."))
-                    .map(|e| e.name.clone())
-                    .collect();
-                assert_eq!(f_names.len(), f_params.len(), "f's entries and parameters agree");
-                let surrogate = (z * dz).sum(Kind::Float);
-                let fg = Tensor::f_run_backward(&[surrogate], &f_params, false, false)?;
-                for (name, g) in f_names.iter().zip(fg) {
-                    put(ENC, name, g);
+                let enc = groups[ENC].expect("TCL has an encoder group");
+                for (name, g) in nets::encoder_gradients(enc, "f.", f, z, &dz)? {
+                    put(ENC, &name, g);
                 }
             }
-            Manual::Lstm { hc_leaf, trace_c, actor } => {
-                let crnn = self.online.critic_rnn.as_ref().expect("critic LSTM");
-                let lg = crnn.backward(trace_c, &or_zeros(&leaf_grads[0], hc_leaf), self.burn_in, false);
-                put(CRIT, "c_rnn.w_ih", lg.w_ih);
-                put(CRIT, "c_rnn.w_hh", lg.w_hh);
-                put(CRIT, "c_rnn.b", lg.b);
-                if let Some((ha_leaf, trace_a)) = actor {
-                    let Trunk::Lstm { rnn } = &self.online.trunk else { unreachable!() };
-                    let lg = rnn.backward(trace_a, &or_zeros(&leaf_grads[1], ha_leaf), self.burn_in, false);
-                    put(ACT, "a_rnn.w_ih", lg.w_ih);
-                    put(ACT, "a_rnn.w_hh", lg.w_hh);
-                    put(ACT, "a_rnn.b", lg.b);
+            Manual::Lstm { critic, hc_leaf, actor } => {
+                let crit = groups[CRIT].expect("critic group");
+                let m = self.online.critic_trunk().memory();
+                for (name, g) in m.gradients(crit, critic, &or_zeros(&leaf_grads[0], hc_leaf), self.burn_in)? {
+                    put(CRIT, &name, g);
+                }
+                if let Some((fwd, ha_leaf)) = actor {
+                    let act = groups[ACT].expect("actor group");
+                    let m = self.online.trunk.memory();
+                    for (name, g) in m.gradients(act, fwd, &or_zeros(&leaf_grads[1], ha_leaf), self.burn_in)? {
+                        put(ACT, &name, g);
+                    }
                 }
             }
         }
@@ -847,11 +835,8 @@ impl Learner {
                 let (hs, _) = h.lstm.forward(&Tensor::cat(&[z.shallow_clone(), prev_a], 2), &keep, &resets);
                 nets.pi.forward(&Tensor::cat(&[z, h.head.forward(&hs)], 2))
             }
-            Trunk::Lstm { rnn } => {
-                let (hs, _) = rnn.forward(&Tensor::cat(&[b.obs.shallow_clone(), prev_a], 2), &keep, &resets);
-                nets.pi.forward(&hs)
-            }
-            Trunk::Fc => nets.pi.forward(&nets::frame_stack(&b.obs, &keep)),
+            Trunk::Lstm(m) => nets.pi.forward(&m.forward(&b.obs, &prev_a, &keep, &resets).hs),
+            Trunk::Fc { .. } => nets.pi.forward(&nets::frame_stack(&nets.trunk.frames(&b.obs), &keep)),
         }))
     }
 

@@ -4,16 +4,21 @@
 //!   parameters), q = h(z_0:t, a_0:t-1) (1-layer LSTM over [z_t, a_{t-1}] and
 //!   a 2-layer MLP head), bilinear W `[d_q, d_k]`; actor pi(z, q) and twin
 //!   critics Q(z, q, a).
-//! * `td3-lstm` (the paper's recurrent baseline): one LSTM over
-//!   [o_t, a_{t-1}] for the actor and an independent one for the critics,
-//!   each followed by the MLP layers of the actor resp. critics; no TCL.
+//! * `td3-lstm` (the paper's recurrent baseline): the actor has its own
+//!   encoder of f's shape and an LSTM over [f(o_t), a_{t-1}] (`a_f`,
+//!   `a_rnn`), the critics an independent pair (`c_f`, `c_rnn`), each
+//!   followed by the MLP layers of the actor resp. critics; no TCL. The
+//!   paper keeps "the encoder, LSTM unit size and subsequent MLP
+//!   identical", so the latent probe compares like with like.
 //! * `td3` (fc): actor and critics on a stack of the last 3 observations
-//!   (zeros before an episode's start).
+//!   (zeros before an episode's start). On vector observations the frames
+//!   are the raw observations; on images each frame is first encoded by a
+//!   CNN of f's shape (the actor's `a_f`, the critics' `c_f`), and the
+//!   stack is of the 3 codes.
 //!
 //! With an image observation ([`crate::conv::is_image_spec`]: one field
-//! `pixels`/`rgb`/`image` of 3x64x64) f and g's observation part are the
-//! CNN of [`crate::conv`] instead; the baselines keep their MLP / LSTM on
-//! the raw pixels.
+//! `pixels`/`rgb`/`image` of 3x64x64) every encoder (f, g's observation
+//! part, `a_f`, `c_f`) is the CNN of [`crate::conv`].
 //!
 //! The `td3-bc*` variants use the same networks with the TD3+BC actor loss.
 //! `sac` and `sac-lstm` (and their `-bc` variants) use the fc and LSTM
@@ -22,15 +27,16 @@
 //! critics a state-value net V on the frame stack (resp. on the critic
 //! LSTM `c_rnn` over [o_t, a_{t-1}]).
 //!
-//! The acting part — the trunk (f and h for TCL, the actor LSTM for
-//! td3-lstm, nothing for fc) and the policy pi — is declared by the same
+//! The acting part — the trunk (f and h for TCL, the actor's encoder and
+//! LSTM for td3-lstm, the frame stack for fc) and the policy pi — is
+//! declared by the same
 //! code in the learner and in [`crate::ActingNet`], so their layouts agree by
 //! construction.
 
 use crate::conv::{self, KeyNet, ObsEncoder};
 use crate::error::{LearnerError, Result};
-use crate::layers::{Mlp, Policy, TwinCritic};
-use crate::lstm::Lstm;
+use crate::layers::{Mlp, Policy, PolicyHead, TwinCritic};
+use crate::lstm::{Lstm, LstmTrace};
 use crate::params::{GroupBuilder, Init, ParamGroup};
 use proto::config::Learner as LearnerConfig;
 use proto::spec::EnvSpec;
@@ -83,7 +89,17 @@ impl Dims {
         match arch {
             Arch::Tcl => self.z + self.d_q,
             Arch::Lstm => self.lstm,
-            Arch::Fc => FRAME_STACK * self.obs,
+            Arch::Fc => FRAME_STACK * self.frame(),
+        }
+    }
+
+    /// Width of one frame of the fc baseline's stack: the observation, or
+    /// its code z for an image.
+    pub fn frame(&self) -> i64 {
+        if self.image {
+            self.z
+        } else {
+            self.obs
         }
     }
 
@@ -139,19 +155,102 @@ pub struct QueryNet {
     pub head: Mlp,
 }
 
-/// The acting trunk: what turns observations into the policy's features.
+/// A baseline's memory: an encoder of f's shape, then an LSTM over
+/// [enc(o_t), a_{t-1}] (`{side}_f`, `{side}_rnn`).
+#[derive(Debug)]
+pub struct EncodedLstm {
+    pub f: ObsEncoder,
+    pub rnn: Lstm,
+    /// `a` (the actor's) or `c` (the critics').
+    pub side: &'static str,
+}
+
+/// One forward of an [`EncodedLstm`] over a window.
+pub struct MemoryForward {
+    /// The LSTM outputs `[N, T, lstm]` (no graph).
+    pub hs: Tensor,
+    /// The codes `[N, T, z]`, in the graph of the encoder's weights.
+    pub z: Tensor,
+    pub trace: LstmTrace,
+}
+
+impl EncodedLstm {
+    pub fn new(b: &mut GroupBuilder, side: &'static str, d: &Dims) -> EncodedLstm {
+        EncodedLstm {
+            f: ObsEncoder::new(b, &format!("{side}_f"), d.image, d.obs, d.hidden, d.z),
+            rnn: Lstm::new(b, &format!("{side}_rnn"), d.z + d.act, d.lstm),
+            side,
+        }
+    }
+
+    /// The window `obs [N, T, obs]` with `prev_a [N, T, act]` (already
+    /// zeroed at episode starts), resetting where `keep` is 0.
+    pub fn forward(&self, obs: &Tensor, prev_a: &Tensor, keep: &Tensor, resets: &[bool]) -> MemoryForward {
+        let z = self.f.forward(obs);
+        let (hs, trace) = self.rnn.forward(&Tensor::cat(&[z.detach(), prev_a.shallow_clone()], 2), keep, resets);
+        MemoryForward { hs, z, trace }
+    }
+
+    /// One acting step `obs [E, obs]`, `prev_a [E, act]` from `(h0, c0)`.
+    pub fn step(&self, obs: &Tensor, prev_a: &Tensor, h0: &Tensor, c0: &Tensor) -> (Tensor, Tensor) {
+        self.rnn.step(&Tensor::cat(&[self.f.forward(obs), prev_a.shallow_clone()], 1), h0, c0)
+    }
+
+    /// Named gradients of every entry (`{side}_rnn.*` by hand, then
+    /// `{side}_f.*` through `z`) from `d_hs`, the loss gradient of the
+    /// outputs of steps `burn_in..T`.
+    pub fn gradients(
+        &self,
+        group: &ParamGroup,
+        fwd: &MemoryForward,
+        d_hs: &Tensor,
+        burn_in: i64,
+    ) -> Result<Vec<(String, Tensor)>> {
+        let lg = self.rnn.backward(&fwd.trace, d_hs, burn_in, true);
+        let rnn = format!("{}_rnn", self.side);
+        let mut out = vec![(format!("{rnn}.w_ih"), lg.w_ih), (format!("{rnn}.w_hh"), lg.w_hh), (format!("{rnn}.b"), lg.b)];
+        let z_dim = fwd.z.size()[2];
+        let dz = lg.x.expect("dx was asked for").narrow(2, 0, z_dim);
+        out.extend(encoder_gradients(group, &format!("{}_f.", self.side), &self.f, &fwd.z, &dz)?);
+        Ok(out)
+    }
+}
+
+/// Named gradients of an encoder's entries (those of `group` whose name
+/// starts with `prefix`, declared in the order of `f.params()`) from the
+/// loss gradient `dz` of its output `z` (in the graph of its weights).
+pub fn encoder_gradients(
+    group: &ParamGroup,
+    prefix: &str,
+    f: &ObsEncoder,
+    z: &Tensor,
+    dz: &Tensor,
+) -> Result<Vec<(String, Tensor)>> {
+    let params = f.params();
+    let names: Vec<String> =
+        group.entries().iter().filter(|e| e.name.starts_with(prefix)).map(|e| e.name.clone()).collect();
+    assert_eq!(names.len(), params.len(), "{prefix}* entries and the encoder's parameters agree");
+    let surrogate = (z * dz).sum(Kind::Float);
+    let grads = Tensor::f_run_backward(&[surrogate], &params, false, false)?;
+    Ok(names.into_iter().zip(grads).collect())
+}
+
+/// The acting trunk: what turns observations into the policy's features
+/// (and, for the baselines, the critics' own copy of it).
 #[derive(Debug)]
 pub enum Trunk {
     /// f and h of TD3+TCL.
     Tcl { f: ObsEncoder, h: QueryNet },
-    /// The actor's own LSTM over [o_t, a_{t-1}].
-    Lstm { rnn: Lstm },
-    /// No parameters: the features are the frame stack.
-    Fc,
+    /// The side's encoder and LSTM.
+    Lstm(EncodedLstm),
+    /// A stack of the last 3 frames: raw observations, or codes `{side}_f`
+    /// of images.
+    Fc { f: Option<ObsEncoder> },
 }
 
 impl Trunk {
-    /// Declares the trunk's parameters (`f.*`, `h.*` or `a_rnn.*`).
+    /// Declares the actor's trunk (`f.*`, `h.*`; `a_f.*`, `a_rnn.*`; or
+    /// `a_f.*` for images).
     pub fn new(b: &mut GroupBuilder, arch: Arch, d: &Dims) -> Trunk {
         match arch {
             Arch::Tcl => Trunk::Tcl {
@@ -161,8 +260,34 @@ impl Trunk {
                     head: Mlp::new(b, "h.head", &[d.lstm, d.lstm, d.d_q]),
                 },
             },
-            Arch::Lstm => Trunk::Lstm { rnn: Lstm::new(b, "a_rnn", d.obs + d.act, d.lstm) },
-            Arch::Fc => Trunk::Fc,
+            Arch::Lstm | Arch::Fc => Trunk::baseline(b, arch, "a", d),
+        }
+    }
+
+    /// A baseline's trunk for `side` (`a` or `c`).
+    fn baseline(b: &mut GroupBuilder, arch: Arch, side: &'static str, d: &Dims) -> Trunk {
+        match arch {
+            Arch::Lstm => Trunk::Lstm(EncodedLstm::new(b, side, d)),
+            Arch::Fc => Trunk::Fc { f: d.image.then(|| ObsEncoder::new(b, &format!("{side}_f"), true, d.obs, d.hidden, d.z)) },
+            Arch::Tcl => unreachable!("TCL's critics read the encoder's features"),
+        }
+    }
+
+    /// The fc baseline's frames of `obs [.., obs]`: the observations, or
+    /// their codes (panics on another trunk).
+    pub fn frames(&self, obs: &Tensor) -> Tensor {
+        match self {
+            Trunk::Fc { f: Some(f) } => f.forward(obs),
+            Trunk::Fc { f: None } => obs.shallow_clone(),
+            _ => unreachable!("an fc trunk"),
+        }
+    }
+
+    /// The LSTM baseline's memory (panics on another trunk).
+    pub fn memory(&self) -> &EncodedLstm {
+        match self {
+            Trunk::Lstm(m) => m,
+            _ => unreachable!("an LSTM trunk"),
         }
     }
 }
@@ -176,8 +301,9 @@ pub struct Nets {
     pub g: Option<KeyNet>,
     /// W of (5), `[d_q, d_k]`.
     pub w: Option<Tensor>,
-    /// The critics' LSTM of td3-lstm (the value net's of ppo-lstm).
-    pub critic_rnn: Option<Lstm>,
+    /// The baselines' critic trunk (the value net's for PPO): the critics'
+    /// own encoder and LSTM (`c_f`, `c_rnn`), or their frame encoder.
+    pub critic_trunk: Option<Trunk>,
     /// The twin Q critics (off-policy algorithms).
     pub critic: Option<TwinCritic>,
     /// PPO's state-value net V(features) (`v.*`, to one output).
@@ -189,6 +315,11 @@ impl Nets {
     /// The twin critics of an off-policy algorithm.
     pub fn twin(&self) -> &TwinCritic {
         self.critic.as_ref().expect("off-policy algorithms have twin critics")
+    }
+
+    /// A baseline's critic trunk.
+    pub fn critic_trunk(&self) -> &Trunk {
+        self.critic_trunk.as_ref().expect("the baselines' critics have their own trunk")
     }
 }
 
@@ -223,7 +354,7 @@ pub fn build(algo: Algo, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
     let feat = d.actor_features(arch);
     let mut trunk_len = 0;
     let norm;
-    let (trunk, g, w, critic_rnn, encoder) = match arch {
+    let (trunk, g, w, critic_trunk, encoder) = match arch {
         Arch::Tcl => {
             let mut enc = GroupBuilder::new("encoder", device, seed);
             norm = obs_norm(&mut enc, algo, d);
@@ -233,15 +364,11 @@ pub fn build(algo: Algo, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
             let w = enc.param("W", &[d.d_q, d.d_k], Init::Uniform(1.0 / (d.d_k as f64).sqrt()));
             (trunk, Some(g), Some(w), None, Some(enc))
         }
-        Arch::Lstm => {
+        Arch::Lstm | Arch::Fc => {
             norm = obs_norm(&mut act, algo, d);
             let trunk = Trunk::new(&mut act, arch, d);
-            let rnn = Lstm::new(&mut crit, "c_rnn", d.obs + d.act, d.lstm);
-            (trunk, None, None, Some(rnn), None)
-        }
-        Arch::Fc => {
-            norm = obs_norm(&mut act, algo, d);
-            (Trunk::Fc, None, None, None, None)
+            let critic_trunk = Trunk::baseline(&mut crit, arch, "c", d);
+            (trunk, None, None, Some(critic_trunk), None)
         }
     };
     let (critic, value) = if algo.on_policy() {
@@ -249,9 +376,9 @@ pub fn build(algo: Algo, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
     } else {
         (Some(TwinCritic::new(&mut crit, d.critic_features(arch), d.act, d.hidden)), None)
     };
-    let pi = Policy::new(&mut act, "pi", feat, d.hidden, mid, half, algo.stochastic());
+    let pi = Policy::new(&mut act, "pi", feat, d.hidden, mid, half, PolicyHead::of(algo));
     let groups = Groups { encoder: encoder.map(|e| e.finish()), trunk_len, critic: crit.finish(), actor: act.finish() };
-    (Nets { obs_norm: norm, trunk, g, w, critic_rnn, critic, value, pi }, groups)
+    (Nets { obs_norm: norm, trunk, g, w, critic_trunk, critic, value, pi }, groups)
 }
 
 /// The fc baseline's stacked features `[N, T, 3 obs]` of a window: for step

@@ -122,19 +122,17 @@ impl Learner {
         let (obs, keep) = (sel(&b.obs), 1.0 - sel(&b.first));
         match self.algo.arch() {
             Arch::Fc => {
-                let stack = nets::frame_stack(&obs, &keep);
-                (stack.shallow_clone(), stack, Manual::None)
+                let stack = |t: &Trunk| nets::frame_stack(&t.frames(&obs), &keep);
+                (stack(&self.online.trunk), stack(self.online.critic_trunk()), Manual::None)
             }
             Arch::Lstm => {
                 let resets = reset_steps(&keep);
-                let x = Tensor::cat(&[obs, sel(&b.prev_action) * keep.unsqueeze(-1)], 2);
-                let Trunk::Lstm { rnn } = &self.online.trunk else { unreachable!("LSTM trunk") };
-                let crnn = self.online.critic_rnn.as_ref().expect("value LSTM");
-                let (hc, trace_c) = crnn.forward(&x, &keep, &resets);
-                let (ha, trace_a) = rnn.forward(&x, &keep, &resets);
-                let leaf = |h: Tensor| if grad { h.detach().set_requires_grad(true) } else { h };
-                let (hc, ha) = (leaf(hc), leaf(ha));
-                let manual = Manual::Lstm { hc_leaf: hc.shallow_clone(), trace_c, actor: Some((ha.shallow_clone(), trace_a)) };
+                let prev_a = sel(&b.prev_action) * keep.unsqueeze(-1);
+                let run = |t: &Trunk| t.memory().forward(&obs, &prev_a, &keep, &resets);
+                let (critic, actor) = (run(self.online.critic_trunk()), run(&self.online.trunk));
+                let leaf = |h: &Tensor| if grad { h.detach().set_requires_grad(true) } else { h.shallow_clone() };
+                let (hc, ha) = (leaf(&critic.hs), leaf(&actor.hs));
+                let manual = Manual::Lstm { critic, hc_leaf: hc.shallow_clone(), actor: Some((actor, ha.shallow_clone())) };
                 (ha, hc, manual)
             }
             Arch::Tcl => unreachable!("no PPO with the TCL encoder"),

@@ -1,6 +1,7 @@
-//! TD3+TCL on image observations (`quadruped-walk-pixels`: one 3x64x64 CHW
-//! frame, field `pixels`): f and g's observation part are the CNN of
-//! `learner::conv`. Tiny batches (N = 2, T = 4) keep these fast.
+//! Image observations (`quadruped-walk-pixels`: one 3x64x64 CHW frame,
+//! field `pixels`): TD3+TCL's f and g's observation part, and every
+//! baseline's encoders (`a_f`, `c_f`), are the CNN of `learner::conv`.
+//! Tiny batches (N = 2, T = 4) keep these fast.
 
 mod common;
 
@@ -25,7 +26,11 @@ fn spec() -> EnvSpec {
 }
 
 fn config() -> Config {
-    tiny_config("td3-tcl", N as usize, 2, 2)
+    config_of("td3-tcl")
+}
+
+fn config_of(algo: &str) -> Config {
+    tiny_config(algo, N as usize, 2, 2)
 }
 
 fn learner(seed: u64) -> Learner {
@@ -180,4 +185,63 @@ fn time_update_at_n64_t16() {
     }
     let ms = start.elapsed().as_secs_f64() * 1e3 / iters as f64;
     println!("pixels td3-tcl N=64 T=16 threads={}: {ms:.0} ms/update", c.learner.threads);
+}
+
+const BASELINES: [&str; 6] = ["td3", "td3-lstm", "sac", "sac-lstm", "ppo", "ppo-lstm"];
+
+/// Every baseline encodes pixels with the CNN on both sides (no MLP on 12288
+/// raw floats): the actor's `a_f` and the critics' (value net's) own `c_f`.
+#[test]
+fn baselines_encode_images_with_their_own_cnns_and_act_as_the_learner() {
+    for algo in BASELINES {
+        let cfg = config_of(algo);
+        let mut l = Learner::new(&cfg, &spec(), Device::Cpu, 3).unwrap();
+        let p = l.online_params();
+        for side in ["actor/a_f", "critic/c_f"] {
+            assert_eq!(p[&format!("{side}.conv0.w")].size(), [32, 3, 3, 3], "{algo} {side}");
+            assert_eq!(p[&format!("{side}.l0.w")].size(), [32 * 29 * 29, 5], "{algo} {side}");
+        }
+        let widest = p.values().map(|t| t.size()[0]).filter(|&r| r == OBS as i64).count();
+        assert_eq!(widest, 0, "{algo}: no layer takes the raw pixels");
+        let b = batch(&l, 4);
+        for i in 0..2 {
+            let s = l.update(&b).unwrap();
+            assert!(s.critic_loss.is_finite() && s.grad_norm_critic.is_finite(), "{algo} update {i}: {s:?}");
+        }
+        let mut net = ActingNet::new(&cfg.learner, &spec(), Device::Cpu).unwrap();
+        assert_eq!(net.layout(), l.acting_layout(), "{algo}");
+        net.load_flat(&l.acting_snapshot(SnapshotSource::Online)).unwrap();
+        let want = l.window_actions(&b, SnapshotSource::Online).unwrap();
+        let mut st = net.initial_state(N);
+        for t in 0..b.t() {
+            let first: Vec<bool> = Vec::<f32>::try_from(b.first.select(1, t)).unwrap().iter().map(|f| *f > 0.5).collect();
+            let (a, next) = net.act_step(&b.obs.select(1, t), &b.prev_action.select(1, t), &first, &st).unwrap();
+            let d = (a - want.select(1, t)).abs().max().double_value(&[]);
+            assert!(d < 1e-4, "{algo} step {t}: {d}");
+            st = next;
+        }
+    }
+}
+
+/// The critic (value) loss moves the critics' CNN and never the actor's;
+/// the actor loss moves the actor's CNN and never the critics'.
+#[test]
+fn baselines_gradient_flow_with_the_cnn() {
+    for algo in BASELINES {
+        for (losses, own, other) in [
+            (Losses { critic: true, actor: false, tcl: false }, "critic/", "actor/"),
+            (Losses { critic: false, actor: true, tcl: false }, "actor/", "critic/"),
+        ] {
+            let mut c = config_of(algo);
+            c.learner.policy_delay = 1;
+            let mut l = Learner::new(&c, &spec(), Device::Cpu, 5).unwrap();
+            let b = batch(&l, 6);
+            let before = l.online_params();
+            l.update_with(&b, losses).unwrap();
+            let got = changed(&before, &l.online_params());
+            let side = if own == "actor/" { "a_f" } else { "c_f" };
+            assert!(got.iter().any(|k| *k == format!("{own}{side}.conv0.w")), "{algo} {losses:?}: {got:?}");
+            assert!(!got.iter().any(|k| k.starts_with(other)), "{algo} {losses:?}: {got:?}");
+        }
+    }
 }
