@@ -320,8 +320,23 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         }
         (false, false) => cfg.run.run_id.clone(),
     };
+    // One launcher per run directory and per run id: a second launch (or
+    // resume) of a live run is refused (held until this function returns,
+    // released by the kernel on a kill). A fresh directory made for a
+    // refused launch goes again.
+    let locks = proto::transport::RoleLock::at(&run.root.join(".launch.lock"), &format!("run directory {}", run.root.display()))
+        .and_then(|dir| Ok((dir, proto::transport::RoleLock::acquire(&run_id, "launcher")?)));
+    let _locks = match locks {
+        Ok(l) => l,
+        Err(e) => {
+            if resumed.is_none() {
+                let _ = std::fs::remove_dir_all(&run.root);
+            }
+            return Err(e.into());
+        }
+    };
     // Leftovers of crashed processes from earlier runs go first.
-    Transport::open(&run_id, "launcher", Sizing::from_config(&cfg))?.cleanup_dead_nodes();
+    Transport::open(&run_id, "launcher-start", Sizing::from_config(&cfg))?.cleanup_dead_nodes();
     let config = run.config().to_string_lossy().into_owned();
     let ckpt = run.checkpoints().to_string_lossy().into_owned();
     let remaining = if cfg.actor.total_env_steps == 0 { 0 } else { cfg.actor.total_env_steps.saturating_sub(base.env_steps).max(1) };
@@ -404,7 +419,9 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     let mut bar = StatusBar::new(cfg.actor.total_env_steps, base.env_steps, tty);
     let mut done_at: Option<Instant> = None;
     let mut readers = Vec::new();
-    while !stop.load(Ordering::Relaxed) {
+    // A child that failed in a way no restart cures (crate::exit).
+    let mut fatal: Option<String> = None;
+    while !stop.load(Ordering::Relaxed) && fatal.is_none() {
         // Start or restart what is not running.
         for p in procs.iter_mut() {
             if p.child.is_none() && !p.finished && Instant::now() >= p.next_start {
@@ -417,6 +434,10 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
                     p.child = None;
                     let done_role = matches!(p.role, Process::Actor(_)) || (p.role == Process::Learner && cfg.learner.max_updates > 0);
                     if st.success() && done_role {
+                        p.finished = true;
+                    } else if st.code() == Some(crate::exit::PERMANENT) {
+                        let log = run.logs().join(format!("{}.log", p.role.name()));
+                        fatal = Some(format!("{} failed and a restart cannot cure it: {} (log: {})", p.role.name(), last_error(&log), log.display()));
                         p.finished = true;
                     } else {
                         p.restarts += 1;
@@ -484,7 +505,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         std::thread::sleep(Duration::from_millis(50));
     }
     bar.finish();
-    let interrupted = stop.load(Ordering::Relaxed);
+    let interrupted = stop.load(Ordering::Relaxed) || fatal.is_some();
     // Stop in order: actors (they flush to the replay), learner, replay.
     for role_is in [|r: Process| matches!(r, Process::Actor(_)), |r: Process| r == Process::Learner, |r: Process| r == Process::Replay] {
         for p in procs.iter_mut().filter(|p| role_is(p.role)) {
@@ -511,10 +532,19 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     tb.flush()?;
     run.save_progress(&Progress { run_id: run_id.clone(), env_steps: status.env_steps(base.env_steps), episodes: status.episodes + base.episodes, updates: status.updates(), wall_s: t, finished: !interrupted })?;
     Transport::open(&run_id, "launcher-end", Sizing::from_config(&cfg))?.cleanup_dead_nodes();
+    if let Some(f) = fatal {
+        anyhow::bail!("{f}");
+    }
     if interrupted {
         eprintln!("tcl launch: stopped; checkpoints in {}; continue with `tcl launch --resume {}`", run.checkpoints().display(), run.root.display());
     }
     Ok(run.root.clone())
+}
+
+/// The last `error: ...` line of a process log (or a note that there is none).
+fn last_error(log: &std::path::Path) -> String {
+    let text = std::fs::read_to_string(log).unwrap_or_default();
+    text.lines().rev().find(|l| l.starts_with("error:")).map(|l| l.trim_start_matches("error:").trim().to_string()).unwrap_or_else(|| "no error line in its log".into())
 }
 
 fn set_arg(args: &mut [String], key: &str, value: &str) {
@@ -538,7 +568,7 @@ impl LaunchCmd {
             (_, Some(dir)) => {
                 let run = RunDir::open(dir)?;
                 let cfg = run.load_config()?;
-                let p = run.load_progress().unwrap_or_default();
+                let p = run.resume_progress()?;
                 (cfg, run, Some(p))
             }
             (Some(c), None) => {

@@ -28,6 +28,7 @@ mod cmd_env;
 mod cmd_learner;
 mod cmd_replay;
 mod eval;
+mod exit;
 mod launch;
 mod metadata;
 mod plan;
@@ -121,7 +122,7 @@ fn main() {
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
-        std::process::exit(1);
+        std::process::exit(exit::code(&e));
     }
 }
 

@@ -145,17 +145,62 @@ impl RunDir {
         toml::from_str(&text).with_context(|| format!("parse {}", p.display()))
     }
 
-    /// Writes progress atomically.
+    /// The progress a resumed run continues from. A run that never wrote
+    /// `progress.toml` and has no checkpoints (stopped in its first
+    /// second) starts at zero; a missing file beside checkpoints, or one
+    /// that does not parse, is an error naming it: the run's env-step and
+    /// episode counts would silently restart at 0.
+    pub fn resume_progress(&self) -> Result<Progress> {
+        let p = self.progress();
+        if !p.exists() {
+            // Lock files (dot files) are not checkpoints.
+            let ckpts = std::fs::read_dir(self.checkpoints())
+                .map(|d| d.flatten().any(|e| !e.file_name().to_string_lossy().starts_with('.')))
+                .unwrap_or(false);
+            anyhow::ensure!(
+                !ckpts,
+                "{} is missing but {} holds checkpoints: resuming would restart the run's env-step and episode counts at 0 (restore the file, or start a new run)",
+                p.display(),
+                self.checkpoints().display()
+            );
+            return Ok(Progress::default());
+        }
+        self.load_progress()
+    }
+
+    /// Writes progress durably ([`proto::durable`]).
     pub fn save_progress(&self, p: &Progress) -> Result<()> {
-        let tmp = self.progress().with_extension("tmp");
-        std::fs::write(&tmp, toml::to_string(p)?)?;
-        std::fs::rename(&tmp, self.progress())?;
-        Ok(())
+        let path = self.progress();
+        proto::durable::write_atomic(&path, toml::to_string(p)?.as_bytes()).with_context(|| format!("write {}", path.display()))
     }
 }
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    #[test]
+    fn resuming_never_silently_restarts_the_counts() {
+        let root = std::env::temp_dir().join(format!("tcl-rundir-progress-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(&root).unwrap();
+        let d = RunDir { root: root.clone() };
+        // Stopped before its first progress: zero.
+        assert_eq!(d.resume_progress().unwrap().env_steps, 0);
+        let p = Progress { env_steps: 1234, episodes: 6, ..Default::default() };
+        d.save_progress(&p).unwrap();
+        assert_eq!(d.resume_progress().unwrap().env_steps, 1234);
+        std::fs::write(d.progress(), "env_steps = [").unwrap();
+        let e = format!("{:#}", d.resume_progress().unwrap_err());
+        assert!(e.contains("progress.toml") && e.contains("parse"), "{e}");
+        std::fs::remove_file(d.progress()).unwrap();
+        std::fs::create_dir_all(d.checkpoints()).unwrap();
+        std::fs::write(d.replay_checkpoint(), b"x").unwrap();
+        let e = format!("{:#}", d.resume_progress().unwrap_err());
+        assert!(e.contains("progress.toml is missing") && e.contains("checkpoints"), "{e}");
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
     #[test]
     fn timestamp_has_the_documented_shape() {
         let t = super::timestamp();

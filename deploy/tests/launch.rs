@@ -126,6 +126,23 @@ fn two_launches_at_once_with_free_ports_do_not_collide() {
     ports.sort();
     ports.dedup();
     assert_eq!(ports.len(), 10, "every process of both runs on its own port: {ports:?}");
+    // An explicit run id is one live run: a second launch with it while
+    // the first lives is refused with the holder's pid, and leaves no
+    // run directory behind; a resume of a live run directory too.
+    let mut first = launch(&[c, "--set", "run.run_id=twin-fixed-id", "--set", "actor.total_env_steps=4000"]);
+    let live = (0..200).find_map(|_| {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        run_dirs(&dir, "twin-run.run_id=twin-fixed-id").into_iter().find(|r| progress(r).is_some())
+    });
+    let live = live.expect("the first launch runs");
+    let out = Command::new(TCL).args(["launch", c, "--set", "run.run_id=twin-fixed-id", "--quiet"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("already has a live launcher") && err.contains(&first.0.id().to_string()), "{err}");
+    assert_eq!(run_dirs(&dir, "twin-run.run_id=twin-fixed-id").len(), 1, "the refused launch left its directory");
+    let out = Command::new(TCL).args(["launch", "--resume"]).arg(&live).arg("--quiet").output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("in use by a live process"), "{err}");
+    assert!(first.0.wait().unwrap().success());
 }
 
 #[test]
@@ -266,6 +283,19 @@ fn launch_trains_stops_on_sigint_and_resumes() {
         assert!(out.status.success(), "offline run from {} failed: {}", dataset.display(), String::from_utf8_lossy(&out.stderr));
         assert!(stdout.contains("eval: return") && stdout.contains("60 updates"), "{stdout}");
     }
+    // A dataset smaller than replay.min_size is an error, not a learner
+    // that waits forever.
+    let small = std::fs::read_to_string(dir.join("offline0.toml")).unwrap().replace("min_size = 100\n", "min_size = 100000\n").replace("name = \"offline0\"", "name = \"too-small\"");
+    let small = merge_sections(&small);
+    let path = dir.join("too-small.toml");
+    std::fs::write(&path, small).unwrap();
+    let start = std::time::Instant::now();
+    let out = Command::new(TCL).args(["launch", path.to_str().unwrap(), "--quiet"]).output().unwrap();
+    let all = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(!out.status.success(), "{all}");
+    let logs = std::fs::read_dir(run_dirs(&dir, "too-small")[0].join("logs")).unwrap().flatten().map(|e| std::fs::read_to_string(e.path()).unwrap_or_default()).collect::<String>();
+    assert!(format!("{all}{logs}").contains("fewer than replay.min_size = 100000"), "{all}\n{logs}");
+    assert!(start.elapsed() < std::time::Duration::from_secs(60), "took {:?}", start.elapsed());
 }
 
 /// Joins repeated `[section]` blocks of a TOML text into the first one.

@@ -26,7 +26,7 @@ pub struct ActingFile {
     pub params: Vec<f32>,
 }
 
-/// Writes an acting snapshot atomically (temp file, then rename).
+/// Writes an acting snapshot durably ([`proto::durable`]).
 pub fn save(path: &Path, layout_hash: u64, version: u64, updates: u64, params: &[f32]) -> Result<()> {
     let mut b = Vec::with_capacity(40 + 4 * params.len() + 4);
     b.extend_from_slice(MAGIC);
@@ -38,10 +38,7 @@ pub fn save(path: &Path, layout_hash: u64, version: u64, updates: u64, params: &
     }
     let crc = crc32fast::hash(&b);
     b.extend_from_slice(&crc.to_le_bytes());
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, &b).map_err(|source| LearnerError::Io { path: tmp.clone(), source })?;
-    std::fs::rename(&tmp, path).map_err(|source| LearnerError::Io { path: path.to_owned(), source })?;
-    Ok(())
+    proto::durable::write_atomic(path, &b).map_err(|source| LearnerError::Io { path: path.to_owned(), source })
 }
 
 /// Reads an acting snapshot back; a wrong magic, length or CRC is an error naming the file.
@@ -124,10 +121,7 @@ pub fn save_safetensors(path: &Path, layout: &[(String, Vec<i64>)], params: &[f3
     for x in params {
         b.extend_from_slice(&x.to_le_bytes());
     }
-    let tmp = path.with_extension("safetensors.tmp");
-    std::fs::write(&tmp, &b).map_err(|source| LearnerError::Io { path: tmp.clone(), source })?;
-    std::fs::rename(&tmp, path).map_err(|source| LearnerError::Io { path: path.to_owned(), source })?;
-    Ok(())
+    proto::durable::write_atomic(path, &b).map_err(|source| LearnerError::Io { path: path.to_owned(), source })
 }
 
 #[cfg(test)]

@@ -133,10 +133,22 @@ pub fn run(
     let lc = &cfg.learner;
     let device = device_from_config(lc)?;
     let mut l = Learner::new(cfg, &opts.plan.spec, device, cfg.run.seed)?;
+    // One learner writes a checkpoint directory at a time (a resumed run's
+    // new learner waits, by restarts, for a killed launch's old one to go).
+    let _dir_lock = match &opts.checkpoint_dir {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).map_err(|source| crate::LearnerError::Io { path: dir.clone(), source })?;
+            Some(proto::transport::RoleLock::at(&dir.join(".learner.lock"), &format!("learner checkpoint {}", dir.display()))?)
+        }
+        None => None,
+    };
     if let Some(dir) = &opts.checkpoint_dir {
-        if dir.join(crate::checkpoint::MANIFEST_FILE).exists() {
-            l.load_checkpoint(dir)?;
-            say(&format!("restored at {} updates from {}", l.updates(), dir.display()));
+        if Learner::has_checkpoint(dir) {
+            let r = l.load_checkpoint(dir)?;
+            if let Some(why) = &r.skipped {
+                say(&format!("the newest checkpoint generation is unusable ({why}); using the previous one"));
+            }
+            say(&format!("restored at {} updates from {}", r.updates, r.manifest.display()));
         }
     }
     let restored_updates = l.updates();
@@ -187,7 +199,12 @@ pub fn run(
             }
         }
         if lc.checkpoint_every > 0 && l.updates() % lc.checkpoint_every as u64 == 0 {
-            save(opts, &l, &snaps)?;
+            // A failed periodic checkpoint keeps the previous generation and
+            // training going; the one at shutdown reports its error.
+            if let Err(e) = save(opts, &l, &snaps) {
+                metrics.checkpoint_errors.inc();
+                say(&format!("checkpoint at {} updates failed, the previous one kept: {e}", l.updates()));
+            }
         }
         if last_report.elapsed() >= REPORT_EVERY {
             let rate = (l.updates() - last_updates) as f64 / last_report.elapsed().as_secs_f64();

@@ -31,7 +31,9 @@ impl Versions {
         let reserved = match &path {
             Some(p) if p.exists() => {
                 let text = std::fs::read_to_string(p).map_err(|e| io(p, e))?;
-                text.trim().parse::<u64>().map_err(|_| LearnerError::checkpoint(p, format!("{:?} is not a version count", text.trim())))?
+                // Written durably (whole or not at all): anything else is
+                // outside damage, and guessing could reuse a version.
+                text.trim().parse::<u64>().map_err(|_| LearnerError::checkpoint(p, format!("{:?} is not a version count (damaged: the versions this learner may use are unknown; delete the file to number from the checkpoint's again, and restart the actors with it)", text.trim())))?
             }
             _ => 0,
         };
@@ -44,9 +46,8 @@ impl Versions {
         if v >= self.reserved {
             self.reserved = v + VERSION_BLOCK;
             if let Some(p) = &self.path {
-                let tmp = p.with_extension("tmp");
-                std::fs::write(&tmp, format!("{}\n", self.reserved)).map_err(|e| io(&tmp, e))?;
-                std::fs::rename(&tmp, p).map_err(|e| io(p, e))?;
+                // Durable before any version of the block is used.
+                proto::durable::write_atomic(p, format!("{}\n", self.reserved).as_bytes()).map_err(|e| io(p, e))?;
             }
         }
         self.next += 1;

@@ -150,10 +150,95 @@ fn checkpoint_of_another_network_or_corrupt_file_is_rejected_without_changes() {
     let e = wider.load_checkpoint(&dir).unwrap_err().to_string();
     assert!(e.contains("layout"), "{e}");
     assert_bit_equal(&before, &state(&wider));
-    std::fs::write(dir.join("learner.safetensors"), b"not a safetensors file").unwrap();
+    // A refused generation is not skipped for an older one.
+    a.save_checkpoint(&dir).unwrap();
+    let e = other.load_checkpoint(&dir).unwrap_err().to_string();
+    assert!(e.contains("algo"), "{e}");
+    // Both generations damaged: an error naming the directory and both causes.
+    for m in ["learner.toml", "learner.prev.toml"] {
+        let t = Learner::read_manifest_file(&dir.join(m)).unwrap().tensors;
+        std::fs::write(dir.join(t), b"not a safetensors file").unwrap();
+    }
     let mut same = learner("td3-tcl", 2);
+    let before = state(&same);
     let e = same.load_checkpoint(&dir).unwrap_err();
     assert!(matches!(e, LearnerError::Checkpoint { .. }), "{e}");
+    assert!(e.to_string().contains("no usable generation") && e.to_string().contains("CRC-32"), "{e}");
+    assert_bit_equal(&before, &state(&same));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Generations: a save keeps the previous one; a damaged newest generation
+/// (tensors torn, missing, or a manifest that does not parse) falls back to
+/// the previous one and says why; old tensors files are deleted; a format-1
+/// checkpoint (one `learner.safetensors`, no CRC) still loads.
+#[test]
+fn a_damaged_newest_checkpoint_falls_back_to_the_previous_generation() {
+    let dir = std::env::temp_dir().join(format!("learner-ckpt-gen-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut a = learner("td3-lstm", 3);
+    let b1 = batch(&a, 1);
+    a.update(&b1).unwrap();
+    a.save_checkpoint(&dir).unwrap();
+    let gen1 = state(&a);
+    a.update(&b1).unwrap();
+    a.save_checkpoint(&dir).unwrap();
+    a.update(&b1).unwrap();
+    a.save_checkpoint(&dir).unwrap();
+    let mut files: Vec<String> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    files.sort();
+    assert_eq!(files, ["learner-g00000002.safetensors", "learner-g00000003.safetensors", "learner.prev.toml", "learner.toml"]);
+    let newest = dir.join("learner-g00000003.safetensors");
+    let good = std::fs::read(&newest).unwrap();
+    let mut torn = good.clone();
+    torn.truncate(good.len() / 2);
+    for (what, damage) in [("torn", Some(torn)), ("missing", None)] {
+        match damage {
+            Some(bytes) => std::fs::write(&newest, bytes).unwrap(),
+            None => std::fs::remove_file(&newest).unwrap(),
+        }
+        let mut b = learner("td3-lstm", 9);
+        let r = b.load_checkpoint(&dir).unwrap();
+        assert_eq!((r.updates, r.manifest.file_name().unwrap().to_str().unwrap()), (2, "learner.prev.toml"), "{what}");
+        assert!(r.skipped.as_deref().is_some_and(|w| w.contains("learner-g00000003")), "{what}: {r:?}");
+    }
+    std::fs::write(&newest, &good).unwrap();
+    let mut b = learner("td3-lstm", 9);
+    assert_eq!(b.load_checkpoint(&dir).unwrap().skipped, None);
+    assert_eq!(b.updates(), 3);
+    std::fs::write(dir.join("learner.toml"), b"format = [").unwrap();
+    let mut c = learner("td3-lstm", 9);
+    let r = c.load_checkpoint(&dir).unwrap();
+    assert!(r.skipped.as_deref().is_some_and(|w| w.contains("does not parse")), "{r:?}");
+    // Saving over a damaged newest generation keeps the whole fallback.
+    c.update(&b1).unwrap();
+    c.save_checkpoint(&dir).unwrap();
+    let prev = Learner::read_manifest_file(&dir.join("learner.prev.toml")).unwrap();
+    assert_eq!((prev.updates, prev.tensors.as_str()), (2, "learner-g00000002.safetensors"));
+    assert_eq!(Learner::read_manifest(&dir).unwrap().updates, 3);
+    assert!(dir.join("learner-g00000002.safetensors").exists());
+    // Format 1: the tensors in learner.safetensors, a manifest without CRC.
+    std::fs::remove_dir_all(&dir).unwrap();
+    let mut one = learner("td3-lstm", 3);
+    one.update(&b1).unwrap();
+    one.save_checkpoint(&dir).unwrap();
+    assert_bit_equal(&gen1, &state(&one));
+    std::fs::rename(dir.join("learner-g00000001.safetensors"), dir.join("learner.safetensors")).unwrap();
+    let text = std::fs::read_to_string(dir.join("learner.toml")).unwrap();
+    let v1: String = text
+        .lines()
+        .filter(|l| !l.starts_with("tensors_crc32") && !l.starts_with("generation"))
+        .map(|l| match l {
+            "format = 2" => "format = 1".to_string(),
+            l if l.starts_with("tensors = ") => "tensors = \"learner.safetensors\"".to_string(),
+            l => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(dir.join("learner.toml"), v1).unwrap();
+    let mut b = learner("td3-lstm", 9);
+    assert_eq!(b.load_checkpoint(&dir).unwrap().updates, 1);
+    assert_bit_equal(&gen1, &state(&b));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -7,6 +7,7 @@
 //! - [`choices`]: the config's enumerated values (algorithm, device,
 //!   snapshot source, task) as types.
 //! - [`config`]: the TOML config schema, its defaults and validation.
+//! - [`durable`]: files replaced whole or not at all, fsynced.
 //! - [`metrics`]: one way to declare a process's Prometheus metrics.
 //! - [`plan`]: the config resolved with its task's spec: batch layout,
 //!   service sizes, actor count, metrics ports.
@@ -22,6 +23,7 @@
 
 pub mod choices;
 pub mod config;
+pub mod durable;
 pub mod metrics;
 pub mod plan;
 pub mod report;

@@ -101,6 +101,7 @@ process_metrics! {
         episodes_served: Counter = "On-policy: episodes served (each once)",
         episodes_dropped: Family<ReasonLabel, Counter> = "On-policy: episodes dropped unserved, by reason (stale: acted by a snapshot more than learner.max_policy_lag behind; evicted; unusable: longer than a window or not stored whole)",
         checkpoints: Counter = "Checkpoints written",
+        checkpoint_errors: Counter = "Periodic checkpoints that failed (I/O; retried at the next period, the previous file kept)",
         checkpoint_seconds: GaugeF = "Duration of the last checkpoint",
     }
 }
@@ -125,6 +126,7 @@ process_metrics! {
         grad_norm_encoder: GaugeF = "Gradient norm of the encoders",
         grad_norm_critic: GaugeF = "Gradient norm of the critics",
         grad_norm_actor: GaugeF = "Gradient norm of the actor",
+        checkpoint_errors: Counter = "Periodic checkpoints that failed (I/O; retried at the next one, the previous generation kept)",
     }
 }
 

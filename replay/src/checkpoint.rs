@@ -88,7 +88,9 @@ impl<W: Write> Write for CrcWriter<W> {
 /// Writes `store` (+ limiter, rng) to `path` atomically.
 pub fn save(path: &Path, store: &SequenceStore, limiter: LimiterState, rng: [u64; 4], note: &str) -> Result<(), CheckpointError> {
     let io = |source| CheckpointError::Io { path: path.to_owned(), source };
-    let tmp = path.with_extension("tmp");
+    // Unique to this call: an export and a checkpoint of one path never
+    // share a temporary.
+    let tmp = proto::durable::temp_path(path);
     let meta = Meta {
         format: FORMAT,
         dims: store.dims(),
@@ -103,33 +105,37 @@ pub fn save(path: &Path, store: &SequenceStore, limiter: LimiterState, rng: [u64
     };
     let meta_bytes = bincode::serde::encode_to_vec(&meta, bincode::config::standard())
         .map_err(|e| CheckpointError::Meta { path: path.to_owned(), msg: e.to_string() })?;
-    let file = std::fs::File::create(&tmp).map_err(io)?;
+    // On any I/O error the temporary goes and `path` stays as it was.
+    if let Err(e) = write_body(&tmp, &meta_bytes, store) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io(e));
+    }
+    proto::durable::commit(&tmp, path).map_err(io)
+}
+
+/// Magic, metadata and every stored transition oldest first, then the CRC.
+fn write_body(tmp: &Path, meta_bytes: &[u8], store: &SequenceStore) -> std::io::Result<()> {
+    let file = std::fs::File::create(tmp)?;
     let mut w = CrcWriter { inner: BufWriter::with_capacity(1 << 20, file), crc: crc32fast::Hasher::new() };
-    w.write_all(MAGIC).map_err(io)?;
-    w.write_all(&(meta_bytes.len() as u64).to_le_bytes()).map_err(io)?;
-    w.write_all(&meta_bytes).map_err(io)?;
+    w.write_all(MAGIC)?;
+    w.write_all(&(meta_bytes.len() as u64).to_le_bytes())?;
+    w.write_all(meta_bytes)?;
     let d = store.dims();
     for i in 0..store.len() {
         let s = store.slot_of_age(i);
-        write_f32s(&mut w, &store.obs[s * d.obs..(s + 1) * d.obs]).map_err(io)?;
-        write_f32s(&mut w, &store.action[s * d.act..(s + 1) * d.act]).map_err(io)?;
-        w.write_all(&store.reward[s].to_le_bytes()).map_err(io)?;
-        w.write_all(&store.log_prob[s].to_le_bytes()).map_err(io)?;
-        w.write_all(&store.flags[s].to_le_bytes()).map_err(io)?;
-        w.write_all(&store.policy_version[s].to_le_bytes()).map_err(io)?;
+        write_f32s(&mut w, &store.obs[s * d.obs..(s + 1) * d.obs])?;
+        write_f32s(&mut w, &store.action[s * d.act..(s + 1) * d.act])?;
+        w.write_all(&store.reward[s].to_le_bytes())?;
+        w.write_all(&store.log_prob[s].to_le_bytes())?;
+        w.write_all(&store.flags[s].to_le_bytes())?;
+        w.write_all(&store.policy_version[s].to_le_bytes())?;
         let next = store.next_age(s).map(|a| a as u32).unwrap_or(u32::MAX);
-        w.write_all(&next.to_le_bytes()).map_err(io)?;
+        w.write_all(&next.to_le_bytes())?;
     }
     let crc = w.crc.clone().finalize();
     let mut inner = w.inner;
-    inner.write_all(&crc.to_le_bytes()).map_err(io)?;
-    let file = inner.into_inner().map_err(|e| io(e.into_error()))?;
-    file.sync_all().map_err(io)?;
-    drop(file);
-    std::fs::rename(&tmp, path).map_err(io)?;
-    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::File::open(dir).and_then(|d| d.sync_all()).map_err(io)?;
-    }
+    inner.write_all(&crc.to_le_bytes())?;
+    inner.into_inner().map_err(|e| e.into_error())?;
     Ok(())
 }
 
@@ -349,6 +355,8 @@ mod tests {
         let e = load(&p, Some(Dims { obs: 4, act: 1 }), None).err().unwrap();
         assert!(matches!(e, CheckpointError::Dims { .. }), "{e}");
         // No temp file left behind by a good save.
-        assert!(!p.with_extension("tmp").exists());
+        let dir = p.parent().unwrap();
+        let stray: Vec<_> = std::fs::read_dir(dir).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
+        assert!(stray.is_empty(), "{stray:?}");
     }
 }

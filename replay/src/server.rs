@@ -58,6 +58,8 @@ pub enum ServerError {
     Minari(#[from] crate::minari::MinariError),
     #[error("replay.capacity = {capacity} transitions of {per} bytes needs {need_gib:.1} GiB, but only {avail_gib:.1} GiB of memory is available: lower replay.capacity")]
     Memory { capacity: usize, per: usize, need_gib: f64, avail_gib: f64 },
+    #[error("{path}: {have} transitions, fewer than replay.min_size = {min_size}: with no actors to add more the learner would wait forever (lower replay.min_size or use a larger dataset)")]
+    DatasetTooSmall { path: PathBuf, have: usize, min_size: usize },
 }
 
 impl ServerOptions {
@@ -160,6 +162,9 @@ impl Replay {
             (None, Some(d)) => {
                 // A dataset brings transitions, not the limiter or RNG of the run that made it.
                 let store = load_dataset(d, dims, r.capacity)?;
+                if opts.offline && store.len() < r.min_size {
+                    return Err(ServerError::DatasetTooSmall { path: d.clone(), have: store.len(), min_size: r.min_size });
+                }
                 restored = store.len();
                 store
             }
@@ -199,6 +204,15 @@ fn replay_report(replay: &Replay, summary: &Summary, metrics: &ReplayMetrics) ->
 /// Runs until `stop` is set; checkpoints at the end. `report` hears a
 /// [`Report::Replay`] about once a second.
 pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut report: impl FnMut(&Report)) -> Result<Summary, ServerError> {
+    // One replay writes a checkpoint file at a time.
+    let _ckpt_lock = match &opts.checkpoint {
+        Some(p) => {
+            let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let lock = p.with_file_name(format!(".{name}.lock"));
+            Some(proto::transport::RoleLock::at(&lock, &format!("replay checkpoint {}", p.display()))?)
+        }
+        None => None,
+    };
     let (mut replay, restored) = Replay::open(opts)?;
     if restored > 0 {
         let from = opts.checkpoint.as_ref().filter(|p| p.exists()).or(opts.dataset.as_ref()).unwrap();
@@ -316,7 +330,13 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
         }
         if let (Some(every), Some(path)) = (every, &opts.checkpoint) {
             if last_ckpt.elapsed() >= every {
-                checkpoint_now(&replay, path, opts, metrics, &mut summary)?;
+                // A failed periodic checkpoint (disk full, say) keeps the
+                // previous file and the replay running; the final one at
+                // shutdown reports its error.
+                if let Err(e) = checkpoint_now(&replay, path, opts, metrics, &mut summary) {
+                    metrics.checkpoint_errors.inc();
+                    eprintln!("replay: checkpoint failed, kept the previous one, retrying in {every:?}: {e}");
+                }
                 last_ckpt = Instant::now();
             }
         }

@@ -30,11 +30,15 @@ const NON_FINITE: &str =
 
 /// How deep arrays and objects may nest (the protocol needs 4).
 const MAX_DEPTH: usize = 64;
+/// Values one document may hold: 2^20, far above any layout (a 64x64 RGB
+/// observation is 12,288 numbers) and far below what a 64 MiB frame of
+/// `[0,0,...]` would otherwise become (~32M values, ~2 GB parsed).
+pub const MAX_VALUES: usize = 1 << 20;
 
 impl Json {
     /// Parses one JSON document (surrounding whitespace allowed).
     pub fn parse(text: &str) -> Result<Json, String> {
-        let mut p = Parser { s: text.as_bytes(), i: 0 };
+        let mut p = Parser { s: text.as_bytes(), i: 0, values: 0 };
         p.ws();
         let v = p.value(0)?;
         p.ws();
@@ -76,6 +80,8 @@ impl Json {
 struct Parser<'a> {
     s: &'a [u8],
     i: usize,
+    /// Values parsed so far (bounded by [`MAX_VALUES`]).
+    values: usize,
 }
 
 impl Parser<'_> {
@@ -105,6 +111,10 @@ impl Parser<'_> {
     fn value(&mut self, depth: usize) -> Result<Json, String> {
         if depth > MAX_DEPTH {
             return Err(self.err("nested too deeply"));
+        }
+        self.values += 1;
+        if self.values > MAX_VALUES {
+            return Err(self.err(&format!("more than {MAX_VALUES} values in one document")));
         }
         match self.s.get(self.i) {
             None => Err(self.err("unexpected end of text, expected a value")),
@@ -328,6 +338,12 @@ mod tests {
         assert!(e.contains("allow_nan=False"), "{e}");
         let deep = "[".repeat(100) + &"]".repeat(100);
         assert!(Json::parse(&deep).unwrap_err().contains("deeply"));
+        // A document of more values than any layout needs is refused while
+        // it is read, before it becomes gigabytes of parsed values.
+        let many = |n: usize| format!("[{}0]", "0,".repeat(n - 1));
+        assert!(Json::parse(&many(MAX_VALUES - 1)).is_ok());
+        let e = Json::parse(&many(MAX_VALUES)).unwrap_err();
+        assert!(e.contains("more than 1048576 values"), "{e}");
     }
 
     #[test]

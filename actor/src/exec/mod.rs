@@ -35,7 +35,7 @@ pub use protocol::{ProtocolError, MAX_FRAME_BYTES, PROTOCOL_VERSION};
 pub use watchdog::{WatchState, Watchdog};
 
 use std::collections::VecDeque;
-use std::io::{BufRead, BufReader, Write};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, ChildStdout, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -523,7 +523,7 @@ impl ExecEnv {
         let stdin = child.stdin.take().expect("piped stdin");
         let stdout = child.stdout.take().expect("piped stdout");
         let stderr = child.stderr.take().expect("piped stderr");
-        let (tx, rx) = mpsc::channel();
+        let (tx, rx) = mpsc::sync_channel(FRAMES_AHEAD);
         spawn_reader(stdout, tx, pid);
         let (done_tx, stderr_done) = mpsc::channel();
         spawn_stderr(stderr, pid, self.sink.clone(), self.tail.clone(), self.opts.stderr_tail, done_tx);
@@ -568,6 +568,10 @@ impl ExecEnv {
         // Dropping the writer closes the driver's stdin once the queued
         // frames are written: end of input means "close" too.
         self.shared.link.lock().unwrap_or_else(|p| p.into_inner()).take();
+        // Nobody reads its frames any more: a reader blocked on the bounded
+        // channel is released, so the driver never blocks on its stdout
+        // instead of seeing the close.
+        drop(d.rx);
         let grace = self.opts.close_grace;
         let status = wait_exit(&mut d.child, grace)
             .or_else(|| {
@@ -807,7 +811,15 @@ fn signal_group(child: &mut Child, sig: libc::c_int) {
     }
 }
 
-fn spawn_reader(stdout: ChildStdout, tx: mpsc::Sender<Incoming>, pid: u32) {
+/// Frames read ahead of the actor: the protocol is request/reply, so one
+/// is in flight and a few are stale replies; when the actor reads none
+/// (a watchdog pause) the reader blocks and the driver's stdout pipe fills,
+/// instead of memory growing with whatever the driver writes.
+const FRAMES_AHEAD: usize = 4;
+/// Longest driver stderr line kept; the rest of a longer line is skipped.
+const MAX_STDERR_LINE: usize = 4096;
+
+fn spawn_reader(stdout: ChildStdout, tx: mpsc::SyncSender<Incoming>, pid: u32) {
     std::thread::Builder::new()
         .name(format!("exec-stdout-{pid}"))
         .spawn(move || {
@@ -842,6 +854,37 @@ fn spawn_writer(mut stdin: ChildStdin, pid: u32) -> mpsc::Sender<Vec<u8>> {
     tx
 }
 
+/// The next line of `r` without its line end, at most [`MAX_STDERR_LINE`]
+/// bytes of it (the rest of a longer line is skipped, a bounded chunk at a
+/// time, and the cut said); None at the end.
+fn capped_line(r: &mut impl BufRead) -> Option<String> {
+    let mut buf = Vec::new();
+    match r.by_ref().take(MAX_STDERR_LINE as u64).read_until(b'\n', &mut buf) {
+        Ok(0) | Err(_) => return None,
+        Ok(_) => {}
+    }
+    let mut line = String::from_utf8_lossy(&buf).trim_end_matches(['\n', '\r']).to_string();
+    if !buf.ends_with(b"\n") && buf.len() == MAX_STDERR_LINE {
+        let mut skipped = 0u64;
+        loop {
+            buf.clear();
+            match r.by_ref().take(MAX_STDERR_LINE as u64).read_until(b'\n', &mut buf) {
+                Ok(0) | Err(_) => break,
+                Ok(n) => skipped += n as u64,
+            }
+            if buf.ends_with(b"\n") {
+                // The line end is not content.
+                skipped -= if buf.ends_with(b"\r\n") { 2 } else { 1 };
+                break;
+            }
+        }
+        if skipped > 0 {
+            line.push_str(&format!(" [line cut at {MAX_STDERR_LINE} bytes, {skipped} more skipped]"));
+        }
+    }
+    Some(line)
+}
+
 fn spawn_stderr(
     stderr: std::process::ChildStderr,
     pid: u32,
@@ -854,14 +897,7 @@ fn spawn_stderr(
         .name(format!("exec-stderr-{pid}"))
         .spawn(move || {
             let mut r = BufReader::new(stderr);
-            let mut buf = Vec::new();
-            loop {
-                buf.clear();
-                match r.read_until(b'\n', &mut buf) {
-                    Ok(0) | Err(_) => break,
-                    Ok(_) => {}
-                }
-                let line = String::from_utf8_lossy(&buf).trim_end_matches(['\n', '\r']).to_string();
+            while let Some(line) = capped_line(&mut r) {
                 match &sink {
                     Sink::Stderr => eprintln!("[driver {pid}] {line}"),
                     Sink::File(f) => {
@@ -978,6 +1014,24 @@ impl Drop for ExecEnv {
 mod tests {
     use super::*;
     use crate::pendulum::{spec, Variant};
+
+    #[test]
+    fn driver_stderr_lines_are_capped_and_the_cut_said() {
+        let long = "x".repeat(3 * MAX_STDERR_LINE + 10);
+        let text = format!("first\r\n{long}\nlast");
+        let mut r = std::io::Cursor::new(text.into_bytes());
+        assert_eq!(capped_line(&mut r).as_deref(), Some("first"));
+        let cut = capped_line(&mut r).unwrap();
+        assert!(cut.starts_with(&"x".repeat(MAX_STDERR_LINE)) && cut.len() < MAX_STDERR_LINE + 100, "{}", cut.len());
+        assert!(cut.ends_with(&format!("[line cut at {MAX_STDERR_LINE} bytes, {} more skipped]", 2 * MAX_STDERR_LINE + 10)), "{}", &cut[MAX_STDERR_LINE..]);
+        assert_eq!(capped_line(&mut r).as_deref(), Some("last"));
+        assert_eq!(capped_line(&mut r), None);
+        // A line of exactly the cap is whole.
+        let exact = "y".repeat(MAX_STDERR_LINE);
+        let mut r = std::io::Cursor::new(format!("{exact}\r\nnext\n").into_bytes());
+        assert_eq!(capped_line(&mut r), Some(exact));
+        assert_eq!(capped_line(&mut r).as_deref(), Some("next"));
+    }
 
     #[test]
     fn check_layout_compares_observation_sizes_and_action_dim() {

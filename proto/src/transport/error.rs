@@ -5,6 +5,12 @@
 pub enum TransportError {
     #[error("run id `{0}` is not 1-64 chars of [A-Za-z0-9_.-]")]
     RunId(String),
+    #[error("run `{run_id}` already has a live {role} (pid {holder}): one process per role and run (stop it, or give this one another run id)")]
+    RoleTaken { run_id: String, role: String, holder: String },
+    #[error("{what} is in use by a live process (pid {holder}; lock {path}): one writer at a time")]
+    Held { what: String, path: String, holder: String },
+    #[error("cannot take the lock {path}: {msg}")]
+    RoleLock { path: String, msg: String },
     #[error("cannot create iceoryx2 node `{name}`: {msg}")]
     Node { name: String, msg: String },
     #[error("cannot open service `{service}`: {msg} (do all processes of the run use the same config?)")]

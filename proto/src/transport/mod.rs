@@ -33,11 +33,13 @@
 mod batches;
 mod error;
 mod params;
+mod role_lock;
 mod transitions;
 
 pub use batches::{BatchError, BatchReceiver, BatchSender};
 pub use error::TransportError;
 pub use params::{ParamsError, ParamsPublisher, ParamsSubscriber};
+pub use role_lock::RoleLock;
 pub use transitions::{Frame, TransitionReceiver, TransitionSender};
 
 use crate::config::Config;
@@ -89,6 +91,7 @@ pub struct Transport {
     node: Node<ipc::Service>,
     run_id: String,
     sizing: Sizing,
+    _role: RoleLock,
 }
 
 fn notifier(name: &str, ev: &EventService) -> Result<iceoryx2::port::notifier::Notifier<ipc::Service>, TransportError> {
@@ -132,6 +135,8 @@ impl Transport {
             return Err(TransportError::RunId(run_id.to_owned()));
         }
         iceoryx2::prelude::set_log_level(LogLevel::Error);
+        // Before the node: a second process of this role never attaches.
+        let role_lock = RoleLock::acquire(run_id, role)?;
         let name = format!("tcl/{run_id}/{role}");
         let node_name: NodeName = name
             .as_str()
@@ -142,7 +147,7 @@ impl Transport {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| TransportError::Node { name: name.clone(), msg: err_string(e) })?;
-        Ok(Transport { node, run_id: run_id.to_owned(), sizing })
+        Ok(Transport { node, run_id: run_id.to_owned(), sizing, _role: role_lock })
     }
 
     pub fn run_id(&self) -> &str {

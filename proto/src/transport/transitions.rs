@@ -121,7 +121,12 @@ impl Transport {
                 published: std::time::Instant::now(),
             }),
             service,
-            shape: FrameShape { run: wire::run_hash(&self.run_id), obs_dim: shape_dims.0, act_dim: shape_dims.1 },
+            shape: FrameShape {
+                run: wire::run_hash(&self.run_id),
+                obs_dim: shape_dims.0,
+                act_dim: shape_dims.1,
+                max_actors: self.sizing.max_publishers as u32,
+            },
             _svc: svc,
             _ack_svc: ack_svc,
         })

@@ -229,6 +229,8 @@ pub struct FrameShape {
     pub run: u64,
     pub obs_dim: u32,
     pub act_dim: u32,
+    /// Actor ids are `0..max_actors` (the run's publishers).
+    pub max_actors: u32,
 }
 
 /// Which transition of a frame: env, episode, step and the frame's seq.
@@ -256,6 +258,8 @@ pub enum FrameError {
     Dims { actor: u32, field: &'static str, got: u32, want: u32 },
     #[error("actor {actor}: payload has {got} floats, header announces {want}")]
     Length { actor: u32, got: usize, want: usize },
+    #[error("actor id {actor} out of range: this run has actor ids 0..{limit}")]
+    Actor { actor: u32, limit: u32 },
     #[error("actor {actor} {at}: {field}[{index}] is not finite ({value})")]
     NonFinite { actor: u32, at: Where, field: &'static str, index: usize, value: f32 },
     #[error("actor {actor} {at}: unknown flag bits {bits:#x}")]
@@ -269,6 +273,7 @@ impl FrameError {
             FrameError::WrongRun { .. } => "wrong_run",
             FrameError::Dims { .. } => "dims",
             FrameError::Length { .. } => "length",
+            FrameError::Actor { .. } => "actor",
             FrameError::NonFinite { .. } => "non_finite",
             FrameError::Flags { .. } => "flags",
         }
@@ -294,6 +299,10 @@ pub fn check_frame(h: &FrameHeader, payload: &[f32], want: &FrameShape) -> Resul
     let actor = h.actor;
     if h.run != want.run {
         return Err(FrameError::WrongRun { actor, got: h.run, want: want.run });
+    }
+    // Per-actor tables (receipts, staging) are indexed by it.
+    if actor >= want.max_actors {
+        return Err(FrameError::Actor { actor, limit: want.max_actors });
     }
     if h.obs_dim != want.obs_dim {
         return Err(FrameError::Dims { actor, field: "obs_dim", got: h.obs_dim, want: want.obs_dim });
@@ -338,7 +347,7 @@ mod tests {
     use super::*;
 
     fn good() -> (FrameHeader, TransitionHeader, Vec<f32>, FrameShape) {
-        let shape = FrameShape { run: run_hash("r"), obs_dim: 3, act_dim: 2 };
+        let shape = FrameShape { run: run_hash("r"), obs_dim: 3, act_dim: 2, max_actors: 8 };
         let f = FrameHeader { run: shape.run, obs_dim: 3, act_dim: 2, count: 1, actor: 4, ..Default::default() };
         let h = TransitionHeader { reward: 1.0, ..decode_record(&f, &[0.0; RECORD_META]) };
         (f, h, vec![0.0; 5], shape)
@@ -383,6 +392,14 @@ mod tests {
         assert_eq!(e.reason(), "length");
         assert_eq!(check_frame(&FrameHeader { obs_dim: 4, ..f }, &[0.0; 16], &s).unwrap_err().reason(), "dims");
         assert_eq!(check_frame(&FrameHeader { run: 7, ..f }, &[0.0; 15], &s).unwrap_err().reason(), "wrong_run");
+        // An actor id beyond the run's publishers (per-actor tables are
+        // indexed by it: u32::MAX once asked staging for ~275 GB).
+        for actor in [8, u32::MAX] {
+            let e = check_frame(&FrameHeader { actor, ..f }, &[0.0; 15], &s).unwrap_err();
+            assert_eq!(e, FrameError::Actor { actor, limit: 8 });
+            assert!(e.to_string().contains("0..8"), "{e}");
+        }
+        check_frame(&FrameHeader { actor: 7, ..f }, &[0.0; 15], &s).unwrap();
         let mut p2 = p.clone();
         p2[4] = f32::NAN;
         let e = check_record(&TransitionHeader { env: 2, episode: 5, step: 9, ..h }, &p2[..3], &p2[3..]).unwrap_err();

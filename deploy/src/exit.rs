@@ -1,0 +1,37 @@
+//! Exit codes of the `tcl` process commands, read by the launcher: 1 for a
+//! failure a restart may cure (a crash, a lost transport), [`PERMANENT`]
+//! for one it cannot: input found bad at start (an offline dataset smaller
+//! than `replay.min_size`) or a role of the run already held by a live
+//! process. The launcher restarts the first with backoff and stops the
+//! run on the second, naming the process and its log.
+
+use proto::TransportError;
+use replay::server::ServerError;
+
+/// The exit code of a failure no restart can cure.
+pub const PERMANENT: i32 = 3;
+
+/// Whether `e` (or an error it wraps) is one a restart cannot cure.
+pub fn is_permanent(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        // (A checkpoint still held is not permanent: it is the process of
+        // a killed launcher, shutting down; the restart after it succeeds.)
+        let role_taken = |t: &TransportError| matches!(t, TransportError::RoleTaken { .. });
+        c.downcast_ref::<TransportError>().is_some_and(role_taken)
+            || c.downcast_ref::<learner::LearnerError>().is_some_and(|l| matches!(l, learner::LearnerError::Transport(t) if role_taken(t)))
+            || c.downcast_ref::<ServerError>().is_some_and(|s| match s {
+                ServerError::DatasetTooSmall { .. } => true,
+                ServerError::Transport(t) => role_taken(t),
+                _ => false,
+            })
+    })
+}
+
+/// The exit code for `e`.
+pub fn code(e: &anyhow::Error) -> i32 {
+    if is_permanent(e) {
+        PERMANENT
+    } else {
+        1
+    }
+}
