@@ -146,6 +146,10 @@ fn write_f32s(w: &mut impl Write, xs: &[f32]) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Bytes the metadata decoder may allocate (the metadata is small: dims,
+/// counters and one tail per stream).
+const META_LIMIT: usize = 64 << 20;
+
 /// Reads and verifies a checkpoint; `dims` must match the running replay
 /// (`None` accepts any). The capacity is the file's unless `capacity` is
 /// given (then the newest transitions that fit are kept).
@@ -171,21 +175,27 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
     let (body, tail) = bytes.split_at(bytes.len() - 4);
     let want = u32::from_le_bytes(tail.try_into().unwrap());
     let got = crc32fast::hash(body);
-    let (meta, _): (Meta, usize) = bincode::serde::decode_from_slice(&body[16..16 + meta_len], bincode::config::standard())
-        .map_err(|e| CheckpointError::Meta { path: path.to_owned(), msg: e.to_string() })
-        .map_err(|e| if got != want { CheckpointError::Checksum { path: path.to_owned(), got, want } } else { e })?;
+    // The checksum before anything is decoded: a corrupt length never
+    // reaches an allocation.
+    if got != want {
+        return Err(CheckpointError::Checksum { path: path.to_owned(), got, want });
+    }
+    // A file with a valid CRC may still be hostile: the metadata decoder
+    // allocates at most META_LIMIT, and every size below is checked.
+    let (meta, _): (Meta, usize) = bincode::serde::decode_from_slice(&body[16..16 + meta_len], bincode::config::standard().with_limit::<META_LIMIT>())
+        .map_err(|e| CheckpointError::Meta { path: path.to_owned(), msg: e.to_string() })?;
     if meta.format == 0 || meta.format > FORMAT {
         return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("format {} (this build reads 1 and {FORMAT})", meta.format) });
     }
     let has_log_prob = meta.format >= 2;
     let d = meta.dims;
-    let per = 4 * (d.obs + d.act) + 4 + if has_log_prob { 4 } else { 0 } + 4 + 8 + 4;
-    let need = 16 + meta_len + meta.stored * per;
+    let per = d.obs.checked_add(d.act).and_then(|x| x.checked_mul(4)).map(|x| x + 4 + if has_log_prob { 4 } else { 0 } + 4 + 8 + 4);
+    let need = per.and_then(|per| meta.stored.checked_mul(per)).and_then(|x| x.checked_add(16 + meta_len));
+    let (Some(per), Some(need)) = (per, need) else {
+        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("dims {:?} and {} transitions overflow", (d.obs, d.act), meta.stored) });
+    };
     if body.len() != need {
         return Err(truncated(&format!("{} bytes of arrays, {} expected for {} transitions", body.len() as i64 - 16 - meta_len as i64, need - 16 - meta_len, meta.stored)));
-    }
-    if got != want {
-        return Err(CheckpointError::Checksum { path: path.to_owned(), got, want });
     }
     if let Some(w) = dims {
         if w != d {
@@ -354,6 +364,51 @@ mod tests {
         std::fs::write(&p, &good).unwrap();
         let e = load(&p, Some(Dims { obs: 4, act: 1 }), None).err().unwrap();
         assert!(matches!(e, CheckpointError::Dims { .. }), "{e}");
+        // Hostile files with a valid CRC (the CRC is fixed up).
+        let parts = |b: &[u8]| {
+            let meta_len = u64::from_le_bytes(b[8..16].try_into().unwrap()) as usize;
+            let meta: Meta = bincode::serde::decode_from_slice(&b[16..16 + meta_len], bincode::config::standard()).unwrap().0;
+            (meta, b[16 + meta_len..b.len() - 4].to_vec())
+        };
+        let assemble = |meta_bytes: &[u8], arrays: &[u8]| {
+            let mut f = MAGIC.to_vec();
+            f.extend((meta_bytes.len() as u64).to_le_bytes());
+            f.extend(meta_bytes);
+            f.extend(arrays);
+            let crc = crc32fast::hash(&f);
+            f.extend(crc.to_le_bytes());
+            f
+        };
+        let encode = |m: &Meta| bincode::serde::encode_to_vec(m, bincode::config::standard()).unwrap();
+        let (meta, arrays) = parts(&good);
+        for (what, m) in [
+            ("stored", Meta { stored: usize::MAX / 3, ..meta.clone() }),
+            ("dims", Meta { dims: Dims { obs: usize::MAX / 2, act: 7 }, ..meta.clone() }),
+        ] {
+            std::fs::write(&p, assemble(&encode(&m), &arrays)).unwrap();
+            let e = load(&p, None, None).err().unwrap();
+            assert!(matches!(e, CheckpointError::Meta { .. }) && e.to_string().contains("overflow"), "{what}: {e}");
+        }
+        // A string that claims 2^60 bytes: refused by the decoder's limit,
+        // nothing that size allocated.
+        let mut m = encode(&Meta { note: "x".into(), ..meta.clone() });
+        assert_eq!(&m[m.len() - 2..], &[1, b'x']);
+        m.truncate(m.len() - 2);
+        m.push(253);
+        m.extend((1u64 << 60).to_le_bytes());
+        std::fs::write(&p, assemble(&m, &arrays)).unwrap();
+        assert!(matches!(load(&p, None, None), Err(CheckpointError::Meta { .. })));
+        // Stream links that point back (a cycle) are dropped: the store
+        // loads and its episode walk ends.
+        let per = arrays.len() / meta.stored;
+        let mut cyc = arrays.clone();
+        let last = cyc.len() - 4;
+        cyc[last..].copy_from_slice(&0u32.to_le_bytes());
+        let first_next = per - 4;
+        cyc[first_next..per].copy_from_slice(&((meta.stored - 1) as u32).to_le_bytes());
+        std::fs::write(&p, assemble(&encode(&meta), &cyc)).unwrap();
+        let r = load(&p, None, None).unwrap();
+        assert!(r.store.episodes().len() <= meta.stored);
         // No temp file left behind by a good save.
         let dir = p.parent().unwrap();
         let stray: Vec<_> = std::fs::read_dir(dir).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();

@@ -257,7 +257,10 @@ impl SequenceStore {
     pub(crate) fn finish_restore(&mut self, next_ages: &[Option<usize>], skip: usize, tails: &[StreamTail], written: u64, breaks: u64) {
         for (i, n) in next_ages.iter().enumerate() {
             if let Some(n) = n.and_then(|n| n.checked_sub(skip)) {
-                if n < self.len() {
+                // A successor is newer and has one predecessor: links of a
+                // damaged or hostile file that point back (a cycle would
+                // make episode walks loop forever) or join are dropped.
+                if n < self.len() && n > i && self.prev[n] == NONE {
                     self.next[i] = n as u32;
                     self.prev[n] = i as u32;
                 }
