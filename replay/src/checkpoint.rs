@@ -146,6 +146,46 @@ fn write_f32s(w: &mut impl Write, xs: &[f32]) -> std::io::Result<()> {
     Ok(())
 }
 
+/// The previous checkpoint kept beside `path`: `<name>.prev`.
+pub fn previous_of(path: &Path) -> PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    path.with_file_name(format!("{name}.prev"))
+}
+
+/// [`save`], keeping the file it replaces as [`previous_of`] `path` (a hard
+/// link made before the replacement: `path` itself never goes missing, and
+/// the previous generation costs no copy).
+pub fn save_keeping_previous(path: &Path, store: &SequenceStore, limiter: LimiterState, rng: [u64; 4], note: &str) -> Result<(), CheckpointError> {
+    if path.exists() {
+        let io = |source| CheckpointError::Io { path: path.to_owned(), source };
+        let prev = previous_of(path);
+        let tmp = proto::durable::temp_path(&prev);
+        std::fs::hard_link(path, &tmp).map_err(io)?;
+        if let Err(e) = std::fs::rename(&tmp, &prev) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(io(e));
+        }
+    }
+    save(path, store, limiter, rng, note)
+}
+
+/// [`load`] of `path`, or of [`previous_of`] it when `path` is missing or
+/// damaged (the reason is returned beside the state); a checkpoint of
+/// other dims is refused, never skipped.
+pub fn load_with_fallback(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<(Restored, Option<String>), CheckpointError> {
+    let why = match load(path, dims, capacity) {
+        Ok(r) => return Ok((r, None)),
+        Err(e @ CheckpointError::Dims { .. }) => return Err(e),
+        Err(e) => e,
+    };
+    let prev = previous_of(path);
+    if !prev.exists() {
+        return Err(why);
+    }
+    let r = load(&prev, dims, capacity)?;
+    Ok((r, Some(why.to_string())))
+}
+
 /// Bytes the metadata decoder may allocate (the metadata is small: dims,
 /// counters and one tail per stream).
 const META_LIMIT: usize = 64 << 20;
@@ -338,6 +378,34 @@ mod tests {
     }
 
     #[test]
+    fn a_damaged_checkpoint_falls_back_to_the_previous_one() {
+        let p = temp("gen.ckpt");
+        let _ = std::fs::remove_file(previous_of(&p));
+        let first = filled();
+        save_keeping_previous(&p, &first, LimiterState { inserts: 1, samples: 0 }, [0; 4], "first").unwrap();
+        let mut second = filled();
+        insert_step(&mut second, 0, 0, 9, 9, 9);
+        save_keeping_previous(&p, &second, LimiterState { inserts: 2, samples: 0 }, [0; 4], "second").unwrap();
+        let (r, why) = load_with_fallback(&p, None, None).unwrap();
+        assert_eq!((r.note.as_str(), why), ("second", None));
+        // The newest torn: the previous one, and why.
+        let good = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &good[..good.len() / 2]).unwrap();
+        let (r, why) = load_with_fallback(&p, None, None).unwrap();
+        assert_eq!((r.note.as_str(), r.limiter.inserts), ("first", 1));
+        assert!(why.is_some_and(|w| w.contains("gen.ckpt")));
+        // Missing: the previous one too.
+        std::fs::remove_file(&p).unwrap();
+        assert_eq!(load_with_fallback(&p, None, None).unwrap().0.note, "first");
+        // Another network's dims are refused, not skipped.
+        std::fs::write(&p, &good).unwrap();
+        let e = load_with_fallback(&p, Some(Dims { obs: 9, act: 9 }), None).err().unwrap();
+        assert!(matches!(e, CheckpointError::Dims { .. }), "{e}");
+        std::fs::remove_file(&p).unwrap();
+        std::fs::remove_file(previous_of(&p)).unwrap();
+    }
+
+    #[test]
     fn corrupt_truncated_and_foreign_files_are_refused() {
         let s = filled();
         let p = temp("bad.ckpt");
@@ -411,7 +479,7 @@ mod tests {
         assert!(r.store.episodes().len() <= meta.stored);
         // No temp file left behind by a good save.
         let dir = p.parent().unwrap();
-        let stray: Vec<_> = std::fs::read_dir(dir).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
+        let stray: Vec<_> = std::fs::read_dir(dir).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().starts_with(".bad.ckpt.tmp-")).collect();
         assert!(stray.is_empty(), "{stray:?}");
     }
 }

@@ -150,10 +150,13 @@ impl Replay {
                 return Err(ServerError::Memory { capacity: r.capacity, per, need_gib: gib(need), avail_gib: gib(avail) });
             }
         }
-        let resume = opts.checkpoint.as_ref().filter(|p| p.exists());
+        let resume = opts.checkpoint.as_ref().filter(|p| p.exists() || checkpoint::previous_of(p).exists());
         let store = match (resume, &opts.dataset) {
             (Some(p), _) => {
-                let c = checkpoint::load(p, Some(dims), Some(r.capacity))?;
+                let (c, skipped) = checkpoint::load_with_fallback(p, Some(dims), Some(r.capacity))?;
+                if let Some(why) = skipped {
+                    eprintln!("replay: the newest checkpoint is unusable ({why}); restored the previous one, {}", checkpoint::previous_of(p).display());
+                }
                 limiter.restore(c.limiter);
                 rng = Rng::from_state(c.rng);
                 restored = c.store.len();
@@ -179,9 +182,10 @@ impl Replay {
         (self.layout.n * self.layout.t) as u64
     }
 
-    /// Writes a checkpoint atomically.
+    /// Writes a checkpoint atomically, keeping the one it replaces as the
+    /// fallback ([`checkpoint::save_keeping_previous`]).
     pub fn save(&self, path: &std::path::Path, note: &str) -> Result<(), CheckpointError> {
-        checkpoint::save(path, &self.store, self.limiter.state(), self.rng.state(), note)
+        checkpoint::save_keeping_previous(path, &self.store, self.limiter.state(), self.rng.state(), note)
     }
 }
 
@@ -215,7 +219,7 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
     };
     let (mut replay, restored) = Replay::open(opts)?;
     if restored > 0 {
-        let from = opts.checkpoint.as_ref().filter(|p| p.exists()).or(opts.dataset.as_ref()).unwrap();
+        let from = opts.checkpoint.as_ref().filter(|p| p.exists() || checkpoint::previous_of(p).exists()).or(opts.dataset.as_ref()).unwrap();
         eprintln!("replay: restored {restored} transitions from {}", from.display());
     }
     let t = Transport::open(&opts.run_id, "replay", opts.sizing)?;
