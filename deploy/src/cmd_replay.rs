@@ -116,7 +116,9 @@ impl DatasetCmd {
             DatasetCmd::Info { file } if replay::minari::is_minari_dir(&file) => {
                 let i = replay::minari::info(&file)?;
                 let dims = replay::Dims { obs: i.obs_dim, act: i.act_dim };
-                let (store, _) = replay::minari::import(&file, dims, (i.total_steps + i.total_episodes).max(1))?;
+                // Sized by what the file holds, not by what metadata.json claims.
+                let frames = replay::minari::stored_frames(&file)?;
+                let (store, _) = replay::minari::import(&file, dims, frames.max(1))?;
                 println!("minari dataset: {} ({})", i.dataset_id, file.display());
                 println!("algorithm: {}", i.algorithm);
                 println!("description: {}", i.description);

@@ -282,14 +282,50 @@ pub fn info(dir: &Path) -> Result<DatasetInfo, MinariError> {
     })
 }
 
-/// Reads dataset `key` of group `g` as f64 values with its shape.
-fn read_f64(g: &hdf5::Group, path: &Path, ep: &str, key: &str) -> Result<(Vec<usize>, Vec<f64>), MinariError> {
+/// Steps one episode may have (a bound on what a file can make the
+/// importer allocate before its data is read).
+const MAX_EPISODE_STEPS: usize = 100_000_000;
+
+/// The shape of dataset `key` of group `g` (metadata only, nothing read).
+fn shape_of(g: &hdf5::Group, path: &Path, ep: &str, key: &str) -> Result<Vec<usize>, MinariError> {
+    Ok(g.dataset(key).map_err(h5err(path, format!("{ep}/{key}")))?.shape())
+}
+
+/// Reads dataset `key` of group `g` as f64 values, after checking that its
+/// shape is `want` (so a wrong or hostile shape is refused before it is
+/// read).
+fn read_f64(g: &hdf5::Group, path: &Path, ep: &str, key: &str, want: &[usize]) -> Result<Vec<f64>, MinariError> {
     let ds = g.dataset(key).map_err(h5err(path, format!("{ep}/{key}")))?;
+    if ds.shape() != want {
+        return Err(MinariError::Format { path: path.to_owned(), what: format!("{ep}/{key}: shape {:?}, expected {want:?}", ds.shape()) });
+    }
     let v: Vec<f64> = ds.read_raw().map_err(h5err(path, format!("read {ep}/{key}")))?;
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
         return Err(MinariError::Format { path: path.to_owned(), what: format!("{ep}/{key}: value {i} is {}", v[i]) });
     }
-    Ok((ds.shape(), v))
+    Ok(v)
+}
+
+/// Frames the episodes of a Minari dataset hold (steps plus one final
+/// observation each), counted from the HDF5 shapes (metadata only), so a
+/// store can be sized by what the file holds rather than by what
+/// `metadata.json` claims.
+pub fn stored_frames(dir: &Path) -> Result<usize, MinariError> {
+    let dir = &dataset_root(dir).unwrap_or_else(|| dir.to_owned());
+    let info = info(dir)?;
+    let path = dir.join("data").join(MAIN_FILE);
+    let file = hdf5::File::open(&path).map_err(h5err(&path, "open"))?;
+    let mut frames = 0usize;
+    for e in 0..info.total_episodes {
+        let ep = format!("episode_{e}");
+        let g = file.group(&ep).map_err(h5err(&path, format!("group {ep} (metadata says {} episodes)", info.total_episodes)))?;
+        let t = match shape_of(&g, &path, &ep, "rewards")?.as_slice() {
+            [t] if *t <= MAX_EPISODE_STEPS => *t,
+            s => return Err(MinariError::Format { path: path.clone(), what: format!("{ep}/rewards: shape {s:?}") }),
+        };
+        frames += t + 1;
+    }
+    Ok(frames)
 }
 
 /// Loads a Minari dataset into a new store of `capacity` transitions
@@ -307,23 +343,30 @@ pub fn import(dir: &Path, dims: Dims, capacity: usize) -> Result<(SequenceStore,
     for e in 0..info.total_episodes {
         let ep = format!("episode_{e}");
         let g = file.group(&ep).map_err(h5err(&path, format!("group {ep} (metadata says {} episodes)", info.total_episodes)))?;
-        let (so, obs) = read_f64(&g, &path, &ep, "observations")?;
-        let (sa, act) = read_f64(&g, &path, &ep, "actions")?;
-        let (_, rew) = read_f64(&g, &path, &ep, "rewards")?;
+        // Every shape first (metadata only): an episode of T steps.
+        let shapes = ["observations", "actions", "rewards", "terminations", "truncations"]
+            .map(|k| shape_of(&g, &path, &ep, k));
+        let [so, sa, sr, ste, stu] = shapes;
+        let (so, sa, sr, ste, stu) = (so?, sa?, sr?, ste?, stu?);
+        let t = match sr.as_slice() {
+            [t] if (1..=MAX_EPISODE_STEPS).contains(t) => *t,
+            _ => 0,
+        };
+        if t == 0 || so != [t + 1, dims.obs] || sa != [t, dims.act] || ste != [t] || stu != [t] {
+            return Err(bad(format!(
+                "{ep}: observations {so:?}, actions {sa:?}, rewards {sr:?}, terminations {ste:?}, truncations {stu:?} do not make an episode of T steps (1 to {MAX_EPISODE_STEPS}) with {} + {} dims",
+                dims.obs, dims.act
+            )));
+        }
+        let obs = read_f64(&g, &path, &ep, "observations", &so)?;
+        let act = read_f64(&g, &path, &ep, "actions", &sa)?;
+        let rew = read_f64(&g, &path, &ep, "rewards", &sr)?;
         let flag = |key: &str| -> Result<Vec<bool>, MinariError> {
             g.dataset(key).and_then(|d| d.read_raw::<bool>()).map_err(h5err(&path, format!("{ep}/{key}")))
         };
         let (term, trunc) = (flag("terminations")?, flag("truncations")?);
-        let t = rew.len();
-        if so != [t + 1, dims.obs] || sa != [t, dims.act] || term.len() != t || trunc.len() != t || t == 0 {
-            return Err(bad(format!(
-                "{ep}: observations {so:?}, actions {sa:?}, {} rewards, {} terminations, {} truncations do not make an episode of T steps with {} + {} dims",
-                t,
-                term.len(),
-                trunc.len(),
-                dims.obs,
-                dims.act
-            )));
+        if term.len() != t || trunc.len() != t {
+            return Err(bad(format!("{ep}: {} terminations and {} truncations for {t} steps", term.len(), trunc.len())));
         }
         if let Some(i) = (0..t - 1).find(|&i| term[i] || trunc[i]) {
             return Err(bad(format!("{ep}: ends at step {i} of {t}")));
@@ -461,8 +504,23 @@ mod tests {
         std::fs::write(&mpath, text.replace("\"total_episodes\": 6", "\"total_episodes\": 7")).unwrap();
         let e = import(&dir, s.dims(), 1000).unwrap_err().to_string();
         assert!(e.contains("episode_6"), "{e}");
+        // Steps claimed by metadata.json do not size anything.
+        std::fs::write(&mpath, text.replace("\"total_steps\": ", "\"total_steps\": 1000000000000")).unwrap();
+        let frames = stored_frames(&dir).unwrap();
+        assert_eq!(frames, import(&dir, s.dims(), 100_000).unwrap().0.len());
         std::fs::write(&mpath, "{").unwrap();
         assert!(import(&dir, s.dims(), 1000).unwrap_err().to_string().contains("not JSON"));
+        std::fs::write(&mpath, &text).unwrap();
+        // An episode whose actions are of another shape: refused from the
+        // shapes alone, naming the episode (nothing of it read).
+        {
+            let f = hdf5::File::open_rw(dir.join("data/main_data.hdf5")).unwrap();
+            let g = f.group("episode_2").unwrap();
+            g.unlink("actions").unwrap();
+            g.new_dataset::<f64>().shape((3, 5)).create("actions").unwrap();
+        }
+        let e = import(&dir, s.dims(), 1000).unwrap_err().to_string();
+        assert!(e.contains("episode_2") && e.contains("actions [3, 5]") && e.contains("do not make an episode"), "{e}");
         // Corrupt HDF5.
         std::fs::write(&mpath, text).unwrap();
         std::fs::write(dir.join("data/main_data.hdf5"), b"not hdf5").unwrap();
