@@ -342,8 +342,9 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     let remaining = if cfg.actor.total_env_steps == 0 { 0 } else { cfg.actor.total_env_steps.saturating_sub(base.env_steps).max(1) };
     let all_actors = (cfg.env.actors + cfg.env.exec_actors.len()).max(1) as u64;
     let per_actor = remaining.div_ceil(all_actors);
-    let start_left = cfg.actor.start_steps.saturating_sub(base.env_steps);
-    let per_actor_start = start_left.div_ceil(all_actors);
+    let per_actor_start = start_steps_per_native_actor(&cfg, base.env_steps);
+    // The random phase of an actor id (hardware actors have none).
+    let start_of = |i: u32| if (i as usize) < cfg.env.actors { per_actor_start } else { 0 };
     // metrics.base_port = 0: a free port per process, passed to it and
     // recorded for Prometheus' file-based discovery.
     let free_ports = cfg.metrics.enabled && cfg.metrics.base_port == 0;
@@ -378,7 +379,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         let i = (cfg.env.actors + k) as u32;
         let a = [
             common("actor"),
-            vec!["--actor".into(), i.to_string(), "--max-steps".into(), per_actor.to_string(), "--start-steps".into(), per_actor_start.to_string()],
+            vec!["--actor".into(), i.to_string(), "--max-steps".into(), per_actor.to_string(), "--start-steps".into(), start_of(i).to_string()],
             vec!["--env".into(), format!("{}{cmd}", actor::exec::TASK_PREFIX)],
             port_of(Process::Actor(i))?,
         ]
@@ -452,7 +453,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
                             *base_i += done;
                             let left = per_actor.saturating_sub(*base_i).max(1);
                             set_arg(&mut p.args, "--max-steps", &left.to_string());
-                            let start_left = per_actor_start.saturating_sub(*base_i);
+                            let start_left = start_of(i).saturating_sub(*base_i);
                             set_arg(&mut p.args, "--start-steps", &start_left.to_string());
                         }
                     }
@@ -547,6 +548,20 @@ fn last_error(log: &std::path::Path) -> String {
     text.lines().rev().find(|l| l.starts_with("error:")).map(|l| l.trim_start_matches("error:").trim().to_string()).unwrap_or_else(|| "no error line in its log".into())
 }
 
+/// Random-phase steps of each native actor: `actor.start_steps`, less what
+/// a resumed run did, split among the native actors. Hardware actors never
+/// act at random (uniform random targets on a real robot are unsafe): they
+/// act with the policy from their first step, and a run of hardware actors
+/// only has no random phase.
+fn start_steps_per_native_actor(cfg: &Config, done: u64) -> u64 {
+    let left = cfg.actor.start_steps.saturating_sub(done);
+    if cfg.env.actors == 0 {
+        0
+    } else {
+        left.div_ceil(cfg.env.actors as u64)
+    }
+}
+
 fn set_arg(args: &mut [String], key: &str, value: &str) {
     if let Some(i) = args.iter().position(|a| a == key) {
         args[i + 1] = value.to_string();
@@ -587,5 +602,24 @@ impl LaunchCmd {
         };
         let root = launch(cfg, run, resumed, self.quiet)?;
         crate::eval::finish(&root)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hardware_actors_never_act_at_random() {
+        let mut cfg = Config::default();
+        cfg.actor.start_steps = 1000;
+        cfg.env.actors = 2;
+        cfg.env.exec_actors = vec!["python3 driver.py".into()];
+        // The random phase is split among the 2 native actors only.
+        assert_eq!(start_steps_per_native_actor(&cfg, 0), 500);
+        assert_eq!(start_steps_per_native_actor(&cfg, 400), 300);
+        assert_eq!(start_steps_per_native_actor(&cfg, 5000), 0);
+        cfg.env.actors = 0;
+        assert_eq!(start_steps_per_native_actor(&cfg, 0), 0, "hardware actors only: no random phase");
     }
 }
