@@ -691,7 +691,12 @@ impl Learner {
     /// of each side's own image encoder).
     fn forward_fc(&self, batch: &Batch, keep: &Tensor, actor_on: bool) -> Forward {
         let (b, tq) = (self.burn_in, batch.t() - self.burn_in);
-        let stack = |t: &Trunk| nets::frame_stack(&t.frames(&batch.obs), keep).narrow(1, b, tq);
+        // Without image encoders the stack has no parameters: one for all four.
+        let shared = (!self.dims.image).then(|| nets::frame_stack(&batch.obs, keep).narrow(1, b, tq));
+        let stack = |t: &Trunk| match &shared {
+            Some(s) => s.shallow_clone(),
+            None => nets::frame_stack(&t.frames(&batch.obs), keep).narrow(1, b, tq),
+        };
         let known = nets::stack_known(&batch.first).narrow(1, b, tq);
         let (critic_feat_t, actor_feat_t) =
             tch::no_grad(|| (stack(self.target.critic_trunk()), stack(&self.target.trunk)));

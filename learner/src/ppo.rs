@@ -122,6 +122,11 @@ impl Learner {
         let (obs, keep) = (sel(&b.obs), 1.0 - sel(&b.first));
         match self.algo.arch() {
             Arch::Fc => {
+                if !self.dims.image {
+                    // No encoders: one parameter-free stack for both.
+                    let s = nets::frame_stack(&obs, &keep);
+                    return (s.shallow_clone(), s, Manual::None);
+                }
                 let stack = |t: &Trunk| nets::frame_stack(&t.frames(&obs), &keep);
                 (stack(&self.online.trunk), stack(self.online.critic_trunk()), Manual::None)
             }
