@@ -1,5 +1,5 @@
 //! `tcl bench learner`: milliseconds per learner update on CPU, this
-//! project's learner (f32) against the same TD3+TCL update written in
+//! project's learner (bf16 and f32, `--precision`) against the same TD3+TCL update written in
 //! PyTorch (`learner/bench/reference.py`), side by side in one run: per
 //! thread count, `rounds` alternating runs of each side (a fresh learner,
 //! a fresh Python process), min and median over rounds of the mean of
@@ -7,11 +7,12 @@
 //! user would write: fused `nn.LSTM` in f32 and under
 //! `torch.autocast(bf16)`, and the `nn.LSTMCell` loop that handles resets.
 //! Network sizes are the pen-touch config's (hidden 256, z 64, LSTM 128,
-//! d_q = d_k = 64) for every task; the task gives the observation and action
+//! d_q = d_k = 64) for every task unless `--config` names a run config; the task gives the observation and action
 //! sizes (and the CNN encoders for pixels, which the reference lacks).
 
 use anyhow::{Context, Result};
 use learner::bench::{update_ms, UpdateTiming};
+use proto::config::Precision;
 
 /// The PyTorch references that can run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -48,13 +49,19 @@ pub struct LearnerBench {
     task: String,
     #[arg(long, default_value = "td3-tcl")]
     algo: String,
-    /// Windows per batch.
-    #[arg(long, default_value_t = 256)]
-    batch: usize,
-    #[arg(long, default_value_t = 16)]
-    l1: usize,
-    #[arg(long, default_value_t = 16)]
-    l2: usize,
+    /// Take task, algorithm, batch, window and network sizes from this run
+    /// config instead (flags given beside it still apply).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+    /// Windows per batch [default: 256, or the config's].
+    #[arg(long)]
+    batch: Option<usize>,
+    /// [default: 16, or the config's]
+    #[arg(long)]
+    l1: Option<usize>,
+    /// [default: 16, or the config's]
+    #[arg(long)]
+    l2: Option<usize>,
     /// Torch threads (comma-separated list).
     #[arg(long, value_delimiter = ',', default_value = "2")]
     threads: Vec<usize>,
@@ -69,6 +76,10 @@ pub struct LearnerBench {
     reference: Vec<Reference>,
     #[arg(long)]
     no_reference: bool,
+    /// This learner's precisions (comma-separated); the first is the one
+    /// the last column compares.
+    #[arg(long, value_delimiter = ',', default_value = "bf16,f32")]
+    precision: Vec<proto::config::Precision>,
 }
 
 /// One run of a PyTorch reference: mean (wall, cpu) ms per update.
@@ -94,13 +105,27 @@ fn min_median(mut v: Vec<f64>) -> (f64, f64) {
 
 impl LearnerBench {
     pub fn run(self) -> Result<()> {
-        let mut cfg = proto::Config::default();
-        cfg.apply_override(&format!("learner.algo={}", self.algo))?;
+        let (mut cfg, task) = match &self.config {
+            Some(path) => {
+                let cfg = proto::Config::from_file(path)?;
+                let task = cfg.env.task.to_string();
+                (cfg, task)
+            }
+            None => {
+                let mut cfg = proto::Config::default();
+                cfg.apply_override(&format!("learner.algo={}", self.algo))?;
+                let l = &mut cfg.learner;
+                (l.batch_size, l.l1, l.l2) = (256, 16, 16);
+                (l.hidden, l.z_dim, l.lstm_hidden, l.d_q, l.d_k) = (256, 64, 128, 64, 64);
+                (cfg, self.task.clone())
+            }
+        };
         let l = &mut cfg.learner;
-        (l.batch_size, l.l1, l.l2) = (self.batch, self.l1, self.l2);
-        (l.hidden, l.z_dim, l.lstm_hidden, l.d_q, l.d_k) = (256, 64, 128, 64, 64);
+        l.batch_size = self.batch.unwrap_or(l.batch_size);
+        l.l1 = self.l1.unwrap_or(l.l1);
+        l.l2 = self.l2.unwrap_or(l.l2);
         cfg.replay.burn_in = 0;
-        let spec = actor::task_spec(&self.task, &actor::EnvOptions::default())?;
+        let spec = actor::task_spec(&task, &actor::EnvOptions::default())?;
         let (obs, act) = (spec.obs_dim(), spec.action_dim);
         let image = obs == 3 * 64 * 64;
         // The reference is TD3+TCL with MLP encoders only.
@@ -109,7 +134,7 @@ impl LearnerBench {
         println!(
             "# tcl bench learner: {} on {} (obs {obs}, action {act}{}), batch {} x {}+{}, hidden {}, z {}, LSTM {}, d_q {}, d_k {}; {} updates per run, {} rounds",
             c.algo,
-            self.task,
+            task,
             if image { ", CNN encoders" } else { "" },
             c.batch_size,
             c.l1,
@@ -125,26 +150,45 @@ impl LearnerBench {
         if refs.is_empty() && !self.no_reference {
             println!("# no PyTorch reference for this case (it has TD3+TCL with MLP encoders only)");
         }
-        println!("| side | threads | wall ms/update (min / median) | cpu ms/update (min / median) | this learner / this side, wall (min) |");
+        let precisions: Vec<Precision> = if self.precision.is_empty() { vec![Precision::F32] } else { self.precision.clone() };
+        let cpu = learner::precision::cpu_bf16();
+        let resolved: Vec<Precision> = precisions
+            .iter()
+            .map(|&p| {
+                let r = learner::precision::resolve(p, proto::choices::Device::Cpu, &cpu);
+                if let Some(w) = &r.warning {
+                    println!("# warning: {w}");
+                }
+                r.precision
+            })
+            .collect();
+        println!("# {}; `auto` resolves to {}", cpu.why, learner::precision::resolve(Precision::Auto, proto::choices::Device::Cpu, &cpu).precision);
+        println!("| side | threads | wall ms/update (min / median) | cpu ms/update (min / median) | tcl learner {} / this side, wall (min) |", resolved[0]);
         println!("|---|---|---|---|---|");
         for &threads in &self.threads {
             cfg.learner.threads = threads;
             tch::set_num_threads(threads as i32);
-            let mut rust = vec![];
+            let mut rust: Vec<Vec<UpdateTiming>> = vec![vec![]; resolved.len()];
             let mut torch: Vec<Vec<UpdateTiming>> = vec![vec![]; refs.len()];
             for _ in 0..self.rounds.max(1) {
-                rust.push(update_ms(&cfg, &spec, 3, self.iters)?);
+                for (k, &p) in resolved.iter().enumerate() {
+                    cfg.learner.precision = p;
+                    rust[k].push(update_ms(&cfg, &spec, 3, self.iters)?);
+                }
                 for (k, &r) in refs.iter().enumerate() {
                     torch[k].push(reference(r, obs, act, threads, self.iters, &cfg.learner)?);
                 }
             }
-            let (rw, rwm) = min_median(rust.iter().map(|t| t.wall_ms).collect());
-            let (rc, rcm) = min_median(rust.iter().map(|t| t.cpu_ms).collect());
-            println!("| tcl learner f32 | {threads} | {rw:.1} / {rwm:.1} | {rc:.1} / {rcm:.1} | 1.00 |");
-            for (k, r) in refs.iter().enumerate() {
-                let (tw, twm) = min_median(torch[k].iter().map(|t| t.wall_ms).collect());
-                let (tc, tcm) = min_median(torch[k].iter().map(|t| t.cpu_ms).collect());
-                println!("| {} | {threads} | {tw:.1} / {twm:.1} | {tc:.1} / {tcm:.1} | {:.2} |", r.name(), rw / tw);
+            let rows = resolved
+                .iter()
+                .map(|p| format!("tcl learner {p}"))
+                .zip(&rust)
+                .chain(refs.iter().map(|r| r.name().to_string()).zip(&torch));
+            let first = min_median(rust[0].iter().map(|t| t.wall_ms).collect()).0;
+            for (name, times) in rows {
+                let (w, wm) = min_median(times.iter().map(|t| t.wall_ms).collect());
+                let (c, cm) = min_median(times.iter().map(|t| t.cpu_ms).collect());
+                println!("| {name} | {threads} | {w:.1} / {wm:.1} | {c:.1} / {cm:.1} | {:.2} |", first / w);
             }
         }
         Ok(())

@@ -27,6 +27,11 @@ impl ConfigCmd {
                     None => Config::default(),
                 };
                 print!("{}", cfg.to_documented_toml());
+                let p = learner::precision::resolve(cfg.learner.precision, cfg.learner.device, &learner::precision::cpu_bf16());
+                println!("\n# learner.precision resolves to {} ({})", p.precision, p.why);
+                if let Some(w) = p.warning {
+                    println!("# warning: {w}");
+                }
             }
         }
         Ok(())

@@ -24,6 +24,7 @@
 
 use crate::layers::{Linear, Mlp};
 use crate::params::{GroupBuilder, Init};
+use crate::precision::low;
 use proto::spec::EnvSpec;
 use tch::Tensor;
 
@@ -68,8 +69,9 @@ impl Conv2d {
     }
 
     /// `x [rows, in, H, W]` -> `[rows, out, H', W']`.
+    /// In the update's number format ([`crate::precision`]), output too.
     pub fn forward(&self, x: &Tensor) -> Tensor {
-        x.conv2d(&self.w, Some(&self.b), [self.stride, self.stride], [0, 0], [1, 1], 1)
+        low(x).conv2d(&low(&self.w), Some(&low(&self.b)), [self.stride, self.stride], [0, 0], [1, 1], 1)
     }
 }
 
@@ -105,7 +107,8 @@ impl ConvTrunk {
         CONV_CHANNELS * h * w
     }
 
-    /// `x [.., 12288]` (CHW) -> `[.., out_dim]`.
+    /// `x [.., 12288]` (CHW) -> `[.., out_dim]`, in the update's number
+    /// format ([`crate::precision`]).
     pub fn forward(&self, x: &Tensor) -> Tensor {
         let size = x.size();
         let lead = &size[..size.len() - 1];
@@ -196,7 +199,9 @@ impl KeyNet {
             Some(c) => c.forward(obs),
             None => obs.shallow_clone(),
         };
-        self.mlp.forward(&Tensor::cat(&[feat, reward.unsqueeze(-1)], -1))
+        // In the features' format: the conv features stay in bf16 there.
+        let r = reward.unsqueeze(-1).to_kind(feat.kind());
+        self.mlp.forward(&Tensor::cat(&[feat, r], -1))
     }
 }
 
@@ -224,5 +229,24 @@ mod tests {
         let r = Tensor::zeros([2, 3], (Kind::Float, Device::Cpu));
         assert_eq!(g.forward(&x, &r).size(), [2, 3, 4]);
         assert_eq!(f.params().len(), 8);
+    }
+
+    #[test]
+    fn in_bf16_the_encoders_stay_close_to_f32_and_return_f32() {
+        use proto::choices::Precision;
+        let mut b = GroupBuilder::new("e", Device::Cpu, 1);
+        let f = ObsEncoder::new(&mut b, "f", true, 12288, 8, 16);
+        let g = KeyNet::new(&mut b, "g", true, 12288, 8, 4);
+        let _group = b.finish();
+        let x = Tensor::rand([2, 3, 12288], (Kind::Float, Device::Cpu));
+        let r = Tensor::ones([2, 3], (Kind::Float, Device::Cpu));
+        let (z, k) = (f.forward(&x), g.forward(&x, &r));
+        let (zb, kb) = crate::precision::scoped(Precision::Bf16, || (f.forward(&x), g.forward(&x, &r)));
+        assert_eq!((zb.kind(), kb.kind()), (Kind::Float, Kind::Float));
+        for (a, b) in [(&z, &zb), (&k, &kb)] {
+            let d = (a - b).abs().max().double_value(&[]);
+            let scale = a.abs().max().double_value(&[]);
+            assert!(d > 0.0 && d < 0.05 * scale, "bf16 differs by {d} at scale {scale}");
+        }
     }
 }

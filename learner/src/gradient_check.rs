@@ -27,6 +27,8 @@ fn learner(algo: &str, burn_in: usize) -> Learner {
     let l = &mut c.learner;
     l.algo = algo.parse().unwrap();
     l.threads = 1;
+    // Exact f32 products: these compare against hand values.
+    l.precision = proto::config::Precision::F32;
     l.batch_size = 6;
     (l.l1, l.l2) = (3, 3);
     (l.hidden, l.z_dim, l.lstm_hidden, l.d_q, l.d_k) = (16, 5, 7, 4, 6);

@@ -1,12 +1,14 @@
 //! Feed-forward building blocks: a linear layer, an MLP, the tanh policy
 //! head and the twin critics.
 //!
-//! Weights are stored `[in, out]` so a layer is one `addmm` (bias fused).
+//! Weights are stored `[in, out]` so a layer is one `addmm` (bias fused),
+//! in the update's number format ([`crate::precision`]).
 //! Every forward also has a `_detached` form that uses the weights without
 //! gradient tracking: the actor loss (3) goes through the critic that way, so
 //! it can never change the critic.
 
 use crate::params::{GroupBuilder, Init};
+use crate::precision::{full, low};
 use tch::Tensor;
 
 /// `y = x W + b`, W `[in, out]`.
@@ -31,23 +33,33 @@ impl Linear {
         Self { w, b: bias, inp, out }
     }
 
+    /// The product in the update's format ([`precision`]): the output is
+    /// in that format too.
     fn apply(x: &Tensor, w: &Tensor, b: &Tensor, out: i64) -> Tensor {
         let size = x.size();
         let rows: i64 = size[..size.len() - 1].iter().product();
-        let y = b.addmm(&x.reshape([rows, *size.last().unwrap()]), w);
+        let y = low(b).addmm(&low(x).reshape([rows, *size.last().unwrap()]), &low(w));
         let mut shape = size[..size.len() - 1].to_vec();
         shape.push(out);
         y.view(shape.as_slice())
     }
 
-    /// Applies the layer to `x[.., in]`.
+    fn run(&self, x: &Tensor, detached: bool) -> Tensor {
+        if detached {
+            Self::apply(x, &self.w.detach(), &self.b.detach(), self.out)
+        } else {
+            Self::apply(x, &self.w, &self.b, self.out)
+        }
+    }
+
+    /// Applies the layer to `x[.., in]` (output in f32).
     pub fn forward(&self, x: &Tensor) -> Tensor {
-        Self::apply(x, &self.w, &self.b, self.out)
+        full(&self.run(x, false))
     }
 
     /// Applies the layer with its weights cut from the graph.
     pub fn forward_detached(&self, x: &Tensor) -> Tensor {
-        Self::apply(x, &self.w.detach(), &self.b.detach(), self.out)
+        full(&self.run(x, true))
     }
 }
 
@@ -67,17 +79,18 @@ impl Mlp {
         Self { layers }
     }
 
+    /// Hidden activations stay in the products' format; the output is f32.
     fn run(&self, x: &Tensor, detached: bool) -> Tensor {
-        let mut h = x.shallow_clone();
+        let mut h = low(x);
         let last = self.layers.len() - 1;
         for (i, l) in self.layers.iter().enumerate() {
-            h = if detached { l.forward_detached(&h) } else { l.forward(&h) };
+            h = l.run(&h, detached);
             if i < last {
                 // In place: addmm does not keep its output for backward.
                 h = h.relu_();
             }
         }
-        h
+        full(&h)
     }
 
     pub fn forward(&self, x: &Tensor) -> Tensor {

@@ -47,6 +47,7 @@ use crate::losses;
 use crate::lstm::{reset_steps, LstmTrace};
 use crate::nets::{self, Algo, Arch, Dims, Groups, MemoryForward, Nets, Trunk};
 use crate::params::{layout_hash, ParamGroup};
+use crate::precision;
 use crate::rng::SplitMix64;
 use crate::temperature::Temperature;
 use proto::choices::Family;
@@ -154,6 +155,7 @@ pub struct Learner {
     pub(crate) dims: Dims,
     pub(crate) burn_in: i64,
     pub(crate) device: Device,
+    pub(crate) precision: precision::Resolved,
     pub(crate) seed: u64,
     pub(crate) updates: u64,
     pub(crate) online: Nets,
@@ -234,6 +236,8 @@ impl Learner {
         if device.is_cuda() && !tch::Cuda::is_available() {
             return Err(LearnerError::CudaUnavailable);
         }
+        let cuda = if device.is_cuda() { proto::choices::Device::Cuda } else { proto::choices::Device::Cpu };
+        let precision = precision::resolve(lc.precision, cuda, &precision::cpu_bf16());
         tch::set_num_threads(lc.threads as i32);
         tune_allocator();
         tch::manual_seed((seed & 0x7fff_ffff_ffff_ffff) as i64);
@@ -279,6 +283,7 @@ impl Learner {
             dims,
             burn_in: cfg.replay.burn_in as i64,
             device,
+            precision,
             seed,
             updates: 0,
             online,
@@ -296,6 +301,11 @@ impl Learner {
 
     pub fn algo(&self) -> Algo {
         self.algo
+    }
+
+    /// The number format of the update's products, and why it was picked.
+    pub fn precision(&self) -> &precision::Resolved {
+        &self.precision
     }
 
     pub fn device(&self) -> Device {
@@ -323,11 +333,20 @@ impl Learner {
         self.update_with(batch, Losses::ALL)
     }
 
-    /// One update applying only the chosen losses.
+    /// One update applying only the chosen losses, its matrix products in
+    /// the learner's precision ([`Learner::precision`]).
     pub fn update_with(&mut self, batch: &Batch, losses: Losses) -> Result<UpdateStats> {
-        if self.algo.on_policy() {
-            return self.update_ppo(batch, losses);
-        }
+        let p = self.precision.precision;
+        precision::scoped(p, || {
+            if self.algo.on_policy() {
+                self.update_ppo(batch, losses)
+            } else {
+                self.update_off_policy(batch, losses)
+            }
+        })
+    }
+
+    fn update_off_policy(&mut self, batch: &Batch, losses: Losses) -> Result<UpdateStats> {
         let t_len = self.window();
         batch.validate(t_len, self.dims.obs, self.dims.act)?;
         let batch = self.normalised(batch.to_device(self.device));

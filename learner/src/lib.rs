@@ -35,6 +35,7 @@ pub mod metrics;
 pub mod lstm;
 pub mod nets;
 pub mod params;
+pub mod precision;
 pub mod ppo;
 pub mod rng;
 pub mod server;

@@ -4,6 +4,7 @@
 //! steps (burn-in already cut off). Masks are f32 0/1 and every mean is over
 //! the masked-in elements only (0 if there are none).
 
+use crate::precision::{add_bmm, bmm_into, full, low, products};
 use tch::{Kind, Tensor};
 
 /// Value used for masked-out logits (finite, so an all-masked row stays finite).
@@ -75,30 +76,37 @@ pub fn info_nce_loss(q: &Tensor, w: &Tensor, k: &Tensor, valid: &Tensor, first: 
         let k_grad = Tensor::zeros([tq, qw.size()[1], dk], (Kind::Float, dev));
         let mut loss_sum = Tensor::zeros([], (Kind::Float, dev));
         let mut hits = Tensor::zeros([], (Kind::Float, dev));
-        // Work buffers reused across offsets.
+        // Work buffers reused across offsets; scores and probabilities in
+        // the products' format (bf16 as under autocast, else f32).
         let n = qw.size()[1];
-        let s = Tensor::empty([l1, n, n], (Kind::Float, dev));
-        let p = Tensor::empty([l1, n, n], (Kind::Float, dev));
-        let row_max = Tensor::empty([l1, n], (Kind::Float, dev));
+        let pk = products();
+        let s = Tensor::empty([l1, n, n], (pk, dev));
+        let p = Tensor::empty([l1, n, n], (pk, dev));
+        let row_max = Tensor::empty([l1, n], (pk, dev));
         let mut tmp = Tensor::empty([l1, n, dk], (Kind::Float, dev));
         let wqw = Tensor::empty([l1, n, dk], (Kind::Float, dev));
+        // Operands of the score products in the products' format, cast once.
+        let (qw_aug, keys_low) = (low(&qw_aug), low(&keys_tm));
         for l in 1..=l2 {
-            let keys = keys_tm.narrow(0, l, l1); // keys[t, m] = (k[m, t + l], bias)
-            let keys_k = keys.narrow(2, 0, dk);
+            let keys = keys_low.narrow(0, l, l1); // keys[t, m] = (k[m, t + l], bias)
+            let (keys_k_low, keys_k) = (keys.narrow(2, 0, dk), keys_tm.narrow(0, l, l1).narrow(2, 0, dk));
             let _ = qw_aug.bmm_out(&s, &keys.transpose(1, 2)); // [L1, N, N], masked keys at -1e9
             let (pair_l, w_l) = (pair.get(l - 1), weight.get(l - 1));
             let _ = s.amax_out(&row_max, [-1], false);
             hits += (s.diagonal(0, 1, 2).ge_tensor(&row_max).to_kind(Kind::Float) * &pair_l).sum(Kind::Float);
-            let _ = s.internal_log_softmax_out(&p, -1, false);
-            loss_sum -= (p.diagonal(0, 1, 2) * &pair_l).sum(Kind::Float);
-            let _ = p.shallow_clone().exp_();
-            let _ = p.bmm_out(&tmp, &keys_k);
+            // One pass for P; the loss needs log P on the diagonal only
+            // (floored at the smallest normal f32: a pair whose positive
+            // underflows counts 87.3, its gradient stays exact).
+            let _ = s.internal_softmax_out(&p, -1, false);
+            let log_pos = full(&p.diagonal(0, 1, 2)).clamp_min(f32::MIN_POSITIVE as f64).log();
+            loss_sum -= (log_pos * &pair_l).sum(Kind::Float);
+            bmm_into(&tmp, &p, &keys_k_low);
             tmp -= &keys_k;
             tmp *= &w_l;
             qw_grad += &tmp;
             let _ = qw.mul_out(&wqw, &w_l);
             let mut kg = k_grad.narrow(0, l, l1);
-            let _ = kg.baddbmm_(&p.transpose(1, 2), &wqw);
+            add_bmm(&mut kg, &p.transpose(1, 2), &wqw);
             kg -= &wqw;
         }
         (qw_grad, k_grad.transpose(0, 1), loss_sum, hits)

@@ -10,11 +10,15 @@
 //! large matrix products (instead of one small one per step and gate), which
 //! is what makes it cheaper than autograd through a step loop.
 //!
+//! The matrix products run in the update's number format
+//! ([`crate::precision`]); gates, hidden and cell states stay f32.
+//!
 //! Gate order in the weights is `[i, f, o, g]` (the three sigmoid gates
 //! first, so each activation is one op over a contiguous block).
 //! Shapes: `w_ih [in, 4H]`, `w_hh [H, 4H]`, `b [4H]` (one bias).
 
 use crate::params::{GroupBuilder, Init};
+use crate::precision::{add_mm, full, low, mm};
 use tch::{Kind, Tensor};
 
 /// The LSTM's weights.
@@ -80,10 +84,10 @@ impl Lstm {
         let opts = (Kind::Float, x.device());
         let x_tm = x.transpose(0, 1).contiguous();
         let keep_tm = keep.transpose(0, 1).unsqueeze(-1).contiguous();
-        let w_ih = self.w_ih.detach();
-        let w_hh = self.w_hh.detach();
-        // Input projections of all steps at once.
-        let gates = self.b.detach().addmm(&x_tm.view([t_len * n, self.input]), &w_ih).view([t_len, n, 4 * hd]);
+        let w_hh = low(&self.w_hh.detach());
+        // Input projections of all steps at once (gates and states in f32).
+        let gates = full(&low(&self.b.detach()).addmm(&low(&x_tm.view([t_len * n, self.input])), &low(&self.w_ih.detach())))
+            .view([t_len, n, 4 * hd]);
         let h = Tensor::empty([t_len + 1, n, hd], opts);
         let c = Tensor::empty([t_len + 1, n, hd], opts);
         let _ = h.get(0).zero_();
@@ -97,7 +101,7 @@ impl Lstm {
                 (hp, cp) = (&hp * &k, &cp * &k);
             }
             let mut g = gates.get(t);
-            let _ = g.addmm_(&hp, &w_hh);
+            add_mm(&mut g, &hp, &w_hh);
             let _ = g.narrow(1, 0, 3 * hd).sigmoid_();
             let _ = g.narrow(1, 3 * hd, hd).tanh_();
             let (gi, gf, go, gg) =
@@ -127,7 +131,7 @@ impl Lstm {
         let hd = self.hidden;
         let steps = t_len - stop;
         let opts = (Kind::Float, tr.gates.device());
-        let w_hh_t = self.w_hh.detach().tr();
+        let w_hh_t = low(&self.w_hh.detach()).tr();
         // Gradient flowing into h_t: external part, plus the recurrent part added below.
         let dh = d_out.transpose(0, 1).contiguous();
         let d_gates = Tensor::empty([steps, n, 4 * hd], opts);
@@ -162,27 +166,29 @@ impl Lstm {
                 let mut prev = dh.get(s - 1);
                 if reset {
                     carry *= &keep;
-                    let rec = da.mm(&w_hh_t) * &keep;
+                    let rec = full(&low(&da).mm(&w_hh_t)) * &keep;
                     prev += rec;
                 } else {
-                    let _ = prev.addmm_(&da, &w_hh_t);
+                    add_mm(&mut prev, &da, &w_hh_t);
                 }
                 dc_carry = Some(carry);
             }
         }
         let da = d_gates.view([steps * n, 4 * hd]);
         let b = da.sum_dim_intlist(0, false, Kind::Float);
+        // The products of all steps at once, with da cast once.
+        let da_low = low(&da);
         let x = tr.x.narrow(0, stop, steps).reshape([steps * n, self.input]);
-        let w_ih = x.tr().mm(&da);
+        let w_ih = mm(&x.tr(), &da_low);
         let mut hp = tr.h.narrow(0, stop, steps);
         let first_reset = (stop.max(1)..t_len).any(|t| tr.resets[t as usize]);
         if first_reset {
             // A new tensor, not `*=`: the trace stays unmasked.
             hp = &hp * tr.keep.narrow(0, stop, steps);
         }
-        let w_hh = hp.reshape([steps * n, hd]).tr().mm(&da);
+        let w_hh = mm(&hp.reshape([steps * n, hd]).tr(), &da_low);
         let dx = need_dx.then(|| {
-            let dx_tm = da.mm(&self.w_ih.detach().tr()).view([steps, n, self.input]);
+            let dx_tm = mm(&da_low, &self.w_ih.detach().tr()).view([steps, n, self.input]);
             let full =
                 if stop > 0 { Tensor::cat(&[Tensor::zeros([stop, n, self.input], opts), dx_tm], 0) } else { dx_tm };
             full.transpose(0, 1)

@@ -151,6 +151,11 @@ pub fn run(
             say(&format!("restored at {} updates from {}", r.updates, r.manifest.display()));
         }
     }
+    let p = l.precision();
+    say(&format!("precision {} ({})", p.precision, p.why));
+    if let Some(w) = &p.warning {
+        say(&format!("warning: {w}"));
+    }
     let restored_updates = l.updates();
     if let (0, Some((mean, std))) = (restored_updates, &opts.obs_stats) {
         l.set_obs_normalisation(mean, std)?;

@@ -160,6 +160,7 @@ fn config(algo: &str) -> Config {
     let l = &mut c.learner;
     l.algo = algo.parse().unwrap();
     l.threads = 1;
+    l.precision = proto::config::Precision::F32;
     l.batch_size = 64;
     l.l1 = 4;
     l.l2 = 4;

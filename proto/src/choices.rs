@@ -1,5 +1,5 @@
 //! The config's enumerated values as types: `learner.algo`, `learner.device`,
-//! `learner.snapshot_source` and `env.task` are parsed once, into these
+//! `learner.precision`, `learner.snapshot_source` and `env.task` are parsed once, into these
 //! enums, so no process compares strings. Each parses from (and prints as)
 //! its config spelling; a wrong spelling is an error that lists the allowed
 //! ones.
@@ -149,6 +149,18 @@ choice! {
     Device ("learner.device") {
         Cpu = "cpu",
         Cuda = "cuda",
+    }
+}
+
+choice! {
+    /// `learner.precision`: the number format of the update's matrix products.
+    Precision ("learner.precision") {
+        /// bf16 where the device has fast bf16 products (a CPU with AMX-BF16 or AVX512-BF16, or CUDA), f32 elsewhere.
+        Auto = "auto",
+        /// Every product in f32.
+        F32 = "f32",
+        /// Matrix products in bf16; weights, optimiser state, targets, cell states and loss sums in f32.
+        Bf16 = "bf16",
     }
 }
 

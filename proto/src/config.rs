@@ -2,7 +2,7 @@
 //! with its default, a one-line doc and its allowed values. Unknown keys are
 //! errors; `Config::validate` names the key, the value and the allowed range.
 
-pub use crate::choices::{Algo, Device, SnapshotSource, Task};
+pub use crate::choices::{Algo, Device, Precision, SnapshotSource, Task};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -184,7 +184,7 @@ macro_rules! checked_choice {
         }
     )*};
 }
-checked_choice!(Algo, Device, SnapshotSource, Task);
+checked_choice!(Algo, Device, Precision, SnapshotSource, Task);
 
 /// The objects of the pen tasks (`env.object`; empty = `pen`).
 pub const PEN_OBJECTS: &[&str] = &["pen", "cylinder-small", "cylinder-long", "cylinder-heavy", "hammer"];
@@ -275,6 +275,8 @@ section! {
         algo: Algo = Algo::Td3Tcl, Rule::OneOf(Algo::NAMES);
         /// Device for updates.
         device: Device = Device::Cpu, Rule::OneOf(Device::NAMES);
+        /// Number format of the update's matrix products (`tcl config show` says what auto picked and why).
+        precision: Precision = Precision::Auto, Rule::OneOf(Precision::NAMES);
         /// Torch intra-op threads.
         threads: usize = 2usize, Rule::Range(1.0, 256.0);
         /// Mini-batch size N (windows per batch).

@@ -51,6 +51,8 @@ pub fn tiny_config(algo: &str, batch: usize, l1: usize, l2: usize) -> Config {
     let l = &mut c.learner;
     l.algo = algo.parse().unwrap();
     l.threads = 1;
+    // Tiny products gain nothing from bf16 (tests of bf16 set it).
+    l.precision = proto::config::Precision::F32;
     l.batch_size = batch;
     l.l1 = l1;
     l.l2 = l2;
