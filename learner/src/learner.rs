@@ -540,9 +540,7 @@ impl Learner {
         if let (Some(t), Some(g)) = (self.temperature.as_mut(), &temperature_grad) {
             t.step(g);
         }
-        if delay_step {
-            self.update_targets();
-        }
+        self.update_targets(delay_step);
 
         let scalars = Tensor::stack(
             &[
@@ -622,19 +620,22 @@ impl Learner {
         Ok(())
     }
 
-    /// EMA of the targets: encoders f', g', h' with `encoder_tau`, critics
-    /// and actor with `tau` (W has no target).
-    fn update_targets(&self) {
+    /// EMA of the targets: the encoders f', g', h' of (6) with
+    /// `encoder_tau` every update (the encoders step every update, and L_R
+    /// compares against them every update); critics and actor with `tau`
+    /// on delay steps only, as TD3 (W has no target).
+    fn update_targets(&self, delay_step: bool) {
         tch::no_grad(|| {
             if let (Some(t), Some(o)) = (&self.target_groups.encoder, &self.online_groups.encoder) {
                 let w = o.index_of("W").expect("encoder has W");
                 let n = o.prefix_numel(w);
                 let _ = t.flat().narrow(0, 0, n).lerp_(&o.flat().narrow(0, 0, n), self.cfg.encoder_tau);
             }
-            let _ =
-                self.target_groups.critic.flat().shallow_clone().lerp_(self.online_groups.critic.flat(), self.cfg.tau);
-            let _ =
-                self.target_groups.actor.flat().shallow_clone().lerp_(self.online_groups.actor.flat(), self.cfg.tau);
+            if delay_step {
+                let (t, o) = (&self.target_groups, &self.online_groups);
+                let _ = t.critic.flat().shallow_clone().lerp_(o.critic.flat(), self.cfg.tau);
+                let _ = t.actor.flat().shallow_clone().lerp_(o.actor.flat(), self.cfg.tau);
+            }
         })
     }
 

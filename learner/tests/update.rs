@@ -83,7 +83,7 @@ fn full_update_changes_everything_on_delay_steps_and_not_the_actor_otherwise() {
 }
 
 #[test]
-fn targets_are_the_ema_of_the_online_networks_on_delay_steps_only() {
+fn critic_and_actor_targets_step_on_delay_steps_and_encoder_targets_every_update() {
     let mut l = learner("td3-tcl", 5);
     let b = batch(&l, 6);
     // Update 0 is a delay step (policy_delay 2): target <- lerp(target, online, tau).
@@ -101,10 +101,19 @@ fn targets_are_the_ema_of_the_online_networks_on_delay_steps_only() {
         assert!(d < 1e-6, "{k}: {d}");
         assert!(!t.equal(&t0[k]), "{k} moved");
     }
-    // Update 1 is not: targets stay.
+    // Update 1 is not: the critic and actor targets stay, the encoder
+    // targets of (6) step again (they follow the encoders, which step every
+    // update).
     l.update(&b).unwrap();
-    let t2 = l.target_params();
-    assert!(changed(&t1, &t2).is_empty());
+    let (o2, t2) = (l.online_params(), l.target_params());
+    for k in changed(&t1, &t2) {
+        assert!(k.starts_with("encoder/") && k != "encoder/W", "{k} moved off a delay step");
+    }
+    for (k, t) in t2.iter().filter(|(k, _)| k.starts_with("encoder/") && *k != "encoder/W") {
+        let want = &t1[k] + (&o2[k] - &t1[k]) * 0.3;
+        let d = (t - want).abs().max().double_value(&[]);
+        assert!(d < 1e-6, "{k}: {d}");
+    }
 }
 
 #[test]
