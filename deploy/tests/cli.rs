@@ -72,8 +72,32 @@ fn bench_learner_times_this_learner_next_to_the_pytorch_reference() {
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    assert!(stdout.contains("| tcl learner f32 | 2 |"), "{stdout}");
+    assert!(stdout.contains("| tcl learner f32 | 2 |") && stdout.contains("| tcl learner bf16 | 2 |"), "{stdout}");
     if actor::python::venv_python().is_some() {
         assert!(stdout.contains("| pytorch nn.LSTM f32 | 2 |") && stdout.contains("| pytorch nn.LSTM autocast-bf16 | 2 |"), "{stdout}");
     }
+}
+
+#[test]
+fn precision_is_resolved_with_its_reason_and_bf16_without_cpu_support_runs_with_a_warning() {
+    let p = temp_file("bf16.toml", "[learner]\nprecision = \"bf16\"\n");
+    let auto = temp_file("auto.toml", "[learner]\nprecision = \"auto\"\n");
+    let show = |file: &std::path::Path, cpu: &str| {
+        let out = Command::new(TCL).args(["config", "show", file.to_str().unwrap()]).env("TCL_CPU_BF16", cpu).output().unwrap();
+        assert!(out.status.success());
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    assert!(show(&auto, "1").contains("# learner.precision resolves to bf16 (auto: TCL_CPU_BF16=1"), "{}", show(&auto, "1"));
+    assert!(show(&auto, "0").contains("# learner.precision resolves to f32 (auto: TCL_CPU_BF16=0"));
+    let slow = show(&p, "0");
+    assert!(slow.contains("resolves to bf16") && slow.contains("# warning:") && slow.contains("slower"), "{slow}");
+    assert!(!show(&p, "1").contains("# warning:"));
+    // It still runs, and says so where it runs.
+    let out = Command::new(TCL)
+        .args(["bench", "learner", "--task", "pendulum-p", "--batch", "4", "--l1", "2", "--l2", "2", "--iters", "1", "--rounds", "1", "--no-reference", "--precision", "bf16"])
+        .env("TCL_CPU_BF16", "0")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && stdout.contains("# warning:") && stdout.contains("| tcl learner bf16 | 2 |"), "{stdout}");
 }
