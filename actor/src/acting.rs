@@ -47,6 +47,18 @@ pub trait Policy {
         log_prob.fill(0.0);
         self.act(obs, prev_action, out)
     }
+    /// Floats of one env's recurrent state ([`Policy::states`]); 0 for a
+    /// policy without one.
+    fn state_len(&self) -> usize {
+        0
+    }
+    /// The recurrent state each env enters its next `act` with, `[E,
+    /// state_len]` into `out` (for a recurrent net: the LSTM's h then c;
+    /// zeros for an env whose episode starts there). The actor sends it
+    /// with the transition when the learner trains from stored states.
+    fn states(&self, out: &mut [f32]) {
+        out.fill(0.0);
+    }
     /// The memory representation of env 0 after the last `act` (the LSTM
     /// output that summarises o_0..t and a_0..t-1), for the latent-state
     /// probe; None for a policy without a learned memory.
@@ -74,6 +86,9 @@ pub struct ActingOptions {
     /// learner batch, so acting runs no further ahead of learning than
     /// synchronous PPO does (0 = never wait).
     pub episodes_per_snapshot: u64,
+    /// Floats of acting state sent with each transition (0 = none; the
+    /// plan's `state_dim`, which the policy's `state_len` must equal).
+    pub state_dim: usize,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -84,6 +99,8 @@ pub enum ActingError {
     Transport(#[from] TransportError),
     #[error(transparent)]
     Params(#[from] ParamsError),
+    #[error("learner.initial_state = \"stored\" sends {want} floats of acting state per transition, but the policy carries {policy}")]
+    StateWidth { want: usize, policy: usize },
 }
 
 /// Per-env episode bookkeeping.
@@ -165,13 +182,13 @@ fn send_queued_reliably(tx: &TransitionSender, stop: &AtomicBool) -> Result<bool
 }
 
 /// Queues a transition into this step's frame; a full frame is sent first.
-fn queue_reliably(tx: &TransitionSender, h: TransitionHeader, obs: &[f32], act: &[f32], stop: &AtomicBool) -> Result<bool, TransportError> {
-    match tx.queue(h, obs, act) {
+fn queue_reliably(tx: &TransitionSender, h: TransitionHeader, obs: &[f32], act: &[f32], state: &[f32], stop: &AtomicBool) -> Result<bool, TransportError> {
+    match tx.queue_with_state(h, obs, act, state) {
         Err(TransportError::PackFull { .. }) => {
             if !send_queued_reliably(tx, stop)? {
                 return Ok(false);
             }
-            tx.queue(h, obs, act).map(|_| true)
+            tx.queue_with_state(h, obs, act, state).map(|_| true)
         }
         r => r.map(|_| true),
     }
@@ -233,6 +250,11 @@ pub fn run(
     let (mut obs_b, mut prev_b, mut act_b) = (vec![0.0; e_count * od], vec![0.0; e_count * ad], vec![0.0; e_count * ad]);
     let mut noise_b = vec![0.0f32; e_count * ad];
     let mut logp_b = vec![0.0f32; e_count];
+    let sd = opts.state_dim;
+    if sd > 0 && policy.state_len() != sd {
+        return Err(ActingError::StateWidth { want: sd, policy: policy.state_len() });
+    }
+    let mut state_b = vec![0.0f32; e_count * sd];
     while !stop.load(Ordering::Relaxed) && (opts.max_steps == 0 || steps < opts.max_steps) {
         let adopted = match eval.as_mut() {
             Some(ev) => adopt(params, &mut [&mut *policy, &mut *ev.policy])?,
@@ -278,6 +300,10 @@ pub fn run(
             obs_b[e * od..(e + 1) * od].copy_from_slice(&s.obs);
             prev_b[e * ad..(e + 1) * ad].copy_from_slice(&s.prev_action);
         }
+        if sd > 0 {
+            // Before the policy steps: the state each env acts from now.
+            policy.states(&mut state_b);
+        }
         let random = version == 0 || steps < opts.start_steps;
         if !random {
             explore(policy, &spec, opts.expl_noise, true, &mut rng, &obs_b, &prev_b, &mut noise_b, &mut act_b, &mut logp_b);
@@ -305,7 +331,8 @@ pub fn run(
                 f |= flags::TRUNCATED;
             }
             let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: f, reward: st.reward, log_prob: logp_b[e], ..Default::default() };
-            if !queue_reliably(tx, h, &s.obs, a, stop)? {
+            let state = &state_b[e * sd..(e + 1) * sd];
+            if !queue_reliably(tx, h, &s.obs, a, state, stop)? {
                 return Ok(steps);
             }
             s.ret += st.reward as f64;
@@ -314,7 +341,7 @@ pub fn run(
             if st.done() {
                 // o_T follows the last step so its target can bootstrap.
                 let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: flags::FINAL_OBS, ..Default::default() };
-                if !queue_reliably(tx, h, &st.obs, a, stop)? {
+                if !queue_reliably(tx, h, &st.obs, a, state, stop)? {
                     return Ok(steps);
                 }
                 ended.push(Report::Episode { env: e, ret: s.ret, length: s.step, steps: steps + 1, version });

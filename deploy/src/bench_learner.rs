@@ -1,4 +1,4 @@
-//! `tcl bench learner`: milliseconds per learner update on CPU, this
+//! `tcl bench learner`: milliseconds per learner update (CPU or CUDA), this
 //! project's learner (bf16 and f32, `--precision`) against the same TD3+TCL update written in
 //! PyTorch (`learner/bench/reference.py`), side by side in one run: per
 //! thread count, `rounds` alternating runs of each side (a fresh learner,
@@ -76,6 +76,10 @@ pub struct LearnerBench {
     reference: Vec<Reference>,
     #[arg(long)]
     no_reference: bool,
+    /// Where both sides run (cuda: batches from pinned host memory; the
+    /// reference on the same GPU).
+    #[arg(long, default_value = "cpu")]
+    device: proto::config::Device,
     /// This learner's precisions (comma-separated); the first is the one
     /// the last column compares.
     #[arg(long, value_delimiter = ',', default_value = "bf16,f32")]
@@ -84,6 +88,7 @@ pub struct LearnerBench {
 
 /// One run of a PyTorch reference: mean (wall, cpu) ms per update.
 fn reference(r: Reference, obs: usize, act: usize, threads: usize, iters: usize, cfg: &proto::config::Learner) -> Result<UpdateTiming> {
+    let device = cfg.device.to_string();
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/bench/reference.py");
     let n = |x: usize| x.to_string();
     let (o, a, t, i) = (n(obs), n(act), n(threads), n(iters));
@@ -92,6 +97,7 @@ fn reference(r: Reference, obs: usize, act: usize, threads: usize, iters: usize,
     let mut args = vec!["--obs", &o, "--act", &a, "--threads", &t, "--iters", &i, "--batch", &b, "--l1", &l1, "--l2", &l2];
     args.extend(["--hidden", &h, "--z", &z, "--lstm", &lstm, "--d_q", &dq, "--d_k", &dk, "--policy_delay", &pd]);
     args.extend(r.args());
+    args.extend(["--device", &device]);
     let out = actor::python::run_file(&script, &args).context("the PyTorch reference")?;
     let v: serde_json::Value = serde_json::from_str(&out).context("the reference's JSON line")?;
     let field = |k: &str| v[k].as_f64().with_context(|| format!("no {k} in {v}"));
@@ -125,6 +131,7 @@ impl LearnerBench {
         l.l1 = self.l1.unwrap_or(l.l1);
         l.l2 = self.l2.unwrap_or(l.l2);
         cfg.replay.burn_in = 0;
+        cfg.learner.device = self.device;
         let spec = actor::task_spec(&task, &actor::EnvOptions::default())?;
         let (obs, act) = (spec.obs_dim(), spec.action_dim);
         let image = obs == 3 * 64 * 64;
@@ -155,14 +162,14 @@ impl LearnerBench {
         let resolved: Vec<Precision> = precisions
             .iter()
             .map(|&p| {
-                let r = learner::precision::resolve(p, proto::choices::Device::Cpu, &cpu);
+                let r = learner::precision::resolve(p, self.device, &cpu);
                 if let Some(w) = &r.warning {
                     println!("# warning: {w}");
                 }
                 r.precision
             })
             .collect();
-        println!("# {}; `auto` resolves to {}", cpu.why, learner::precision::resolve(Precision::Auto, proto::choices::Device::Cpu, &cpu).precision);
+        println!("# on {}; {}; `auto` resolves to {}", self.device, cpu.why, learner::precision::resolve(Precision::Auto, self.device, &cpu).precision);
         println!("| side | threads | wall ms/update (min / median) | cpu ms/update (min / median) | tcl learner {} / this side, wall (min) |", resolved[0]);
         println!("|---|---|---|---|---|");
         for &threads in &self.threads {

@@ -115,7 +115,7 @@ impl ReplayBench {
             }
         }
         let ins = start.elapsed().as_secs_f64();
-        let layout = BatchLayout { n: self.n, t: self.t, obs_dim: self.obs, act_dim: self.act };
+        let layout = BatchLayout { n: self.n, t: self.t, obs_dim: self.obs, act_dim: self.act, state_dim: 0 };
         let mut out = vec![0.0f32; layout.len()];
         let mut rng = Rng::seed_from(1);
         let start = Instant::now();
@@ -137,7 +137,7 @@ impl ReplayBench {
             "- memory: {:.1} MiB for {} transitions ({} bytes each)",
             store.memory_bytes() as f64 / (1 << 20) as f64,
             self.capacity,
-            SequenceStore::bytes_per_transition(dims)
+            SequenceStore::bytes_per_transition(dims, 0)
         );
         if !self.no_datasets {
             time_datasets(&store)?;

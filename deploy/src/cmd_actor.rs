@@ -103,6 +103,7 @@ impl ActorCmd {
             eval_every: cfg.actor.eval_every.div_ceil(actors),
             eval_episodes: cfg.actor.eval_episodes,
             episodes_per_snapshot: if cfg.learner.algo.on_policy() { (cfg.learner.batch_size as u64).div_ceil(actors) } else { 0 },
+            state_dim: plan.state_dim(),
         };
         let mut registry = proto::metrics::run_registry(&self.run_id);
         let metrics = ActorMetrics::register(&mut registry);

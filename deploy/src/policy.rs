@@ -68,6 +68,12 @@ impl Policy for TorchPolicy {
     fn act_sampled(&mut self, obs: &[f32], prev_action: &[f32], std_normal: &[f32], out: &mut [f32], log_prob: &mut [f32]) {
         self.step(obs, prev_action, Some(std_normal), out, log_prob)
     }
+    fn state_len(&self) -> usize {
+        self.net.recurrent_state_len()
+    }
+    fn states(&self, out: &mut [f32]) {
+        self.net.recurrent_states(&self.state, &self.first, out);
+    }
     fn memory(&self) -> Option<Vec<f32>> {
         let h = self.net.memory(&self.state)?.get(0).contiguous();
         Vec::<f32>::try_from(h).ok()

@@ -169,6 +169,34 @@ fn a_live_run_serves_counters_units_and_its_info() {
 }
 
 #[test]
+fn stored_states_travel_from_the_actors_through_the_replay_to_the_learner() {
+    let dir = temp_dir("stored");
+    let cfg = small_config(&dir, "stored", 1200);
+    let c = cfg.to_str().unwrap();
+    let mut l = launch(&[c, "--set", "learner.initial_state=stored", "--set", "replay.burn_in=2"]);
+    assert!(l.0.wait().unwrap().success());
+    let run = run_dir(&dir, "stored").unwrap();
+    assert!(progress(&run).is_some_and(|(s, v)| s >= 1200 && v > 0), "{} did not train", run.display());
+    let r = replay::checkpoint::load(&run.join("checkpoints/replay.ckpt"), None, None).unwrap();
+    let store = r.store;
+    assert_eq!(store.state_dim(), 2 * 16, "(h, c) of the acting LSTM");
+    let (mut zero_at_first, mut live) = (0, 0);
+    for e in store.episodes() {
+        for (i, &slot) in e.steps.iter().enumerate() {
+            let s = store.state_at(slot);
+            let (_, flags, version) = store.step_at(slot);
+            if i == 0 {
+                assert!(s.iter().all(|x| *x == 0.0) && flags & proto::wire::flags::FIRST != 0, "an episode starts from zero");
+                zero_at_first += 1;
+            } else if version > 0 && s.iter().any(|x| *x != 0.0) {
+                live += 1;
+            }
+        }
+    }
+    assert!(zero_at_first > 0 && live > 100, "{zero_at_first} episode starts, {live} steps with a live state");
+}
+
+#[test]
 fn launch_trains_stops_on_sigint_and_resumes() {
     let dir = temp_dir("smoke");
     let cfg = small_config(&dir, "smoke", 3000);

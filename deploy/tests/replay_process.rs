@@ -86,7 +86,7 @@ fn replay_process_serves_batches_and_survives_kill_9() {
     let tx = t.transition_sender(0, 3).unwrap();
 
     // The learner side: batches of 8 windows of 8 steps.
-    let layout = BatchLayout { n: 8, t: 8, obs_dim: 2, act_dim: 1 };
+    let layout = BatchLayout { n: 8, t: 8, obs_dim: 2, act_dim: 1, state_dim: 0 };
     let mut rx = t.batch_receiver(layout, 2).unwrap();
     let mut got = 0;
     let end = Instant::now() + Duration::from_secs(20);

@@ -16,7 +16,7 @@ torch.optim.Adam per group, EMA by lerp_. Two ways to run h's LSTM:
 `torch.autocast("cpu", dtype=torch.bfloat16)` (bf16 matrix products, f32
 master weights and optimiser state), the one line a PyTorch user adds.
 
-    python bench/reference.py --obs 51 --act 24 --threads 2 [--batch 256 --l1 16 --l2 16] [--lstm-impl cell] [--autocast]
+    python bench/reference.py --obs 51 --act 24 --threads 2 [--batch 256 --l1 16 --l2 16] [--lstm-impl cell] [--autocast] [--device cuda]
 
 prints one JSON line: {"wall_ms": .., "cpu_ms": .. (mean per update), ...}.
 """
@@ -153,7 +153,7 @@ class Td3Tcl:
         keep = 1 - b["first"]
         prev_a = b["prev_action"] * keep.unsqueeze(-1)
         valid = b["mask"]
-        ctx = torch.autocast("cpu", dtype=torch.bfloat16) if a.autocast else contextlib.nullcontext()
+        ctx = torch.autocast(a.device, dtype=torch.bfloat16) if a.autocast else contextlib.nullcontext()
         with ctx:
             return self._update(b, keep, prev_a, valid)
 
@@ -244,19 +244,25 @@ def main():
         p.add_argument("--" + name, type=float, default=default)
     p.add_argument("--lstm-impl", dest="lstm_impl", choices=["fused", "cell"], default="fused")
     p.add_argument("--autocast", action="store_true")
+    p.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
-    algo = Td3Tcl(a)
     batches = [synthetic_batch(a.batch, a.l1 + a.l2, a.obs, a.act, 200, i, a.lstm_impl == "fused") for i in range(4)]
+    batches = [{k: v.to(a.device) for k, v in b.items()} for b in batches]
+    torch.set_default_device(a.device)
+    algo = Td3Tcl(a)
+    sync = torch.cuda.synchronize if a.device == "cuda" else (lambda: None)
     for i in range(a.warmup):
         algo.update(batches[i % 4])
+    sync()
     start, cpu = time.perf_counter(), time.process_time()
     for i in range(a.iters):
         algo.update(batches[i % 4])
+    sync()
     wall_ms = (time.perf_counter() - start) * 1e3 / a.iters
     cpu_ms = (time.process_time() - cpu) * 1e3 / a.iters
-    print(json.dumps({"wall_ms": wall_ms, "cpu_ms": cpu_ms, "threads": a.threads, "obs": a.obs, "act": a.act, "lstm": a.lstm_impl, "autocast": a.autocast, "torch": torch.__version__}))
+    print(json.dumps({"wall_ms": wall_ms, "cpu_ms": cpu_ms, "threads": a.threads, "obs": a.obs, "act": a.act, "lstm": a.lstm_impl, "autocast": a.autocast, "device": a.device, "torch": torch.__version__}))
 
 
 if __name__ == "__main__":

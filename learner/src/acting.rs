@@ -125,6 +125,32 @@ impl ActingNet {
         }
     }
 
+    /// Floats of one env's LSTM state (h then c) as actors send it with
+    /// `learner.initial_state = "stored"`; 0 for the fc baseline.
+    pub fn recurrent_state_len(&self) -> usize {
+        match self.algo.arch() {
+            Arch::Tcl | Arch::Lstm => 2 * self.dims.lstm as usize,
+            Arch::Fc => 0,
+        }
+    }
+
+    /// The LSTM state every env enters its next step with, `[E, 2 H]` (h
+    /// then c per env) into `out`; zero for an env whose `first` is set (its
+    /// state is reset on that step).
+    pub fn recurrent_states(&self, state: &ActState, first: &[bool], out: &mut [f32]) {
+        let len = self.recurrent_state_len();
+        if len == 0 {
+            return;
+        }
+        let hc = Tensor::cat(&[&state.h, &state.c], 1).to_device(Device::Cpu).contiguous();
+        hc.copy_data(out, out.len().min(hc.numel()));
+        for (e, f) in first.iter().enumerate() {
+            if *f {
+                out[e * len..(e + 1) * len].fill(0.0);
+            }
+        }
+    }
+
     /// A zero state for `envs` environments.
     pub fn initial_state(&self, envs: i64) -> ActState {
         let opts = (Kind::Float, self.device);

@@ -18,7 +18,8 @@ use proto::wire::{BatchArrays, BatchLayout, BatchView};
 use tch::{Device, Kind, Tensor};
 
 /// N windows of T frames, one f32 tensor per [`proto::wire::BatchArray`] (`[N, T, width]`
-/// for obs and actions, `[N, T]` for reward and the 0/1 flags); the fields
+/// for obs and actions, `[N, T]` for reward and the 0/1 flags, `[N, S]` for
+/// the windows' initial acting states); the fields
 /// are [`BatchArrays`]' (`batch.obs`, `batch.mask`, ...).
 #[derive(Debug)]
 pub struct Batch(pub BatchArrays<Tensor>);
@@ -33,6 +34,15 @@ impl std::ops::Deref for Batch {
 impl std::ops::DerefMut for Batch {
     fn deref_mut(&mut self) -> &mut BatchArrays<Tensor> {
         &mut self.0
+    }
+}
+
+/// Shape of array `a` in a batch of `n` windows of `t` frames.
+fn shape(a: proto::wire::BatchArray, n: i64, t: i64, layout: &BatchLayout) -> Vec<i64> {
+    match (a.per_window(), a.width(layout)) {
+        (true, d) => vec![n, d.unwrap_or(1) as i64],
+        (false, Some(d)) => vec![n, t, d as i64],
+        (false, None) => vec![n, t],
     }
 }
 
@@ -51,16 +61,11 @@ impl Batch {
     pub fn from_view(layout: &BatchLayout, view: BatchView<'_>) -> Result<Batch> {
         let (n, t) = (layout.n as i64, layout.t as i64);
         let arrays = view.try_map(|a, data| {
-            let width = a.width(layout.obs_dim, layout.act_dim);
             let want = layout.array_len(a);
             if data.len() != want {
                 return Err(LearnerError::batch(a.name(), format!("has {} floats, expected {want}", data.len())));
             }
-            let x = Tensor::f_from_slice(data)?;
-            Ok(match width {
-                Some(d) => x.view([n, t, d as i64]),
-                None => x.view([n, t]),
-            })
+            Ok(Tensor::f_from_slice(data)?.view(shape(a, n, t, layout).as_slice()))
         })?;
         Ok(Batch(arrays))
     }
@@ -73,29 +78,38 @@ impl Batch {
 
     /// The batch on `device` (no copy where it already is there).
     pub fn to_device(&self, device: Device) -> Batch {
-        Batch(self.0.as_ref().map(|_, x| x.to_device(device)))
+        Batch(self.0.as_ref().map(|_, x| {
+            if device.is_cuda() && x.device() == Device::Cpu {
+                // Through pinned host memory: the copy to the GPU is one DMA.
+                x.pin_memory(device).to_device_(device, x.kind(), true, false)
+            } else {
+                x.to_device(device)
+            }
+        }))
     }
 
     /// Checks kinds, shapes and values: T frames, the given widths, finite
     /// numbers, 0/1 flags.
-    pub fn validate(&self, t: i64, obs_dim: i64, act_dim: i64) -> Result<()> {
+    pub fn validate(&self, t: i64, obs_dim: i64, act_dim: i64, state_dim: i64) -> Result<()> {
         let n = self.n();
         if n < 1 {
             return Err(LearnerError::batch("obs", "has no windows"));
         }
+        let layout = BatchLayout { n: n as usize, t: t as usize, obs_dim: obs_dim as usize, act_dim: act_dim as usize, state_dim: state_dim as usize };
         for (a, x) in self.iter() {
-            let (name, dim) = (a.name(), a.width(obs_dim as usize, act_dim as usize).map(|d| d as i64));
-            let want: Vec<i64> = match dim {
-                Some(d) => vec![n, t, d],
-                None => vec![n, t],
-            };
+            let (name, dim) = (a.name(), a.width(&layout));
+            let want = shape(a, n, t, &layout);
             if x.size() != want {
                 return Err(LearnerError::batch(
                     name,
                     format!(
-                        "has shape {:?}, expected {want:?} (N, T = burn_in + l1 + l2{})",
+                        "has shape {:?}, expected {want:?} ({})",
                         x.size(),
-                        if dim.is_some() { ", dim" } else { "" }
+                        match (a.per_window(), dim.is_some()) {
+                            (true, _) => "N, 2 x learner.lstm_hidden with learner.initial_state = \"stored\", else 0",
+                            (false, true) => "N, T = burn_in + l1 + l2, dim",
+                            (false, false) => "N, T = burn_in + l1 + l2",
+                        }
                     ),
                 ));
             }

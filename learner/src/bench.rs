@@ -37,6 +37,7 @@ pub fn synthetic_batch(n: i64, t: i64, obs: i64, act: i64, episode_len: i64, see
         truncated: flag(pos.eq(episode_len - 1)),
         mask: 1.0 - flag(pos.eq(episode_len)),
         first: flag(pos.eq(0)),
+        state: Tensor::zeros([n, 0], (Kind::Float, Device::Cpu)),
     })
 }
 
@@ -59,9 +60,12 @@ pub struct UpdateTiming {
 }
 
 /// Mean time per update over `iters` updates (after `warmup`) of a learner
-/// for `cfg` on `spec`, on CPU with `cfg.learner.threads` threads.
+/// for `cfg` on `spec`, on `cfg.learner.device` (CPU: with
+/// `cfg.learner.threads` threads; CUDA: batches from pinned host memory,
+/// timed to the end of the update's work on the GPU).
 pub fn update_ms(cfg: &Config, spec: &EnvSpec, warmup: usize, iters: usize) -> Result<UpdateTiming> {
-    let mut learner = Learner::new(cfg, spec, Device::Cpu, 0)?;
+    let device = crate::learner::device_from_config(&cfg.learner)?;
+    let mut learner = Learner::new(cfg, spec, device, 0)?;
     let t = learner.window();
     let batches: Vec<Batch> = (0..4)
         .map(|i| {
@@ -82,6 +86,9 @@ pub fn update_ms(cfg: &Config, spec: &EnvSpec, warmup: usize, iters: usize) -> R
     let cpu = process_cpu_s();
     for i in 0..iters {
         learner.update(&batches[i % batches.len()])?;
+    }
+    if let Device::Cuda(d) = device {
+        tch::Cuda::synchronize(d as i64);
     }
     let per = |x: f64| x * 1e3 / iters.max(1) as f64;
     Ok(UpdateTiming { wall_ms: per(start.elapsed().as_secs_f64()), cpu_ms: per(process_cpu_s() - cpu) })

@@ -48,6 +48,7 @@ use crate::lstm::{reset_steps, LstmTrace};
 use crate::nets::{self, Algo, Arch, Dims, Groups, MemoryForward, Nets, Trunk};
 use crate::params::{layout_hash, ParamGroup};
 use crate::precision;
+use proto::config::InitialState;
 use crate::rng::SplitMix64;
 use crate::temperature::Temperature;
 use proto::choices::Family;
@@ -303,6 +304,20 @@ impl Learner {
         self.algo
     }
 
+    /// Floats of acting state each batch window carries: (h, c) of the
+    /// acting LSTM with `learner.initial_state = "stored"`, else 0.
+    pub fn state_dim(&self) -> i64 {
+        match self.cfg.initial_state {
+            InitialState::Stored => 2 * self.dims.lstm,
+            InitialState::Zero => 0,
+        }
+    }
+
+    /// The initial state of the acting LSTM for `batch`'s windows.
+    fn initial<'b>(&self, batch: &'b Batch) -> Option<&'b Tensor> {
+        (self.state_dim() > 0).then_some(&batch.state)
+    }
+
     /// The number format of the update's products, and why it was picked.
     pub fn precision(&self) -> &precision::Resolved {
         &self.precision
@@ -348,7 +363,7 @@ impl Learner {
 
     fn update_off_policy(&mut self, batch: &Batch, losses: Losses) -> Result<UpdateStats> {
         let t_len = self.window();
-        batch.validate(t_len, self.dims.obs, self.dims.act)?;
+        batch.validate(t_len, self.dims.obs, self.dims.act, self.state_dim())?;
         let batch = self.normalised(batch.to_device(self.device));
         let arch = self.algo.arch();
         let delay_step = self.updates.is_multiple_of(self.cfg.policy_delay as u64);
@@ -647,7 +662,8 @@ impl Learner {
         let g = self.online.g.as_ref().expect("TCL has g");
         let z = f.forward(&batch.obs);
         let z_leaf = z.detach().set_requires_grad(true);
-        let (hs, trace) = h.lstm.forward(&Tensor::cat(&[z.detach(), prev_a.shallow_clone()], 2), keep, resets);
+        let init = self.initial(batch);
+        let (hs, trace) = h.lstm.forward_from(&Tensor::cat(&[z.detach(), prev_a.shallow_clone()], 2), keep, resets, init);
         let hs_leaf = hs.narrow(1, b, tq).detach().set_requires_grad(true);
         let q = h.head.forward(&hs_leaf);
         // k_t = g(o_t, r) with r the reward stored with step t (Algorithm 2
@@ -658,7 +674,7 @@ impl Learner {
             let Trunk::Tcl { f: ft, h: ht } = &self.target.trunk else { unreachable!("TCL trunk") };
             let z_t = ft.forward(&batch.obs);
             let (hs_t, _) =
-                ht.lstm.forward(&Tensor::cat(&[z_t.shallow_clone(), prev_a.shallow_clone()], 2), keep, resets);
+                ht.lstm.forward_from(&Tensor::cat(&[z_t.shallow_clone(), prev_a.shallow_clone()], 2), keep, resets, init);
             let q_t = ht.head.forward(&hs_t.narrow(1, b, tq));
             let k_t = self.target.g.as_ref().expect("TCL has g").forward(&key_obs, &key_r);
             (z_t, q_t, k_t)
@@ -683,17 +699,20 @@ impl Learner {
     /// for critic and actor.
     fn forward_lstm(&self, batch: &Batch, keep: &Tensor, resets: &[bool], prev_a: &Tensor, actor_on: bool) -> Forward {
         let (b, tq) = (self.burn_in, batch.t() - self.burn_in);
-        let run = |t: &Trunk| t.memory().forward(&batch.obs, prev_a, keep, resets);
-        let critic = run(self.online.critic_trunk());
+        // The actor's LSTM starts from the acting state when it is stored;
+        // the critics' own LSTM, which no actor runs, from zero.
+        let run = |t: &Trunk, init: Option<&Tensor>| t.memory().forward(&batch.obs, prev_a, keep, resets, init);
+        let init = self.initial(batch);
+        let critic = run(self.online.critic_trunk(), None);
         let hc_leaf = critic.hs.narrow(1, b, tq).detach().set_requires_grad(true);
         let actor = actor_on.then(|| {
-            let a = run(&self.online.trunk);
+            let a = run(&self.online.trunk, init);
             let leaf = a.hs.narrow(1, b, tq).detach().set_requires_grad(true);
             (a, leaf)
         });
         let (hc_t, ha_t) = tch::no_grad(|| {
-            let hc_t = run(self.target.critic_trunk()).hs;
-            let ha_t = run(&self.target.trunk).hs;
+            let hc_t = run(self.target.critic_trunk(), None).hs;
+            let ha_t = run(&self.target.trunk, init).hs;
             (hc_t.narrow(1, b, tq), ha_t.narrow(1, b, tq))
         });
         Forward {
@@ -845,7 +864,7 @@ impl Learner {
     /// `first` is set — what [`crate::ActingNet::act_step`] gives when fed the
     /// same frames one by one.
     pub fn window_actions(&self, batch: &Batch, source: SnapshotSource) -> Result<Tensor> {
-        batch.validate(batch.t(), self.dims.obs, self.dims.act)?;
+        batch.validate(batch.t(), self.dims.obs, self.dims.act, self.state_dim())?;
         let b = self.normalised(batch.to_device(self.device));
         let nets = match source {
             SnapshotSource::Ema => &self.target,
@@ -857,10 +876,10 @@ impl Learner {
         Ok(tch::no_grad(|| match &nets.trunk {
             Trunk::Tcl { f, h } => {
                 let z = f.forward(&b.obs);
-                let (hs, _) = h.lstm.forward(&Tensor::cat(&[z.shallow_clone(), prev_a], 2), &keep, &resets);
+                let (hs, _) = h.lstm.forward_from(&Tensor::cat(&[z.shallow_clone(), prev_a], 2), &keep, &resets, self.initial(&b));
                 nets.pi.forward(&Tensor::cat(&[z, h.head.forward(&hs)], 2))
             }
-            Trunk::Lstm(m) => nets.pi.forward(&m.forward(&b.obs, &prev_a, &keep, &resets).hs),
+            Trunk::Lstm(m) => nets.pi.forward(&m.forward(&b.obs, &prev_a, &keep, &resets, self.initial(&b)).hs),
             Trunk::Fc { .. } => nets.pi.forward(&nets::frame_stack(&nets.trunk.frames(&b.obs), &keep)),
         }))
     }

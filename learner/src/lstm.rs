@@ -37,9 +37,9 @@ pub struct LstmTrace {
     x: Tensor,
     /// Activated gates `[T, N, 4H]`.
     gates: Tensor,
-    /// Hidden states `[T+1, N, H]`; slot 0 is the zero initial state.
+    /// Hidden states `[T+1, N, H]`; slot 0 is the initial state.
     h: Tensor,
-    /// Cell states `[T+1, N, H]`; slot 0 is zero.
+    /// Cell states `[T+1, N, H]`; slot 0 is the initial state.
     c: Tensor,
     /// tanh(c_t) `[T, N, H]`.
     tanh_c: Tensor,
@@ -75,10 +75,17 @@ impl Lstm {
     /// resets skip the masking). Returns the hidden states `[N, T, H]` (a
     /// view) and the trace for [`Lstm::backward`]. Runs without autograd.
     pub fn forward(&self, x: &Tensor, keep: &Tensor, resets: &[bool]) -> (Tensor, LstmTrace) {
-        tch::no_grad(|| self.forward_inner(x, keep, resets))
+        self.forward_from(x, keep, resets, None)
     }
 
-    fn forward_inner(&self, x: &Tensor, keep: &Tensor, resets: &[bool]) -> (Tensor, LstmTrace) {
+    /// [`Lstm::forward`] from the initial state `init = [N, 2 H]` (h then c
+    /// per row; data, not differentiated) instead of zero; it too is
+    /// multiplied by `keep[n, 0]`.
+    pub fn forward_from(&self, x: &Tensor, keep: &Tensor, resets: &[bool], init: Option<&Tensor>) -> (Tensor, LstmTrace) {
+        tch::no_grad(|| self.forward_inner(x, keep, resets, init))
+    }
+
+    fn forward_inner(&self, x: &Tensor, keep: &Tensor, resets: &[bool], init: Option<&Tensor>) -> (Tensor, LstmTrace) {
         let (n, t_len) = (x.size()[0], x.size()[1]);
         let hd = self.hidden;
         let opts = (Kind::Float, x.device());
@@ -90,8 +97,17 @@ impl Lstm {
             .view([t_len, n, 4 * hd]);
         let h = Tensor::empty([t_len + 1, n, hd], opts);
         let c = Tensor::empty([t_len + 1, n, hd], opts);
-        let _ = h.get(0).zero_();
-        let _ = c.get(0).zero_();
+        match init {
+            Some(s) => {
+                let k = keep.narrow(1, 0, 1).to_kind(Kind::Float);
+                h.get(0).copy_(&(s.narrow(1, 0, hd) * &k));
+                c.get(0).copy_(&(s.narrow(1, hd, hd) * &k));
+            }
+            None => {
+                let _ = h.get(0).zero_();
+                let _ = c.get(0).zero_();
+            }
+        }
         let tanh_c = Tensor::empty([t_len, n, hd], opts);
         for t in 0..t_len {
             let (mut hp, mut cp) = (h.get(t), c.get(t));
@@ -222,11 +238,13 @@ mod tests {
 
     /// The same recurrence written with autograd-tracked ops, as ground
     /// truth; the state is cut from the graph before step `stop` (burn-in).
-    fn autograd_lstm(l: &Lstm, x: &Tensor, keep: &Tensor, stop: i64) -> Tensor {
+    fn autograd_lstm(l: &Lstm, x: &Tensor, keep: &Tensor, stop: i64, init: Option<&Tensor>) -> Tensor {
         let (n, t_len) = (x.size()[0], x.size()[1]);
         let hd = l.hidden;
-        let mut h = Tensor::zeros([n, hd], (Kind::Float, Device::Cpu));
-        let mut c = h.zeros_like();
+        let (mut h, mut c) = match init {
+            Some(s) => (s.narrow(1, 0, hd).copy(), s.narrow(1, hd, hd).copy()),
+            None => (Tensor::zeros([n, hd], (Kind::Float, Device::Cpu)), Tensor::zeros([n, hd], (Kind::Float, Device::Cpu))),
+        };
         let mut outs = Vec::new();
         for t in 0..t_len {
             if t == stop {
@@ -254,6 +272,15 @@ mod tests {
 
     #[test]
     fn forward_and_backward_match_autograd_with_resets_and_burn_in() {
+        check_against_autograd(false);
+    }
+
+    #[test]
+    fn from_a_stored_state_forward_and_backward_match_autograd() {
+        check_against_autograd(true);
+    }
+
+    fn check_against_autograd(from_state: bool) {
         tch::manual_seed(3);
         let mut b = GroupBuilder::new("t", Device::Cpu, 3);
         let l = Lstm::new(&mut b, "lstm", 5, 7);
@@ -269,8 +296,9 @@ mod tests {
         assert_eq!(resets.iter().filter(|r| **r).count(), 3);
         let w_out = Tensor::randn([n, t_len - stop, 7], (Kind::Float, Device::Cpu));
 
-        let (out, trace) = l.forward(&x.detach(), &keep, &resets);
-        let reference = autograd_lstm(&l, &x, &keep, stop);
+        let init = from_state.then(|| Tensor::randn([n, 14], (Kind::Float, Device::Cpu)));
+        let (out, trace) = l.forward_from(&x.detach(), &keep, &resets, init.as_ref());
+        let reference = autograd_lstm(&l, &x, &keep, stop, init.as_ref());
         assert!(max_abs_diff(&out, &reference) < 1e-6);
 
         let loss = (reference.narrow(1, stop, t_len - stop) * &w_out).sum(Kind::Float);
@@ -288,6 +316,33 @@ mod tests {
         }
         // Burn-in steps get no input gradient.
         assert_eq!(dx.narrow(1, 0, stop).abs().sum(Kind::Float).double_value(&[]), 0.0);
+    }
+
+    /// A stream cut into two windows, the second started from the state
+    /// the first ended in, gives the outputs of one window over the whole
+    /// stream: what a stored state buys.
+    #[test]
+    fn a_window_from_the_state_its_predecessor_ended_in_continues_the_stream() {
+        tch::manual_seed(5);
+        let mut b = GroupBuilder::new("t", Device::Cpu, 5);
+        let l = Lstm::new(&mut b, "lstm", 3, 6);
+        let _g = b.finish();
+        let x = Tensor::randn([2, 10, 3], (Kind::Float, Device::Cpu));
+        let ones = |t: i64| Tensor::ones([2, t], (Kind::Float, Device::Cpu));
+        let (whole, _) = l.forward(&x, &ones(10), &reset_steps(&ones(10)));
+        let (first, tr) = l.forward(&x.narrow(1, 0, 4), &ones(4), &reset_steps(&ones(4)));
+        let end = Tensor::cat(&[tr.h.get(4), tr.c.get(4)], 1);
+        let (second, _) = l.forward_from(&x.narrow(1, 4, 6), &ones(6), &reset_steps(&ones(6)), Some(&end));
+        assert!(max_abs_diff(&first, &whole.narrow(1, 0, 4)) < 1e-6);
+        assert!(max_abs_diff(&second, &whole.narrow(1, 4, 6)) < 1e-6);
+        let (cold, _) = l.forward(&x.narrow(1, 4, 6), &ones(6), &reset_steps(&ones(6)));
+        assert!(max_abs_diff(&cold, &whole.narrow(1, 4, 6)) > 1e-3, "a zero start should differ");
+        // An episode start at the window's first step zeroes the stored state.
+        let keep = ones(6);
+        let _ = keep.get(1).get(0).fill_(0.0);
+        let (restart, _) = l.forward_from(&x.narrow(1, 4, 6), &keep, &reset_steps(&keep), Some(&end));
+        assert!(max_abs_diff(&restart.get(1), &cold.get(1)) < 1e-6);
+        assert!(max_abs_diff(&restart.get(0), &second.get(0)) < 1e-6);
     }
 
     #[test]

@@ -184,10 +184,11 @@ impl EncodedLstm {
     }
 
     /// The window `obs [N, T, obs]` with `prev_a [N, T, act]` (already
-    /// zeroed at episode starts), resetting where `keep` is 0.
-    pub fn forward(&self, obs: &Tensor, prev_a: &Tensor, keep: &Tensor, resets: &[bool]) -> MemoryForward {
+    /// zeroed at episode starts), resetting where `keep` is 0, from the
+    /// initial state `init [N, 2 lstm]` (zero when `None`).
+    pub fn forward(&self, obs: &Tensor, prev_a: &Tensor, keep: &Tensor, resets: &[bool], init: Option<&Tensor>) -> MemoryForward {
         let z = self.f.forward(obs);
-        let (hs, trace) = self.rnn.forward(&Tensor::cat(&[z.detach(), prev_a.shallow_clone()], 2), keep, resets);
+        let (hs, trace) = self.rnn.forward_from(&Tensor::cat(&[z.detach(), prev_a.shallow_clone()], 2), keep, resets, init);
         MemoryForward { hs, z, trace }
     }
 

@@ -50,7 +50,7 @@ struct Sums {
 impl Learner {
     pub(crate) fn update_ppo(&mut self, batch: &Batch, losses: Losses) -> Result<UpdateStats> {
         let t_len = self.window();
-        batch.validate(t_len, self.dims.obs, self.dims.act)?;
+        batch.validate(t_len, self.dims.obs, self.dims.act, self.state_dim())?;
         if !(losses.critic || losses.actor) {
             return Err(LearnerError::Config {
                 key: "losses".into(),
@@ -133,7 +133,7 @@ impl Learner {
             Arch::Lstm => {
                 let resets = reset_steps(&keep);
                 let prev_a = sel(&b.prev_action) * keep.unsqueeze(-1);
-                let run = |t: &Trunk| t.memory().forward(&obs, &prev_a, &keep, &resets);
+                let run = |t: &Trunk| t.memory().forward(&obs, &prev_a, &keep, &resets, None);
                 let (critic, actor) = (run(self.online.critic_trunk()), run(&self.online.trunk));
                 let leaf = |h: &Tensor| if grad { h.detach().set_requires_grad(true) } else { h.shallow_clone() };
                 let (hc, ha) = (leaf(&critic.hs), leaf(&actor.hs));

@@ -150,8 +150,9 @@ fn windows(episodes: &[&Episode]) -> Batch {
         truncated: &trunc,
         mask: &mask,
         first: &first,
+        state: &[],
     };
-    Batch::from_view(&BatchLayout { n, t: WINDOW, obs_dim: 2, act_dim: 1 }, s).unwrap()
+    Batch::from_view(&BatchLayout { n, t: WINDOW, obs_dim: 2, act_dim: 1, state_dim: 0 }, s).unwrap()
 }
 
 fn config(algo: &str) -> Config {

@@ -1,5 +1,5 @@
 //! The config's enumerated values as types: `learner.algo`, `learner.device`,
-//! `learner.precision`, `learner.snapshot_source` and `env.task` are parsed once, into these
+//! `learner.precision`, `learner.initial_state`, `learner.snapshot_source` and `env.task` are parsed once, into these
 //! enums, so no process compares strings. Each parses from (and prints as)
 //! its config spelling; a wrong spelling is an error that lists the allowed
 //! ones.
@@ -161,6 +161,16 @@ choice! {
         F32 = "f32",
         /// Matrix products in bf16; weights, optimiser state, targets, cell states and loss sums in f32.
         Bf16 = "bf16",
+    }
+}
+
+choice! {
+    /// `learner.initial_state`: the LSTM state a training window starts from.
+    InitialState ("learner.initial_state") {
+        /// Zero (as at an episode start), then `replay.burn_in` steps without gradient.
+        Zero = "zero",
+        /// The state the acting policy had at the window's first step, sent by the actors with every transition and stored by the replay (R2D2), then `replay.burn_in` steps without gradient.
+        Stored = "stored",
     }
 }
 

@@ -2,7 +2,7 @@
 //! with its default, a one-line doc and its allowed values. Unknown keys are
 //! errors; `Config::validate` names the key, the value and the allowed range.
 
-pub use crate::choices::{Algo, Device, Precision, SnapshotSource, Task};
+pub use crate::choices::{Algo, Arch, Device, InitialState, Precision, SnapshotSource, Task};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -184,7 +184,7 @@ macro_rules! checked_choice {
         }
     )*};
 }
-checked_choice!(Algo, Device, Precision, SnapshotSource, Task);
+checked_choice!(Algo, Device, InitialState, Precision, SnapshotSource, Task);
 
 /// The objects of the pen tasks (`env.object`; empty = `pen`).
 pub const PEN_OBJECTS: &[&str] = &["pen", "cylinder-small", "cylinder-long", "cylinder-heavy", "hammer"];
@@ -341,6 +341,8 @@ section! {
         updates_per_step: f64 = 1.0, Rule::Range(0.0, 1e4);
         /// Publish a parameter snapshot every this many updates.
         snapshot_every: usize = 50usize, Rule::Range(1.0, 1e9);
+        /// The LSTM state a training window starts from: zero, or the acting policy's state stored with the transition (td3-tcl's h, the LSTM baselines' actor LSTM; the critics' own LSTM starts from zero). Both are refreshed by replay.burn_in steps.
+        initial_state: InitialState = InitialState::Zero, Rule::OneOf(InitialState::NAMES);
         /// Which copy of the acting networks is published: the EMA target or the online one.
         snapshot_source: SnapshotSource = SnapshotSource::Ema, Rule::OneOf(SnapshotSource::NAMES);
         /// Checkpoint the learner every this many updates; 0 = only at shutdown.
@@ -433,6 +435,19 @@ impl Config {
         }
         if self.learner.algo.on_policy() {
             self.validate_on_policy()?;
+        }
+        if self.learner.initial_state == InitialState::Stored {
+            let algo = self.learner.algo;
+            let refuse = |why: String| Err(ConfigError::Invalid { key: "learner.initial_state".into(), value: "stored".into(), allowed: why });
+            if algo.arch() == Arch::Fc {
+                return refuse(format!("zero for learner.algo = {algo} (a frame stack has no recurrent state to store)"));
+            }
+            if algo.on_policy() {
+                return refuse(format!("zero for the on-policy learner.algo = {algo} (its windows start at an episode's first step)"));
+            }
+            if self.env.actors == 0 && self.env.exec_actors.is_empty() {
+                return refuse("zero for an offline run (a dataset carries no acting state)".into());
+            }
         }
         if self.learner.algo.behaviour_cloning() && self.replay.dataset.is_empty() {
             return Err(ConfigError::Invalid {

@@ -84,7 +84,23 @@ impl Plan {
 
     /// The batch payload between replay and learner.
     pub fn batch_layout(&self) -> BatchLayout {
-        BatchLayout { n: self.config.learner.batch_size, t: self.window(), obs_dim: self.spec.obs_dim(), act_dim: self.spec.action_dim }
+        BatchLayout {
+            n: self.config.learner.batch_size,
+            t: self.window(),
+            obs_dim: self.spec.obs_dim(),
+            act_dim: self.spec.action_dim,
+            state_dim: self.state_dim(),
+        }
+    }
+
+    /// Floats of acting state each transition carries: (h, c) of the
+    /// acting LSTM with `learner.initial_state = "stored"`, else none.
+    pub fn state_dim(&self) -> usize {
+        let l = &self.config.learner;
+        match l.initial_state {
+            crate::choices::InitialState::Stored => 2 * l.lstm_hidden,
+            crate::choices::InitialState::Zero => 0,
+        }
     }
 
     /// iceoryx2 service sizes every process of the run opens with.
@@ -113,9 +129,10 @@ impl Plan {
         }
     }
 
-    /// Floats of one transition on the wire: observation and action.
+    /// Floats of one transition on the wire: observation, action and
+    /// acting state.
     pub fn transition_floats(&self) -> usize {
-        self.spec.obs_dim() + self.spec.action_dim
+        self.spec.obs_dim() + self.spec.action_dim + self.state_dim()
     }
 }
 
@@ -149,7 +166,7 @@ mod tests {
         c.learner.batch_size = 32;
         let p = Plan::new(c, spec("pendulum-p", 2, 1)).unwrap();
         assert_eq!(p.window(), 18);
-        assert_eq!(p.batch_layout(), BatchLayout { n: 32, t: 18, obs_dim: 2, act_dim: 1 });
+        assert_eq!(p.batch_layout(), BatchLayout { n: 32, t: 18, obs_dim: 2, act_dim: 1, state_dim: 0 });
         assert_eq!(p.transition_floats(), 3);
         assert_eq!(p.actors(), 2);
         assert!(!p.offline());

@@ -6,10 +6,13 @@
 //! magic    8 bytes  "TCLRPLY1"
 //! meta_len u64      length of meta
 //! meta     bincode 2 (standard config) of `Meta`
+//! state_dim u32     floats of acting state per slot (format 3 on; older
+//!          files have none)
 //! arrays   for each stored slot, oldest first: obs f32 x obs_dim, then
 //!          action f32 x act_dim, reward f32, log_prob f32 (format 2 on;
 //!          format 1 files load with 0), flags u32, policy_version u64,
-//!          next u32 (age of the stream's next step, u32::MAX = none)
+//!          next u32 (age of the stream's next step, u32::MAX = none),
+//!          state f32 x state_dim
 //! crc32    u32      CRC-32 of every byte before it
 //! ```
 //!
@@ -24,8 +27,9 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"TCLRPLY1";
-/// The format this build writes; it reads this and format 1 (no log_prob).
-const FORMAT: u32 = 2;
+/// The format this build writes; it reads this, format 2 (no acting
+/// state) and format 1 (no log_prob either).
+const FORMAT: u32 = 3;
 
 /// Why a checkpoint could not be written or read.
 #[derive(Debug, thiserror::Error)]
@@ -121,6 +125,8 @@ fn write_body(tmp: &Path, meta_bytes: &[u8], store: &SequenceStore) -> std::io::
     w.write_all(&(meta_bytes.len() as u64).to_le_bytes())?;
     w.write_all(meta_bytes)?;
     let d = store.dims();
+    let sd = store.state_dim();
+    w.write_all(&(sd as u32).to_le_bytes())?;
     for i in 0..store.len() {
         let s = store.slot_of_age(i);
         write_f32s(&mut w, &store.obs[s * d.obs..(s + 1) * d.obs])?;
@@ -131,6 +137,7 @@ fn write_body(tmp: &Path, meta_bytes: &[u8], store: &SequenceStore) -> std::io::
         w.write_all(&store.policy_version[s].to_le_bytes())?;
         let next = store.next_age(s).map(|a| a as u32).unwrap_or(u32::MAX);
         w.write_all(&next.to_le_bytes())?;
+        write_f32s(&mut w, store.state_at(s))?;
     }
     let crc = w.crc.clone().finalize();
     let mut inner = w.inner;
@@ -225,17 +232,33 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
     let (meta, _): (Meta, usize) = bincode::serde::decode_from_slice(&body[16..16 + meta_len], bincode::config::standard().with_limit::<META_LIMIT>())
         .map_err(|e| CheckpointError::Meta { path: path.to_owned(), msg: e.to_string() })?;
     if meta.format == 0 || meta.format > FORMAT {
-        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("format {} (this build reads 1 and {FORMAT})", meta.format) });
+        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("format {} (this build reads 1 to {FORMAT})", meta.format) });
     }
     let has_log_prob = meta.format >= 2;
+    // Format 3 on: the acting-state width, right after the metadata.
+    let mut arrays = 16 + meta_len;
+    let sd = if meta.format >= 3 {
+        let Some(b) = body.get(arrays..arrays + 4) else {
+            return Err(truncated("no acting-state width after the metadata"));
+        };
+        arrays += 4;
+        u32::from_le_bytes(b.try_into().unwrap()) as usize
+    } else {
+        0
+    };
     let d = meta.dims;
-    let per = d.obs.checked_add(d.act).and_then(|x| x.checked_mul(4)).map(|x| x + 4 + if has_log_prob { 4 } else { 0 } + 4 + 8 + 4);
-    let need = per.and_then(|per| meta.stored.checked_mul(per)).and_then(|x| x.checked_add(16 + meta_len));
+    let per = d
+        .obs
+        .checked_add(d.act)
+        .and_then(|x| x.checked_add(sd))
+        .and_then(|x| x.checked_mul(4))
+        .map(|x| x + 4 + if has_log_prob { 4 } else { 0 } + 4 + 8 + 4);
+    let need = per.and_then(|per| meta.stored.checked_mul(per)).and_then(|x| x.checked_add(arrays));
     let (Some(per), Some(need)) = (per, need) else {
-        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("dims {:?} and {} transitions overflow", (d.obs, d.act), meta.stored) });
+        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("dims {:?} and {} transitions overflow", (d.obs, d.act, sd), meta.stored) });
     };
     if body.len() != need {
-        return Err(truncated(&format!("{} bytes of arrays, {} expected for {} transitions", body.len() as i64 - 16 - meta_len as i64, need - 16 - meta_len, meta.stored)));
+        return Err(truncated(&format!("{} bytes of arrays, {} expected for {} transitions", body.len() as i64 - arrays as i64, need - arrays, meta.stored)));
     }
     if let Some(w) = dims {
         if w != d {
@@ -243,9 +266,9 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
         }
     }
     let cap = capacity.unwrap_or(meta.capacity).max(1);
-    let mut store = SequenceStore::new(cap, d);
+    let mut store = SequenceStore::with_state(cap, d, sd);
     let skip = meta.stored.saturating_sub(cap);
-    let mut at = 16 + meta_len + skip * per;
+    let mut at = arrays + skip * per;
     let f32s = |b: &[u8]| b.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect::<Vec<f32>>();
     let mut next_ages = Vec::with_capacity(meta.stored - skip);
     for _ in skip..meta.stored {
@@ -267,7 +290,9 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
         let policy_version = u64::from_le_bytes(body[at + 4..at + 12].try_into().unwrap());
         let next = word(12);
         at += 16;
-        store.push_restored(&obs, &action, reward, log_prob, flags, policy_version);
+        let state = f32s(&body[at..at + 4 * sd]);
+        at += 4 * sd;
+        store.push_restored(&obs, &action, &state, reward, log_prob, flags, policy_version);
         next_ages.push(if next == u32::MAX { None } else { Some(next as usize) });
     }
     store.finish_restore(&next_ages, skip, &meta.tails, meta.written, meta.breaks);
@@ -305,7 +330,7 @@ mod tests {
         assert_eq!(r.store.len(), 50);
         assert_eq!(r.store.inserted(), 80);
         // Same windows: same obs along every chain, oldest first.
-        let l = proto::wire::BatchLayout { n: 1, t: 6, obs_dim: 3, act_dim: 1 };
+        let l = proto::wire::BatchLayout { n: 1, t: 6, obs_dim: 3, act_dim: 1, state_dim: 0 };
         for i in 0..50 {
             let (a, b) = (s.slot_of_age(i), r.store.slot_of_age(i));
             let mut x = vec![0.0; l.len()];
@@ -338,18 +363,25 @@ mod tests {
     }
 
     /// The file of `save` rewritten as format 1: no log_prob word per slot.
-    fn as_format_1(v2: &[u8]) -> Vec<u8> {
-        let meta_len = u64::from_le_bytes(v2[8..16].try_into().unwrap()) as usize;
-        let (mut meta, _): (Meta, usize) = bincode::serde::decode_from_slice(&v2[16..16 + meta_len], bincode::config::standard()).unwrap();
-        meta.format = 1;
+    /// A file of this build (without acting states) rewritten in an older
+    /// `format`: 2 has no state width after the metadata, 1 no log_prob
+    /// either.
+    fn as_old_format(v3: &[u8], format: u32) -> Vec<u8> {
+        let meta_len = u64::from_le_bytes(v3[8..16].try_into().unwrap()) as usize;
+        let (mut meta, _): (Meta, usize) = bincode::serde::decode_from_slice(&v3[16..16 + meta_len], bincode::config::standard()).unwrap();
+        assert_eq!(&v3[16 + meta_len..20 + meta_len], &[0; 4], "no acting state");
+        meta.format = format;
         let m = bincode::serde::encode_to_vec(&meta, bincode::config::standard()).unwrap();
         let mut out = MAGIC.to_vec();
         out.extend((m.len() as u64).to_le_bytes());
         out.extend(&m);
         let head = 4 * (meta.dims.obs + meta.dims.act) + 4;
         let per = head + 4 + 16;
-        for rec in v2[16 + meta_len..v2.len() - 4].chunks_exact(per) {
+        for rec in v3[20 + meta_len..v3.len() - 4].chunks_exact(per) {
             out.extend(&rec[..head]);
+            if format >= 2 {
+                out.extend(&rec[head..head + 4]);
+            }
             out.extend(&rec[head + 4..]);
         }
         let crc = crc32fast::hash(&out);
@@ -358,7 +390,7 @@ mod tests {
     }
 
     #[test]
-    fn log_probs_round_trip_and_format_1_files_still_load() {
+    fn log_probs_round_trip_and_format_1_and_2_files_still_load() {
         let mut s = SequenceStore::new(50, Dims { obs: 3, act: 1 });
         for step in 0..=9u64 {
             let mut h = crate::store::tests::header(0, 0, 0, step, 9);
@@ -370,11 +402,48 @@ mod tests {
         let r = load(&p, None, None).unwrap();
         assert_eq!(r.store.log_prob[..10], s.log_prob[..10]);
         assert_eq!(r.store.log_prob[3], -3.5);
+        let v2 = temp("logp-v2.ckpt");
+        std::fs::write(&v2, as_old_format(&std::fs::read(&p).unwrap(), 2)).unwrap();
+        let two = load(&v2, None, None).unwrap();
+        assert_eq!((two.store.log_prob[..10].to_vec(), two.store.state_dim()), (s.log_prob[..10].to_vec(), 0));
         let v1 = temp("logp-v1.ckpt");
-        std::fs::write(&v1, as_format_1(&std::fs::read(&p).unwrap())).unwrap();
+        std::fs::write(&v1, as_old_format(&std::fs::read(&p).unwrap(), 1)).unwrap();
         let old = load(&v1, None, None).unwrap();
         assert_eq!((old.store.obs.clone(), old.store.flags.clone(), old.store.reward.clone()), (s.obs.clone(), s.flags.clone(), s.reward.clone()));
         assert!(old.store.log_prob.iter().all(|x| *x == 0.0), "format 1 has no log-probabilities: 0");
+    }
+
+    #[test]
+    fn acting_states_round_trip_and_follow_the_run_width() {
+        let mut s = SequenceStore::with_state(20, Dims { obs: 3, act: 1 }, 4);
+        for step in 0..=9u64 {
+            let h = crate::store::tests::header(0, 0, 0, step, 9);
+            s.insert_with_state(&h, &[0.0, 0.0, step as f32], &[0.1], &[step as f32, -1.0, 0.5, 2.0]);
+        }
+        let p = temp("state.ckpt");
+        save(&p, &s, LimiterState::default(), [0; 4], "").unwrap();
+        let r = load(&p, None, Some(8)).unwrap();
+        // The newest 8 kept, each with its state.
+        assert_eq!(r.store.state_dim(), 4);
+        for e in r.store.episodes() {
+            for &slot in &e.steps {
+                let step = r.store.obs_at(slot)[2];
+                assert_eq!(r.store.state_at(slot), &[step, -1.0, 0.5, 2.0]);
+            }
+        }
+        // A run of another width gets zeros, one without none.
+        let other = r.store.clone().into_state_dim(6);
+        assert!(other.state_at(0).iter().all(|x| *x == 0.0) && other.state_at(0).len() == 6);
+        assert_eq!(r.store.into_state_dim(0).state_at(0), &[] as &[f32]);
+        // A hostile width is a clean error.
+        let mut bytes = std::fs::read(&p).unwrap();
+        let meta_len = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
+        bytes[16 + meta_len..20 + meta_len].copy_from_slice(&u32::MAX.to_le_bytes());
+        let n = bytes.len();
+        let crc = crc32fast::hash(&bytes[..n - 4]);
+        bytes[n - 4..].copy_from_slice(&crc.to_le_bytes());
+        std::fs::write(&p, &bytes).unwrap();
+        assert!(matches!(load(&p, None, None), Err(CheckpointError::Truncated { .. } | CheckpointError::Meta { .. })));
     }
 
     #[test]

@@ -40,6 +40,8 @@ pub fn write_window(store: &SequenceStore, start: usize, row: usize, layout: &Ba
         NONE => None,
         p => Some(p as usize),
     };
+    // The acting state the window starts from (zero-width without it).
+    v.state[row * layout.state_dim..(row + 1) * layout.state_dim].copy_from_slice(store.state_at(start));
     let mut cur = start as u32;
     for j in 0..t {
         let k = base + j;
@@ -78,7 +80,7 @@ pub fn write_window(store: &SequenceStore, start: usize, row: usize, layout: &Ba
 /// start slots, or `None` when the store holds no training step.
 pub fn sample_batch(store: &SequenceStore, rng: &mut Rng, layout: &BatchLayout, out: &mut [f32]) -> Option<Vec<usize>> {
     assert_eq!(out.len(), layout.len(), "batch buffer does not match its layout");
-    assert_eq!((layout.obs_dim, layout.act_dim), (store.dims().obs, store.dims().act));
+    assert_eq!((layout.obs_dim, layout.act_dim, layout.state_dim), (store.dims().obs, store.dims().act, store.state_dim()));
     let mut starts = Vec::with_capacity(layout.n);
     for row in 0..layout.n {
         let s = sample_start(store, rng)?;
@@ -96,12 +98,12 @@ mod tests {
     use proto::wire::BatchArray;
 
     fn layout(n: usize, t: usize) -> BatchLayout {
-        BatchLayout { n, t, obs_dim: 3, act_dim: 1 }
+        BatchLayout { n, t, obs_dim: 3, act_dim: 1, state_dim: 0 }
     }
 
     fn get(out: &[f32], l: &BatchLayout, name: &str, row: usize, j: usize, d: usize) -> f32 {
         let a = *BatchArray::ALL.iter().find(|a| a.name() == name).unwrap();
-        let dim = a.width(l.obs_dim, l.act_dim).unwrap_or(1);
+        let dim = a.width(l).unwrap_or(1);
         out[l.range(a).start + (row * l.t + j) * dim + d]
     }
 

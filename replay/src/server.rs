@@ -142,7 +142,7 @@ impl Replay {
         let mut limiter = RateLimiter::new(spi, r.min_size, r.spi_tolerance, per_batch as u64)?;
         let mut rng = Rng::seed_stream(opts.seed, 0x7e91a7);
         let mut restored = 0;
-        let per = SequenceStore::bytes_per_transition(dims);
+        let per = SequenceStore::bytes_per_transition(dims, layout.state_dim);
         let need = (r.capacity * per) as u64;
         if let Some(avail) = available_memory() {
             if need > avail {
@@ -160,7 +160,10 @@ impl Replay {
                 limiter.restore(c.limiter);
                 rng = Rng::from_state(c.rng);
                 restored = c.store.len();
-                c.store
+                if c.store.state_dim() != layout.state_dim && layout.state_dim > 0 {
+                    eprintln!("replay: the checkpoint holds {} floats of acting state per transition, this run {}: its windows start from zero states", c.store.state_dim(), layout.state_dim);
+                }
+                c.store.into_state_dim(layout.state_dim)
             }
             (None, Some(d)) => {
                 // A dataset brings transitions, not the limiter or RNG of the run that made it.
@@ -169,9 +172,9 @@ impl Replay {
                     return Err(ServerError::DatasetTooSmall { path: d.clone(), have: store.len(), min_size: r.min_size });
                 }
                 restored = store.len();
-                store
+                store.into_state_dim(layout.state_dim)
             }
-            (None, None) => SequenceStore::new(r.capacity, dims),
+            (None, None) => SequenceStore::with_state(r.capacity, dims, layout.state_dim),
         };
         let episodes = opts.on_policy.then(EpisodeQueue::new);
         Ok((Replay { store, limiter, rng, layout, burn_in: r.burn_in, episodes }, restored))
@@ -223,7 +226,8 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
         eprintln!("replay: restored {restored} transitions from {}", from.display());
     }
     let t = Transport::open(&opts.run_id, "replay", opts.sizing)?;
-    let rx = t.transition_receiver((opts.layout.obs_dim as u32, opts.layout.act_dim as u32))?;
+    let l = &opts.layout;
+    let rx = t.transition_receiver_with_state((l.obs_dim as u32, l.act_dim as u32, l.state_dim as u32))?;
     let mut tx = t.batch_sender(replay.layout, opts.replay.prefetch)?;
     metrics.capacity.set(replay.store.capacity() as i64);
     metrics.memory_bytes.set(replay.store.memory_bytes() as i64);
@@ -266,8 +270,8 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
             let limiter = &mut replay.limiter;
             let mut episodes = replay.episodes.as_mut();
             let max_steps = replay.layout.t - 1;
-            let n = staging.pop_fair(budget, |h, obs, act| {
-                store.insert(h, obs, act);
+            let n = staging.pop_fair(budget, |h, obs, act, state| {
+                store.insert_with_state(h, obs, act, state);
                 if let Some(q) = episodes.as_deref_mut() {
                     q.on_insert(store, max_steps);
                 }
@@ -357,8 +361,8 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
     rx.drain(usize::MAX, |f| staging.push(&f), |_| summary.rejected += 1)?;
     let store = &mut replay.store;
     let limiter = &mut replay.limiter;
-    staging.pop_fair(u64::MAX, |h, obs, act| {
-        store.insert(h, obs, act);
+    staging.pop_fair(u64::MAX, |h, obs, act, state| {
+        store.insert_with_state(h, obs, act, state);
         limiter.on_insert();
     });
     if let Some(path) = &opts.checkpoint {

@@ -9,8 +9,8 @@ use proto::transport::Frame;
 use proto::wire::TransitionHeader;
 use std::collections::VecDeque;
 
-/// One actor's staged transitions: headers, and their obs ++ action
-/// floats back to back (no allocation per transition).
+/// One actor's staged transitions: headers, and their obs ++ action ++
+/// state floats back to back (no allocation per transition).
 #[derive(Default)]
 struct Queue {
     headers: VecDeque<TransitionHeader>,
@@ -57,12 +57,13 @@ impl Staging {
         q.headers.push_back(*f.header);
         q.data.extend(f.obs);
         q.data.extend(f.action);
+        q.data.extend(f.state);
         self.total += 1;
     }
 
     /// Hands up to `budget` transitions to `insert`, one actor after the
     /// other (each actor's in their order). Returns how many.
-    pub fn pop_fair(&mut self, budget: u64, mut insert: impl FnMut(&TransitionHeader, &[f32], &[f32])) -> u64 {
+    pub fn pop_fair(&mut self, budget: u64, mut insert: impl FnMut(&TransitionHeader, &[f32], &[f32], &[f32])) -> u64 {
         let mut n = 0;
         let k = self.queues.len();
         let mut idle = 0;
@@ -74,8 +75,9 @@ impl Staging {
                 Some(h) => {
                     self.scratch.clear();
                     self.scratch.extend(q.data.drain(..h.payload_len()));
-                    let (obs, act) = self.scratch.split_at(h.obs_dim as usize);
-                    insert(&h, obs, act);
+                    let (obs, rest) = self.scratch.split_at(h.obs_dim as usize);
+                    let (act, state) = rest.split_at(h.act_dim as usize);
+                    insert(&h, obs, act, state);
                     self.total -= 1;
                     n += 1;
                     idle = 0;
@@ -99,13 +101,13 @@ mod tests {
         // Actor 0 floods, actor 1 sends two.
         for (actor, step) in [(0, 0), (0, 1), (0, 2), (0, 3), (1, 0), (1, 1)] {
             let h = TransitionHeader { actor, step, obs_dim: 2, act_dim: 1, ..Default::default() };
-            s.push(&Frame { header: &h, obs: &obs, action: &act });
+            s.push(&Frame { header: &h, obs: &obs, action: &act, state: &[] });
         }
         let mut got = Vec::new();
-        assert_eq!(s.pop_fair(4, |h, _, _| got.push((h.actor, h.step))), 4);
+        assert_eq!(s.pop_fair(4, |h, _, _, _| got.push((h.actor, h.step))), 4);
         assert_eq!(got, vec![(0, 0), (1, 0), (0, 1), (1, 1)]);
         got.clear();
-        assert_eq!(s.pop_fair(10, |h, _, _| got.push((h.actor, h.step))), 2);
+        assert_eq!(s.pop_fair(10, |h, _, _, _| got.push((h.actor, h.step))), 2);
         assert_eq!(got, vec![(0, 2), (0, 3)]);
         assert!(s.is_empty());
     }
@@ -114,7 +116,7 @@ mod tests {
     fn room_is_bounded() {
         let mut s = Staging::new(2);
         let h = TransitionHeader { obs_dim: 1, ..Default::default() };
-        let f = Frame { header: &h, obs: &[1.0], action: &[] };
+        let f = Frame { header: &h, obs: &[1.0], action: &[], state: &[] };
         s.push(&f);
         assert!(s.has_room());
         s.push(&f);

@@ -49,6 +49,10 @@ pub struct SequenceStore {
     pub(crate) capacity: usize,
     pub(crate) obs: Vec<f32>,
     pub(crate) action: Vec<f32>,
+    /// Floats of acting state per transition (0 = none stored).
+    pub(crate) state_dim: usize,
+    /// The acting policy's recurrent state before each step.
+    pub(crate) state: Vec<f32>,
     pub(crate) reward: Vec<f32>,
     /// The behaviour policy's log pi(a|o) as sent (0 where not sampled).
     pub(crate) log_prob: Vec<f32>,
@@ -71,12 +75,20 @@ pub struct SequenceStore {
 impl SequenceStore {
     /// An empty store of `capacity` transitions.
     pub fn new(capacity: usize, dims: Dims) -> SequenceStore {
+        Self::with_state(capacity, dims, 0)
+    }
+
+    /// An empty store of `capacity` transitions that also keeps
+    /// `state_dim` floats of acting state per transition.
+    pub fn with_state(capacity: usize, dims: Dims, state_dim: usize) -> SequenceStore {
         assert!(capacity > 0 && capacity < NONE as usize, "capacity must be in 1..2^32-1");
         SequenceStore {
             dims,
             capacity,
             obs: vec![0.0; capacity * dims.obs],
             action: vec![0.0; capacity * dims.act],
+            state_dim,
+            state: vec![0.0; capacity * state_dim],
             reward: vec![0.0; capacity],
             log_prob: vec![0.0; capacity],
             flags: vec![0; capacity],
@@ -94,6 +106,27 @@ impl SequenceStore {
 
     pub fn dims(&self) -> Dims {
         self.dims
+    }
+
+    /// Floats of acting state per transition (0 = none).
+    pub fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+
+    /// The same transitions keeping `state_dim` floats of acting state:
+    /// the stored states when the widths agree, else zeros (a run that
+    /// switched `learner.initial_state`, or a dataset).
+    pub fn into_state_dim(mut self, state_dim: usize) -> SequenceStore {
+        if state_dim != self.state_dim {
+            self.state = vec![0.0; self.capacity * state_dim];
+            self.state_dim = state_dim;
+        }
+        self
+    }
+
+    /// Acting state stored with `slot` (empty without stored states).
+    pub fn state_at(&self, slot: usize) -> &[f32] {
+        &self.state[slot * self.state_dim..(slot + 1) * self.state_dim]
     }
 
     pub fn capacity(&self) -> usize {
@@ -121,12 +154,12 @@ impl SequenceStore {
 
     /// Bytes held by the arrays (the store's memory, less a few words).
     pub fn memory_bytes(&self) -> usize {
-        self.capacity * Self::bytes_per_transition(self.dims)
+        self.capacity * Self::bytes_per_transition(self.dims, self.state_dim)
     }
 
     /// Bytes of storage one transition takes.
-    pub fn bytes_per_transition(dims: Dims) -> usize {
-        4 * (dims.obs + dims.act) + 4 + 4 + 4 + 8 + 8 + 4 + 4
+    pub fn bytes_per_transition(dims: Dims, state_dim: usize) -> usize {
+        4 * (dims.obs + dims.act + state_dim) + 4 + 4 + 4 + 8 + 8 + 4 + 4
     }
 
     /// The streams seen, with their insert counts.
@@ -143,11 +176,25 @@ impl SequenceStore {
     /// Stores one validated transition (dims must match; the replay's
     /// receiver has checked the frame).
     pub fn insert(&mut self, h: &TransitionHeader, obs: &[f32], action: &[f32]) {
+        self.insert_with_state(h, obs, action, &[]);
+    }
+
+    /// [`Self::insert`] with the acting state before the step (`state_dim`
+    /// floats; empty stores zeros).
+    pub fn insert_with_state(&mut self, h: &TransitionHeader, obs: &[f32], action: &[f32], state: &[f32]) {
         debug_assert_eq!(obs.len(), self.dims.obs);
         debug_assert_eq!(action.len(), self.dims.act);
+        debug_assert!(state.is_empty() || state.len() == self.state_dim);
         let slot = (self.written % self.capacity as u64) as usize;
         self.evict(slot);
         let d = self.dims;
+        let sd = self.state_dim;
+        let st = &mut self.state[slot * sd..(slot + 1) * sd];
+        if state.len() == sd {
+            st.copy_from_slice(state);
+        } else {
+            st.fill(0.0);
+        }
         self.obs[slot * d.obs..(slot + 1) * d.obs].copy_from_slice(obs);
         let a = &mut self.action[slot * d.act..(slot + 1) * d.act];
         if h.flags & flags::FINAL_OBS == 0 {
@@ -238,10 +285,13 @@ impl SequenceStore {
 
     /// Appends a slot read back from a checkpoint (oldest first) without
     /// linking; [`Self::finish_restore`] links them.
-    pub(crate) fn push_restored(&mut self, obs: &[f32], action: &[f32], reward: f32, log_prob: f32, flags: u32, policy_version: u64) {
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn push_restored(&mut self, obs: &[f32], action: &[f32], state: &[f32], reward: f32, log_prob: f32, flags: u32, policy_version: u64) {
         let slot = (self.written % self.capacity as u64) as usize;
         assert!(self.written < self.capacity as u64, "restore into a store that is too small");
         let d = self.dims;
+        let sd = self.state_dim;
+        self.state[slot * sd..(slot + 1) * sd].copy_from_slice(state);
         self.obs[slot * d.obs..(slot + 1) * d.obs].copy_from_slice(obs);
         self.action[slot * d.act..(slot + 1) * d.act].copy_from_slice(action);
         self.reward[slot] = reward;
@@ -445,7 +495,7 @@ pub(crate) mod tests {
         assert_eq!(s.obs[oldest * 3 + 2], 2.0);
         assert_eq!(s.prev[oldest], NONE);
         assert_eq!(s.next[oldest] as usize, s.slot_of_age(1));
-        assert_eq!(s.memory_bytes(), 4 * SequenceStore::bytes_per_transition(s.dims()));
+        assert_eq!(s.memory_bytes(), 4 * SequenceStore::bytes_per_transition(s.dims(), 0));
     }
 
     #[test]

@@ -155,7 +155,7 @@ impl BatchSender {
             obs_dim: l.obs_dim as u32,
             act_dim: l.act_dim as u32,
             burn_in,
-            _pad: 0,
+            state_dim: l.state_dim as u32,
         };
         if !fill(sample.payload_mut()) {
             return Ok(false);

@@ -31,10 +31,10 @@ pub enum TransportError {
     ActorId { actor: u32, max: usize },
     #[error("replay acknowledged {acked} of {sent} frames of this actor within the timeout ({queued} transitions still queued, unsent)")]
     Unacknowledged { sent: u64, acked: u64, queued: usize },
-    #[error("transition has obs {obs} + action {act} floats, sender was sized for {max}")]
-    TooLarge { obs: usize, act: usize, max: usize },
+    #[error("transition has obs {obs} + action {act} + state {state} floats, sender was sized for {max}")]
+    TooLarge { obs: usize, act: usize, state: usize, max: usize },
     #[error("the frame being packed holds its maximum of {max} transitions; send it first")]
     PackFull { max: usize },
-    #[error("a frame packs transitions of one shape: obs {obs} + action {act} does not match the queued obs {want_obs} + action {want_act}")]
-    MixedDims { obs: usize, act: usize, want_obs: usize, want_act: usize },
+    #[error("a frame packs transitions of one shape: obs {} + action {} + state {} does not match the queued obs {} + action {} + state {}", got.0, got.1, got.2, want.0, want.1, want.2)]
+    MixedDims { got: (usize, usize, usize), want: (usize, usize, usize) },
 }

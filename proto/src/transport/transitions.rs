@@ -90,7 +90,7 @@ impl Transport {
             acked: std::cell::Cell::new(0),
             max_floats,
             max_records,
-            pending: std::cell::RefCell::new(Pending { data: Vec::with_capacity(max_records * (wire::RECORD_META + max_floats)), count: 0, dims: (0, 0) }),
+            pending: std::cell::RefCell::new(Pending { data: Vec::with_capacity(max_records * (wire::RECORD_META + max_floats)), count: 0, dims: (0, 0, 0) }),
             stall_timeout: timeout,
             stalls,
             _svc: svc,
@@ -98,8 +98,15 @@ impl Transport {
         })
     }
 
-    /// The replay's receiver; frames not matching `shape` are rejected.
+    /// The replay's receiver for transitions without acting state; frames
+    /// not matching `(obs_dim, act_dim)` are rejected.
     pub fn transition_receiver(&self, shape_dims: (u32, u32)) -> Result<TransitionReceiver, TransportError> {
+        self.transition_receiver_with_state((shape_dims.0, shape_dims.1, 0))
+    }
+
+    /// The replay's receiver; frames not matching `(obs_dim, act_dim,
+    /// state_dim)` are rejected.
+    pub fn transition_receiver_with_state(&self, shape_dims: (u32, u32, u32)) -> Result<TransitionReceiver, TransportError> {
         let (service, svc) = self.transitions_service()?;
         let subscriber = svc
             .subscriber_builder()
@@ -125,6 +132,7 @@ impl Transport {
                 run: wire::run_hash(&self.run_id),
                 obs_dim: shape_dims.0,
                 act_dim: shape_dims.1,
+                state_dim: shape_dims.2,
                 max_actors: self.sizing.max_publishers as u32,
             },
             _svc: svc,
@@ -157,7 +165,8 @@ pub struct TransitionSender {
 struct Pending {
     data: Vec<f32>,
     count: usize,
-    dims: (usize, usize),
+    /// obs, action and state widths of the queued records.
+    dims: (usize, usize, usize),
 }
 
 impl TransitionSender {
@@ -185,21 +194,27 @@ impl TransitionSender {
     /// Adds one transition to the frame being packed (sent by
     /// [`Self::send_queued`]); all transitions of a frame share their dims.
     pub fn queue(&self, header: TransitionHeader, obs: &[f32], action: &[f32]) -> Result<(), TransportError> {
-        let (o, a) = (obs.len(), action.len());
-        if o + a > self.max_floats {
-            return Err(TransportError::TooLarge { obs: o, act: a, max: self.max_floats });
+        self.queue_with_state(header, obs, action, &[])
+    }
+
+    /// [`Self::queue`] with the acting state the policy had before the step.
+    pub fn queue_with_state(&self, header: TransitionHeader, obs: &[f32], action: &[f32], state: &[f32]) -> Result<(), TransportError> {
+        let (o, a, st) = (obs.len(), action.len(), state.len());
+        if o + a + st > self.max_floats {
+            return Err(TransportError::TooLarge { obs: o, act: a, state: st, max: self.max_floats });
         }
         let mut p = self.pending.borrow_mut();
         if p.count == self.max_records {
             return Err(TransportError::PackFull { max: self.max_records });
         }
-        if p.count > 0 && p.dims != (o, a) {
-            return Err(TransportError::MixedDims { obs: o, act: a, want_obs: p.dims.0, want_act: p.dims.1 });
+        if p.count > 0 && p.dims != (o, a, st) {
+            return Err(TransportError::MixedDims { got: (o, a, st), want: p.dims });
         }
         p.data.extend_from_slice(&wire::record_meta(&header));
         p.data.extend_from_slice(obs);
         p.data.extend_from_slice(action);
-        p.dims = (o, a);
+        p.data.extend_from_slice(state);
+        p.dims = (o, a, st);
         p.count += 1;
         Ok(())
     }
@@ -221,7 +236,15 @@ impl TransitionSender {
         if p.count == 0 {
             return Ok(());
         }
-        let header = FrameHeader { run: self.run, actor: self.actor, count: p.count as u32, obs_dim: p.dims.0 as u32, act_dim: p.dims.1 as u32, ..Default::default() };
+        let header = FrameHeader {
+            run: self.run,
+            actor: self.actor,
+            count: p.count as u32,
+            obs_dim: p.dims.0 as u32,
+            act_dim: p.dims.1 as u32,
+            state_dim: p.dims.2 as u32,
+            ..Default::default()
+        };
         let data = &p.data;
         self.deliver(header, data.len(), |buf| {
             for (d, s) in buf.iter_mut().zip(data.iter()) {
@@ -269,13 +292,21 @@ impl TransitionSender {
     }
 
     /// Sends a one-record frame with `header`'s run, dims and fields and
-    /// `payload` as its obs ++ action exactly as given: for tools and tests
-    /// that must produce any frame, valid or not. The receiver validates
-    /// every frame.
+    /// `payload` as its obs ++ action ++ state exactly as given: for tools
+    /// and tests that must produce any frame, valid or not. The receiver
+    /// validates every frame.
     pub fn send_raw(&self, header: TransitionHeader, payload: &[f32]) -> Result<(), TransportError> {
-        let frame = FrameHeader { run: header.run, actor: self.actor, count: 1, obs_dim: header.obs_dim, act_dim: header.act_dim, ..Default::default() };
+        let frame = FrameHeader {
+            run: header.run,
+            actor: self.actor,
+            count: 1,
+            obs_dim: header.obs_dim,
+            act_dim: header.act_dim,
+            state_dim: header.state_dim,
+            ..Default::default()
+        };
         let mut rec = vec![0.0; wire::RECORD_META + payload.len()];
-        wire::encode_record(&header, &[], &[], &mut rec[..wire::RECORD_META]);
+        wire::encode_record(&header, &[], &[], &[], &mut rec[..wire::RECORD_META]);
         rec[wire::RECORD_META..].copy_from_slice(payload);
         self.deliver(frame, rec.len(), |buf| {
             for (d, s) in buf.iter_mut().zip(&rec) {
@@ -362,6 +393,8 @@ pub struct Frame<'a> {
     pub header: &'a TransitionHeader,
     pub obs: &'a [f32],
     pub action: &'a [f32],
+    /// The acting state before the step (empty without stored state).
+    pub state: &'a [f32],
 }
 
 /// The replay's end of `transitions`.
@@ -422,12 +455,13 @@ impl TransitionReceiver {
                 reject(e);
                 continue;
             }
-            let od = f.obs_dim as usize;
-            for rec in p.chunks_exact(wire::record_len(od, f.act_dim as usize)) {
+            let (od, ad) = (f.obs_dim as usize, f.act_dim as usize);
+            for rec in p.chunks_exact(wire::record_len(od, ad, f.state_dim as usize)) {
                 let h = wire::decode_record(f, rec);
-                let (obs, action) = rec[wire::RECORD_META..].split_at(od);
-                match wire::check_record(&h, obs, action) {
-                    Ok(()) => accept(Frame { header: &h, obs, action }),
+                let (obs, rest) = rec[wire::RECORD_META..].split_at(od);
+                let (action, state) = rest.split_at(ad);
+                match wire::check_record(&h, obs, action, state) {
+                    Ok(()) => accept(Frame { header: &h, obs, action, state }),
                     Err(e) => reject(e),
                 }
             }

@@ -1,4 +1,4 @@
-//! The batch payload (replay -> learner): N windows of T steps as nine
+//! The batch payload (replay -> learner): N windows of T steps as ten
 //! arrays in one flat `[f32]`. [`BatchArray`] names the arrays once, in
 //! payload order; [`BatchLayout`] says where each lies; [`BatchArrays`]
 //! holds one value per array, so the sampler writes through a
@@ -15,6 +15,9 @@
 //!   mask 0; past it everything is 0. The next observation of step j is
 //!   `obs[j + 1]`.
 //! - `first`: 1 where the step is its episode's first (zero LSTM state).
+//! - `state`: per window, not per step (`[n, state_dim]`): the acting
+//!   policy's recurrent state before the window's first step, as the actor
+//!   sent it (`learner.initial_state = "stored"`; zero-width otherwise).
 
 use super::BatchHeader;
 use std::ops::Range;
@@ -31,11 +34,12 @@ pub enum BatchArray {
     Truncated,
     Mask,
     First,
+    State,
 }
 
 impl BatchArray {
     /// Every array, in payload order.
-    pub const ALL: [BatchArray; 9] = [
+    pub const ALL: [BatchArray; 10] = [
         BatchArray::Obs,
         BatchArray::Action,
         BatchArray::PrevAction,
@@ -45,6 +49,7 @@ impl BatchArray {
         BatchArray::Truncated,
         BatchArray::Mask,
         BatchArray::First,
+        BatchArray::State,
     ];
 
     /// The array's name (as in errors and in [`BatchArrays`]' fields).
@@ -59,14 +64,22 @@ impl BatchArray {
             BatchArray::Truncated => "truncated",
             BatchArray::Mask => "mask",
             BatchArray::First => "first",
+            BatchArray::State => "state",
         }
     }
 
-    /// Floats per step: `obs_dim`, `act_dim`, or `None` for one scalar.
-    pub fn width(self, obs_dim: usize, act_dim: usize) -> Option<usize> {
+    /// One value set per window rather than per step.
+    pub fn per_window(self) -> bool {
+        self == BatchArray::State
+    }
+
+    /// Floats per step (per window for [`BatchArray::State`]):
+    /// `obs_dim`, `act_dim`, `state_dim`, or `None` for one scalar.
+    pub fn width(self, l: &BatchLayout) -> Option<usize> {
         match self {
-            BatchArray::Obs => Some(obs_dim),
-            BatchArray::Action | BatchArray::PrevAction => Some(act_dim),
+            BatchArray::Obs => Some(l.obs_dim),
+            BatchArray::Action | BatchArray::PrevAction => Some(l.act_dim),
+            BatchArray::State => Some(l.state_dim),
             _ => None,
         }
     }
@@ -89,6 +102,7 @@ pub struct BatchArrays<T> {
     pub truncated: T,
     pub mask: T,
     pub first: T,
+    pub state: T,
 }
 
 /// A batch payload split into its arrays.
@@ -98,13 +112,13 @@ pub type BatchViewMut<'a> = BatchArrays<&'a mut [f32]>;
 
 impl<T> BatchArrays<T> {
     /// From the values in payload order ([`BatchArray::ALL`]).
-    pub fn from_array([obs, action, prev_action, reward, log_prob, terminated, truncated, mask, first]: [T; 9]) -> Self {
-        BatchArrays { obs, action, prev_action, reward, log_prob, terminated, truncated, mask, first }
+    pub fn from_array([obs, action, prev_action, reward, log_prob, terminated, truncated, mask, first, state]: [T; 10]) -> Self {
+        BatchArrays { obs, action, prev_action, reward, log_prob, terminated, truncated, mask, first, state }
     }
 
     /// The values in payload order.
-    pub fn into_array(self) -> [T; 9] {
-        [self.obs, self.action, self.prev_action, self.reward, self.log_prob, self.terminated, self.truncated, self.mask, self.first]
+    pub fn into_array(self) -> [T; 10] {
+        [self.obs, self.action, self.prev_action, self.reward, self.log_prob, self.terminated, self.truncated, self.mask, self.first, self.state]
     }
 
     /// One value per array.
@@ -115,12 +129,12 @@ impl<T> BatchArrays<T> {
     /// Each value through `f`, with its array.
     pub fn map<U>(self, mut f: impl FnMut(BatchArray, T) -> U) -> BatchArrays<U> {
         let mut names = BatchArray::ALL.into_iter();
-        BatchArrays::from_array(self.into_array().map(|x| f(names.next().expect("nine arrays"), x)))
+        BatchArrays::from_array(self.into_array().map(|x| f(names.next().expect("ten arrays"), x)))
     }
 
     /// Each value through a fallible `f`; the first error wins.
     pub fn try_map<U, E>(self, mut f: impl FnMut(BatchArray, T) -> Result<U, E>) -> Result<BatchArrays<U>, E> {
-        let mut out: [Option<U>; 9] = Default::default();
+        let mut out: [Option<U>; 10] = Default::default();
         for ((a, x), o) in BatchArray::ALL.into_iter().zip(self.into_array()).zip(out.iter_mut()) {
             *o = Some(f(a, x)?);
         }
@@ -139,6 +153,7 @@ impl<T> BatchArrays<T> {
             truncated: &self.truncated,
             mask: &self.mask,
             first: &self.first,
+            state: &self.state,
         }
     }
 
@@ -155,6 +170,8 @@ pub struct BatchLayout {
     pub t: usize,
     pub obs_dim: usize,
     pub act_dim: usize,
+    /// Floats of each window's initial acting state (0 = none).
+    pub state_dim: usize,
 }
 
 /// A payload whose length is not its layout's.
@@ -169,7 +186,8 @@ pub struct LayoutMismatch {
 impl BatchLayout {
     /// Floats of array `a`.
     pub fn array_len(&self, a: BatchArray) -> usize {
-        self.n * self.t * a.width(self.obs_dim, self.act_dim).unwrap_or(1)
+        let per = if a.per_window() { self.n } else { self.n * self.t };
+        per * a.width(self).unwrap_or(1)
     }
 
     /// Float range of array `a` in the payload.
@@ -188,7 +206,7 @@ impl BatchLayout {
     }
 
     pub fn of_header(h: &BatchHeader) -> BatchLayout {
-        BatchLayout { n: h.n as usize, t: h.t as usize, obs_dim: h.obs_dim as usize, act_dim: h.act_dim as usize }
+        BatchLayout { n: h.n as usize, t: h.t as usize, obs_dim: h.obs_dim as usize, act_dim: h.act_dim as usize, state_dim: h.state_dim as usize }
     }
 
     fn check(&self, got: usize) -> Result<(), LayoutMismatch> {
@@ -228,21 +246,22 @@ mod tests {
 
     #[test]
     fn layout_tiles_the_payload_in_array_order() {
-        let l = BatchLayout { n: 3, t: 4, obs_dim: 5, act_dim: 2 };
+        let l = BatchLayout { n: 3, t: 4, obs_dim: 5, act_dim: 2, state_dim: 6 };
         let mut end = 0;
         for a in BatchArray::ALL {
             let r = l.range(a);
             assert_eq!(r.start, end, "{}", a.name());
-            assert_eq!(r.len(), 3 * 4 * a.width(5, 2).unwrap_or(1));
+            let per = if a.per_window() { 3 } else { 3 * 4 };
+            assert_eq!(r.len(), per * a.width(&l).unwrap_or(1));
             end = r.end;
         }
         assert_eq!(end, l.len());
-        assert_eq!(l.len(), 12 * (5 + 2 + 2 + 6));
+        assert_eq!(l.len(), 12 * (5 + 2 + 2 + 6) + 3 * 6);
     }
 
     #[test]
     fn views_are_the_ranges_and_names_match_fields() {
-        let l = BatchLayout { n: 2, t: 3, obs_dim: 4, act_dim: 1 };
+        let l = BatchLayout { n: 2, t: 3, obs_dim: 4, act_dim: 1, state_dim: 0 };
         let mut p: Vec<f32> = (0..l.len()).map(|i| i as f32).collect();
         {
             let v = l.view(&p).unwrap();
@@ -258,12 +277,12 @@ mod tests {
         assert_eq!(p[0], 99.0);
         assert_eq!(p[l.range(BatchArray::Mask)].last(), Some(&((l.range(BatchArray::Mask).end - 1) as f32)));
         let names: Vec<&str> = BatchArrays::from_fn(|a| a.name()).into_array().to_vec();
-        assert_eq!(names, ["obs", "action", "prev_action", "reward", "log_prob", "terminated", "truncated", "mask", "first"]);
+        assert_eq!(names, ["obs", "action", "prev_action", "reward", "log_prob", "terminated", "truncated", "mask", "first", "state"]);
     }
 
     #[test]
     fn a_payload_of_the_wrong_length_is_refused() {
-        let l = BatchLayout { n: 2, t: 3, obs_dim: 4, act_dim: 1 };
+        let l = BatchLayout { n: 2, t: 3, obs_dim: 4, act_dim: 1, state_dim: 0 };
         let p = vec![0.0; l.len() - 1];
         let e = l.view(&p).unwrap_err();
         assert_eq!((e.got, e.want), (l.len() - 1, l.len()));

@@ -23,8 +23,10 @@ pub mod flags {
     pub const ALL: u32 = FIRST | TERMINATED | TRUNCATED | FINAL_OBS;
 }
 
-/// One transition as senders and receivers see it: its obs (obs_dim) and
-/// action (act_dim) travel beside it. On the wire it is a record of a
+/// One transition as senders and receivers see it: its obs (obs_dim),
+/// action (act_dim) and acting state (state_dim: the recurrent state the
+/// policy had before this step, with `learner.initial_state = "stored"`)
+/// travel beside it. On the wire it is a record of a
 /// frame ([`FrameHeader`], [`encode_record`]); run, sender, seq, stamp,
 /// actor and dims are the frame's.
 ///
@@ -54,6 +56,7 @@ pub struct TransitionHeader {
     pub flags: u32,
     pub obs_dim: u32,
     pub act_dim: u32,
+    pub state_dim: u32,
     /// r_{t+1}.
     pub reward: f32,
     /// log pi(a_t|o_t) of the behaviour policy, where the action was
@@ -65,16 +68,17 @@ pub struct TransitionHeader {
 impl TransitionHeader {
     /// Floats of the payload this header announces.
     pub fn payload_len(&self) -> usize {
-        self.obs_dim as usize + self.act_dim as usize
+        self.obs_dim as usize + self.act_dim as usize + self.state_dim as usize
     }
 }
 
 /// Header of one `transitions` frame: `count` records of one sender, each
-/// [`RECORD_META`] words of per-transition fields then obs ++ action
-/// ([`record_len`] floats). An actor with E envs sends one frame per step.
+/// [`RECORD_META`] words of per-transition fields then obs ++ action ++
+/// state ([`record_len`] floats). An actor with E envs sends one frame per
+/// step.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tcl::FrameHeader.v3")]
+#[type_name("tcl::FrameHeader.v4")]
 pub struct FrameHeader {
     /// Hash of the run id ([`run_hash`]), so a stray publisher is recognised.
     pub run: u64,
@@ -89,6 +93,8 @@ pub struct FrameHeader {
     pub count: u32,
     pub obs_dim: u32,
     pub act_dim: u32,
+    pub state_dim: u32,
+    pub _pad: u32,
 }
 
 /// Words in front of each record's obs and action: episode, step and
@@ -97,8 +103,8 @@ pub struct FrameHeader {
 pub const RECORD_META: usize = 10;
 
 /// Floats of one record.
-pub fn record_len(obs_dim: usize, act_dim: usize) -> usize {
-    RECORD_META + obs_dim + act_dim
+pub fn record_len(obs_dim: usize, act_dim: usize, state_dim: usize) -> usize {
+    RECORD_META + obs_dim + act_dim + state_dim
 }
 
 fn word(x: u32) -> f32 {
@@ -121,12 +127,15 @@ pub fn record_meta(h: &TransitionHeader) -> [f32; RECORD_META] {
     ]
 }
 
-/// Writes the per-transition fields of `h` and `obs ++ action` into `out`
-/// ([`record_len`] floats).
-pub fn encode_record(h: &TransitionHeader, obs: &[f32], action: &[f32], out: &mut [f32]) {
+/// Writes the per-transition fields of `h` and `obs ++ action ++ state`
+/// into `out` ([`record_len`] floats).
+pub fn encode_record(h: &TransitionHeader, obs: &[f32], action: &[f32], state: &[f32], out: &mut [f32]) {
     out[..RECORD_META].copy_from_slice(&record_meta(h));
-    out[RECORD_META..RECORD_META + obs.len()].copy_from_slice(obs);
-    out[RECORD_META + obs.len()..].copy_from_slice(action);
+    let (o, rest) = out[RECORD_META..].split_at_mut(obs.len());
+    o.copy_from_slice(obs);
+    let (a, st) = rest.split_at_mut(action.len());
+    a.copy_from_slice(action);
+    st.copy_from_slice(state);
 }
 
 /// The transition of record `rec` (from [`encode_record`]) of frame `f`.
@@ -146,6 +155,7 @@ pub fn decode_record(f: &FrameHeader, rec: &[f32]) -> TransitionHeader {
         flags: w(7),
         obs_dim: f.obs_dim,
         act_dim: f.act_dim,
+        state_dim: f.state_dim,
         reward: rec[8],
         log_prob: rec[9],
     }
@@ -173,7 +183,7 @@ pub struct ParamsHeader {
 /// `[f32]` laid out as [`BatchLayout`] says.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tcl::BatchHeader.v2")]
+#[type_name("tcl::BatchHeader.v3")]
 pub struct BatchHeader {
     /// Batches the replay has sent before this one.
     pub seq: u64,
@@ -185,7 +195,8 @@ pub struct BatchHeader {
     pub act_dim: u32,
     /// Leading steps of each window that are burn-in only.
     pub burn_in: u32,
-    pub _pad: u32,
+    /// Floats of each window's initial acting state (0 = none).
+    pub state_dim: u32,
 }
 
 /// FNV-1a, 64 bit.
@@ -229,6 +240,7 @@ pub struct FrameShape {
     pub run: u64,
     pub obs_dim: u32,
     pub act_dim: u32,
+    pub state_dim: u32,
     /// Actor ids are `0..max_actors` (the run's publishers).
     pub max_actors: u32,
 }
@@ -310,16 +322,21 @@ pub fn check_frame(h: &FrameHeader, payload: &[f32], want: &FrameShape) -> Resul
     if h.act_dim != want.act_dim {
         return Err(FrameError::Dims { actor, field: "act_dim", got: h.act_dim, want: want.act_dim });
     }
-    let want_len = h.count as usize * record_len(h.obs_dim as usize, h.act_dim as usize);
+    if h.state_dim != want.state_dim {
+        return Err(FrameError::Dims { actor, field: "state_dim", got: h.state_dim, want: want.state_dim });
+    }
+    let one = record_len(h.obs_dim as usize, h.act_dim as usize, h.state_dim as usize);
+    // Checked: count comes off the wire.
+    let want_len = (h.count as usize).saturating_mul(one);
     if payload.len() != want_len || h.count == 0 {
-        return Err(FrameError::Length { actor, got: payload.len(), want: want_len.max(record_len(h.obs_dim as usize, h.act_dim as usize)) });
+        return Err(FrameError::Length { actor, got: payload.len(), want: want_len.max(one) });
     }
     Ok(())
 }
 
 /// Checks one decoded transition: known flags and finite values (a final
 /// observation's action is unused and not checked).
-pub fn check_record(h: &TransitionHeader, obs: &[f32], act: &[f32]) -> Result<(), FrameError> {
+pub fn check_record(h: &TransitionHeader, obs: &[f32], act: &[f32], state: &[f32]) -> Result<(), FrameError> {
     let actor = h.actor;
     let at = Where { env: h.env, episode: h.episode, step: h.step, frame: h.seq };
     if h.flags & !flags::ALL != 0 {
@@ -339,6 +356,9 @@ pub fn check_record(h: &TransitionHeader, obs: &[f32], act: &[f32]) -> Result<()
             return Err(FrameError::NonFinite { actor, at, field: "action", index, value });
         }
     }
+    if let Some((index, value)) = first_non_finite(state) {
+        return Err(FrameError::NonFinite { actor, at, field: "state", index, value });
+    }
     Ok(())
 }
 
@@ -347,7 +367,7 @@ mod tests {
     use super::*;
 
     fn good() -> (FrameHeader, TransitionHeader, Vec<f32>, FrameShape) {
-        let shape = FrameShape { run: run_hash("r"), obs_dim: 3, act_dim: 2, max_actors: 8 };
+        let shape = FrameShape { run: run_hash("r"), obs_dim: 3, act_dim: 2, state_dim: 0, max_actors: 8 };
         let f = FrameHeader { run: shape.run, obs_dim: 3, act_dim: 2, count: 1, actor: 4, ..Default::default() };
         let h = TransitionHeader { reward: 1.0, ..decode_record(&f, &[0.0; RECORD_META]) };
         (f, h, vec![0.0; 5], shape)
@@ -355,7 +375,7 @@ mod tests {
 
     #[test]
     fn records_round_trip_every_field() {
-        let f = FrameHeader { run: 1, sender: 2, seq: 3, stamp_ns: 4, actor: 5, count: 1, obs_dim: 2, act_dim: 1 };
+        let f = FrameHeader { run: 1, sender: 2, seq: 3, stamp_ns: 4, actor: 5, count: 1, obs_dim: 2, act_dim: 1, state_dim: 2, _pad: 0 };
         let h = TransitionHeader {
             episode: u64::MAX - 7,
             step: 1 << 40 | 3,
@@ -366,27 +386,28 @@ mod tests {
             log_prob: -3.5,
             ..Default::default()
         };
-        let mut rec = vec![0.0; record_len(2, 1)];
-        encode_record(&h, &[1.5, f32::MIN_POSITIVE], &[-3.0], &mut rec);
+        let mut rec = vec![0.0; record_len(2, 1, 2)];
+        encode_record(&h, &[1.5, f32::MIN_POSITIVE], &[-3.0], &[0.25, -7.0], &mut rec);
         let back = decode_record(&f, &rec);
         assert_eq!((back.episode, back.step, back.policy_version, back.env, back.flags, back.reward, back.log_prob), (h.episode, h.step, h.policy_version, h.env, h.flags, h.reward, h.log_prob));
-        assert_eq!((back.run, back.sender, back.seq, back.stamp_ns, back.actor, back.obs_dim, back.act_dim), (1, 2, 3, 4, 5, 2, 1));
-        assert_eq!(&rec[RECORD_META..], &[1.5, f32::MIN_POSITIVE, -3.0]);
+        assert_eq!((back.run, back.sender, back.seq, back.stamp_ns, back.actor, back.obs_dim, back.act_dim, back.state_dim), (1, 2, 3, 4, 5, 2, 1, 2));
+        assert_eq!(&rec[RECORD_META..], &[1.5, f32::MIN_POSITIVE, -3.0, 0.25, -7.0]);
+        assert_eq!(back.payload_len(), 5);
     }
 
     #[test]
     fn accepts_a_good_frame() {
         let (f, h, p, s) = good();
-        check_frame(&f, &vec![0.0; record_len(3, 2)], &s).unwrap();
-        check_record(&h, &p[..3], &p[3..]).unwrap();
+        check_frame(&f, &vec![0.0; record_len(3, 2, 0)], &s).unwrap();
+        check_record(&h, &p[..3], &p[3..], &[]).unwrap();
         let two = FrameHeader { count: 2, ..f };
-        check_frame(&two, &vec![0.0; 2 * record_len(3, 2)], &s).unwrap();
+        check_frame(&two, &vec![0.0; 2 * record_len(3, 2, 0)], &s).unwrap();
     }
 
     #[test]
     fn rejects_each_kind_of_bad_frame() {
         let (f, h, p, s) = good();
-        let e = check_frame(&f, &vec![0.0; record_len(3, 2) - 1], &s).unwrap_err();
+        let e = check_frame(&f, &vec![0.0; record_len(3, 2, 0) - 1], &s).unwrap_err();
         assert_eq!(e, FrameError::Length { actor: 4, got: 14, want: 15 });
         let e = check_frame(&FrameHeader { count: 0, ..f }, &[], &s).unwrap_err();
         assert_eq!(e.reason(), "length");
@@ -402,21 +423,28 @@ mod tests {
         check_frame(&FrameHeader { actor: 7, ..f }, &[0.0; 15], &s).unwrap();
         let mut p2 = p.clone();
         p2[4] = f32::NAN;
-        let e = check_record(&TransitionHeader { env: 2, episode: 5, step: 9, ..h }, &p2[..3], &p2[3..]).unwrap_err();
+        let e = check_record(&TransitionHeader { env: 2, episode: 5, step: 9, ..h }, &p2[..3], &p2[3..], &[]).unwrap_err();
         assert!(matches!(e, FrameError::NonFinite { field: "action", index: 1, .. }), "{e}");
         assert!(e.to_string().starts_with("actor 4 env 2 episode 5 step 9 (frame 0): action[1]"), "{e}");
         // A final observation's action is unused: not checked.
-        check_record(&TransitionHeader { flags: flags::FINAL_OBS, ..h }, &p2[..3], &p2[3..]).unwrap();
+        check_record(&TransitionHeader { flags: flags::FINAL_OBS, ..h }, &p2[..3], &p2[3..], &[]).unwrap();
         p2[4] = 0.0;
         p2[1] = f32::INFINITY;
-        let e = check_record(&h, &p2[..3], &p2[3..]).unwrap_err();
+        let e = check_record(&h, &p2[..3], &p2[3..], &[]).unwrap_err();
         assert!(matches!(e, FrameError::NonFinite { field: "obs", index: 1, .. }), "{e}");
         let bad = TransitionHeader { reward: f32::NEG_INFINITY, ..h };
-        assert!(matches!(check_record(&bad, &p[..3], &p[3..]), Err(FrameError::NonFinite { field: "reward", .. })));
+        assert!(matches!(check_record(&bad, &p[..3], &p[3..], &[]), Err(FrameError::NonFinite { field: "reward", .. })));
         let bad = TransitionHeader { log_prob: f32::NAN, ..h };
-        assert!(matches!(check_record(&bad, &p[..3], &p[3..]), Err(FrameError::NonFinite { field: "log_prob", .. })));
+        assert!(matches!(check_record(&bad, &p[..3], &p[3..], &[]), Err(FrameError::NonFinite { field: "log_prob", .. })));
+        // The acting state: its width must be the run's, its values finite.
+        assert_eq!(check_frame(&FrameHeader { state_dim: 2, ..f }, &[0.0; 17], &s).unwrap_err().reason(), "dims");
+        let e = check_record(&h, &p[..3], &p[3..], &[0.0, f32::NAN]).unwrap_err();
+        assert!(matches!(e, FrameError::NonFinite { field: "state", index: 1, .. }), "{e}");
+        // A count that overflows the length is a length error, not a panic.
+        let huge = FrameHeader { count: u32::MAX, ..f };
+        assert_eq!(check_frame(&huge, &[0.0; 15], &s).unwrap_err().reason(), "length");
         let bad = TransitionHeader { flags: 64, ..h };
-        assert_eq!(check_record(&bad, &p[..3], &p[3..]).unwrap_err().reason(), "flags");
+        assert_eq!(check_record(&bad, &p[..3], &p[3..], &[]).unwrap_err().reason(), "flags");
     }
 
     #[test]
