@@ -354,7 +354,13 @@ impl SweepCmd {
                         }
                         _ => {
                             failed += 1;
-                            println!("[{}/{total}] {}: failed ({status}); see {}", i + 1, c.name, dir.join("logs").join(format!("{}.log", c.name)).display());
+                            let log = dir.join("logs").join(format!("{}.log", c.name));
+                            if status.success() {
+                                // Stopped from outside (a signal to its launcher): resumable.
+                                println!("[{}/{total}] {}: stopped before its budget; run the sweep again to resume it (see {})", i + 1, c.name, log.display());
+                            } else {
+                                println!("[{}/{total}] {}: failed ({status}); see {}", i + 1, c.name, log.display());
+                            }
                         }
                     }
                 } else {
