@@ -40,7 +40,7 @@ impl Transport {
     }
 
     /// A sender of transitions for `actor`, for transitions of up to
-    /// `max_floats` (obs + action), one per frame.
+    /// `max_floats` (obs + action + acting state), one per frame.
     pub fn transition_sender(&self, actor: u32, max_floats: usize) -> Result<TransitionSender, TransportError> {
         self.transition_sender_packed(actor, max_floats, 1)
     }
