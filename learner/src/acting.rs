@@ -143,7 +143,8 @@ impl ActingNet {
             return;
         }
         let hc = Tensor::cat(&[&state.h, &state.c], 1).to_device(Device::Cpu).contiguous();
-        hc.copy_data(out, out.len().min(hc.numel()));
+        assert_eq!(out.len(), hc.numel(), "a state buffer holds [E, 2 lstm_hidden]");
+        hc.copy_data(out, out.len());
         for (e, f) in first.iter().enumerate() {
             if *f {
                 out[e * len..(e + 1) * len].fill(0.0);

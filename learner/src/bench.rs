@@ -79,6 +79,15 @@ pub fn update_ms(cfg: &Config, spec: &EnvSpec, warmup: usize, iters: usize) -> R
             )
         })
         .collect();
+    // With stored initial states: windows that start from a state.
+    let sd = learner.state_dim();
+    let batches: Vec<Batch> = batches
+        .into_iter()
+        .map(|mut b| {
+            b.state = Tensor::rand([b.n(), sd], (Kind::Float, Device::Cpu)) - 0.5;
+            b
+        })
+        .collect();
     for i in 0..warmup {
         learner.update(&batches[i % batches.len()])?;
     }

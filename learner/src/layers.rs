@@ -8,7 +8,8 @@
 //! it can never change the critic.
 
 use crate::params::{GroupBuilder, Init};
-use crate::precision::{full, low};
+use crate::precision::{self, full, low};
+use proto::choices::Precision;
 use tch::Tensor;
 
 /// `y = x W + b`, W `[in, out]`.
@@ -80,10 +81,16 @@ impl Mlp {
     }
 
     /// Hidden activations stay in the products' format; the output is f32.
+    /// A scalar head (a critic's Q, PPO's V) takes its last product in
+    /// f32: a value of order 100-1000 rounded to bf16 would lose the TD
+    /// errors below its spacing (2-4).
     fn run(&self, x: &Tensor, detached: bool) -> Tensor {
         let mut h = low(x);
         let last = self.layers.len() - 1;
         for (i, l) in self.layers.iter().enumerate() {
+            if i == last && l.out == 1 {
+                return precision::scoped(Precision::F32, || l.run(&full(&h), detached));
+            }
             h = l.run(&h, detached);
             if i < last {
                 // In place: addmm does not keep its output for backward.

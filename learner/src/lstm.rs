@@ -87,6 +87,9 @@ impl Lstm {
 
     fn forward_inner(&self, x: &Tensor, keep: &Tensor, resets: &[bool], init: Option<&Tensor>) -> (Tensor, LstmTrace) {
         let (n, t_len) = (x.size()[0], x.size()[1]);
+        if let Some(s) = init {
+            assert_eq!(s.size(), [n, 2 * self.hidden], "an initial state is (h, c) per row");
+        }
         let hd = self.hidden;
         let opts = (Kind::Float, x.device());
         let x_tm = x.transpose(0, 1).contiguous();

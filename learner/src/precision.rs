@@ -4,9 +4,11 @@
 //! recurrent gate products and its backward products, the bilinear InfoNCE
 //! scores) take bf16 operands; everything that accumulates over updates or
 //! steps stays f32: the master weights, their gradients, Adam's moments, the
-//! EMA targets, the LSTM cell state, layer norms and every loss reduction.
-//! That is what `torch.autocast("cpu", dtype=torch.bfloat16)` does, set per
-//! update: [`scoped`] sets the format for the calling thread while an
+//! EMA targets, the LSTM cell state, layer norms, every loss reduction,
+//! and the last product of a scalar head (Q, V), whose value would
+//! otherwise be rounded to bf16's spacing.
+//! That is what `torch.autocast("cpu", dtype=torch.bfloat16)` does (which
+//! leaves scalar heads in bf16), set per update: [`scoped`] sets the format for the calling thread while an
 //! update runs, and the layers ask [`low`] for their operands. Acting (and
 //! anything outside an update) stays f32.
 

@@ -193,6 +193,10 @@ pub fn load_with_fallback(path: &Path, dims: Option<Dims>, capacity: Option<usiz
     Ok((r, Some(why.to_string())))
 }
 
+/// Widest acting state a file may claim: (h, c) of the widest LSTM a
+/// config allows.
+const MAX_STATE_DIM: usize = 2 * 65536;
+
 /// Bytes the metadata decoder may allocate (the metadata is small: dims,
 /// counters and one tail per stream).
 const META_LIMIT: usize = 64 << 20;
@@ -246,6 +250,11 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
     } else {
         0
     };
+    // (h, c) of an LSTM the config allows (lstm_hidden <= 65536); a wider
+    // claim is a damaged or hostile file, refused before any allocation.
+    if sd > MAX_STATE_DIM {
+        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("{sd} floats of acting state per transition (at most {MAX_STATE_DIM})") });
+    }
     let d = meta.dims;
     let per = d
         .obs
@@ -435,15 +444,21 @@ mod tests {
         let other = r.store.clone().into_state_dim(6);
         assert!(other.state_at(0).iter().all(|x| *x == 0.0) && other.state_at(0).len() == 6);
         assert_eq!(r.store.into_state_dim(0).state_at(0), &[] as &[f32]);
-        // A hostile width is a clean error.
-        let mut bytes = std::fs::read(&p).unwrap();
-        let meta_len = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
-        bytes[16 + meta_len..20 + meta_len].copy_from_slice(&u32::MAX.to_le_bytes());
-        let n = bytes.len();
-        let crc = crc32fast::hash(&bytes[..n - 4]);
-        bytes[n - 4..].copy_from_slice(&crc.to_le_bytes());
-        std::fs::write(&p, &bytes).unwrap();
-        assert!(matches!(load(&p, None, None), Err(CheckpointError::Truncated { .. } | CheckpointError::Meta { .. })));
+        // A hostile width is a clean error, also in a file with no
+        // transitions (where no length check would catch it).
+        let empty = temp("state-empty.ckpt");
+        save(&empty, &SequenceStore::with_state(20, Dims { obs: 3, act: 1 }, 4), LimiterState::default(), [0; 4], "").unwrap();
+        for f in [&p, &empty] {
+            let mut bytes = std::fs::read(f).unwrap();
+            let meta_len = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
+            bytes[16 + meta_len..20 + meta_len].copy_from_slice(&u32::MAX.to_le_bytes());
+            let n = bytes.len();
+            let crc = crc32fast::hash(&bytes[..n - 4]);
+            bytes[n - 4..].copy_from_slice(&crc.to_le_bytes());
+            std::fs::write(f, &bytes).unwrap();
+            let e = load(f, None, None).err().unwrap();
+            assert!(matches!(e, CheckpointError::Meta { .. }) && e.to_string().contains("acting state"), "{e}");
+        }
     }
 
     #[test]
