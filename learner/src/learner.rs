@@ -48,7 +48,6 @@ use crate::lstm::{reset_steps, LstmTrace};
 use crate::nets::{self, Algo, Arch, Dims, Groups, MemoryForward, Nets, Trunk};
 use crate::params::{layout_hash, ParamGroup};
 use crate::precision;
-use proto::config::InitialState;
 use crate::rng::SplitMix64;
 use crate::temperature::Temperature;
 use proto::choices::Family;
@@ -307,10 +306,7 @@ impl Learner {
     /// Floats of acting state each batch window carries: (h, c) of the
     /// acting LSTM with `learner.initial_state = "stored"`, else 0.
     pub fn state_dim(&self) -> i64 {
-        match self.cfg.initial_state {
-            InitialState::Stored => 2 * self.dims.lstm,
-            InitialState::Zero => 0,
-        }
+        self.cfg.stored_state_dim() as i64
     }
 
     /// The initial state of the acting LSTM for `batch`'s windows.

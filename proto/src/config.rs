@@ -389,6 +389,17 @@ pub struct Config {
     pub metrics: Metrics,
 }
 
+impl Learner {
+    /// Floats of acting state each transition and window carries: (h, c)
+    /// of the acting LSTM with `initial_state = "stored"`, else none.
+    pub fn stored_state_dim(&self) -> usize {
+        match self.initial_state {
+            InitialState::Stored => 2 * self.lstm_hidden,
+            InitialState::Zero => 0,
+        }
+    }
+}
+
 impl Config {
     /// Reads, parses and validates a TOML file.
     pub fn from_file(path: &Path) -> Result<Config, ConfigError> {

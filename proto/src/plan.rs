@@ -96,11 +96,7 @@ impl Plan {
     /// Floats of acting state each transition carries: (h, c) of the
     /// acting LSTM with `learner.initial_state = "stored"`, else none.
     pub fn state_dim(&self) -> usize {
-        let l = &self.config.learner;
-        match l.initial_state {
-            crate::choices::InitialState::Stored => 2 * l.lstm_hidden,
-            crate::choices::InitialState::Zero => 0,
-        }
+        self.config.learner.stored_state_dim()
     }
 
     /// iceoryx2 service sizes every process of the run opens with.
