@@ -40,7 +40,7 @@ impl Policy for Linear {
 }
 
 fn sizing() -> Sizing {
-    Sizing { max_publishers: 4, max_param_subscribers: 4, max_nodes: 16, transition_buffer: 8192, stall_timeout: Duration::from_millis(200) }
+    Sizing { max_publishers: 4, max_param_subscribers: 4, max_nodes: 16, transition_buffer: 8192, stall_timeout: Duration::from_millis(200), resend_bytes: 16 << 20 }
 }
 
 #[test]
@@ -52,6 +52,7 @@ fn transitions_are_tagged_flagged_and_complete() {
     let publisher = t.params_publisher(3, policy.layout_hash()).unwrap();
     publisher.publish(7, 70, &[0.3, -0.2, 0.1]).unwrap();
     let tx = t.transition_sender(1, 3).unwrap();
+    rx.publish_acks().unwrap(); // as the replay's loop does: the sender learns of it
     let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
     publisher.maintain().unwrap(); // a late subscriber gets the history
     let mut envs: Vec<Box<dyn actor::Env>> = (0..2).map(|_| actor::make_env("pendulum-p", &Default::default()).unwrap()).collect();
@@ -101,11 +102,12 @@ fn transitions_are_tagged_flagged_and_complete() {
 fn snapshot_of_another_network_is_refused() {
     let run = format!("t-acting-bad-{}", std::process::id());
     let t = Transport::open(&run, "actor-test", sizing()).unwrap();
-    let _rx = t.transition_receiver((2, 1)).unwrap();
+    let rx = t.transition_receiver((2, 1)).unwrap();
     let mut policy = Linear { w: vec![0.0; 3], state: vec![0; 1], obs_dim: 2 };
     let publisher = t.params_publisher(3, 12345).unwrap();
     publisher.publish(1, 1, &[0.0; 3]).unwrap();
     let tx = t.transition_sender(0, 3).unwrap();
+    rx.publish_acks().unwrap();
     let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
     publisher.maintain().unwrap(); // a late subscriber gets the history
     let mut envs: Vec<Box<dyn actor::Env>> = vec![actor::make_env("pendulum-p", &Default::default()).unwrap()];

@@ -5,7 +5,8 @@ use anyhow::Result;
 use proto::rng::Rng;
 use proto::wire::{flags, BatchLayout, TransitionHeader};
 use replay::{sample, Dims, SequenceStore};
-use std::time::Instant;
+use proto::transport::Mark;
+use std::time::{Duration, Instant};
 
 #[derive(clap::Args)]
 pub struct ReplayBench {
@@ -86,6 +87,33 @@ fn time_datasets(store: &SequenceStore) -> Result<()> {
     Ok(())
 }
 
+/// Inserts `total` transitions of 4 interleaved actors (100-step episodes
+/// with final-observation frames); `after` hears each insert's index and header.
+fn insert_all(store: &mut SequenceStore, total: u64, obs: &[f32], act: &[f32], mut after: impl FnMut(u64, &TransitionHeader)) {
+    let mut steps = [0u64; 4];
+    let mut episodes = [0u64; 4];
+    for k in 0..total {
+        let a = (k % 4) as usize;
+        let step = steps[a];
+        let f = match step {
+            0 => flags::FIRST,
+            99 => flags::TRUNCATED,
+            100 => flags::FINAL_OBS,
+            _ => 0,
+        };
+        let h = TransitionHeader { actor: a as u32, sender: 1 + a as u64, episode: episodes[a], step, flags: f, reward: 1.0, ..Default::default() };
+        let index = store.inserted();
+        store.insert(&h, obs, act);
+        after(index, &h);
+        if step == 100 {
+            steps[a] = 0;
+            episodes[a] += 1;
+        } else {
+            steps[a] += 1;
+        }
+    }
+}
+
 impl ReplayBench {
     pub fn run(self) -> Result<()> {
         let dims = Dims { obs: self.obs, act: self.act };
@@ -94,27 +122,27 @@ impl ReplayBench {
         // 4 actors x 1 env, 100-step episodes with final-observation frames, interleaved.
         let total = self.capacity as u64 + self.capacity as u64 / 2; // wraps: eviction is measured too
         let start = Instant::now();
-        let mut steps = [0u64; 4];
-        let mut episodes = [0u64; 4];
-        for k in 0..total {
-            let a = (k % 4) as usize;
-            let step = steps[a];
-            let f = match step {
-                0 => flags::FIRST,
-                99 => flags::TRUNCATED,
-                100 => flags::FINAL_OBS,
-                _ => 0,
-            };
-            let h = TransitionHeader { actor: a as u32, sender: 1 + a as u64, episode: episodes[a], step, flags: f, reward: 1.0, ..Default::default() };
-            store.insert(&h, &obs, &act);
-            if step == 100 {
-                steps[a] = 0;
-                episodes[a] += 1;
-            } else {
-                steps[a] += 1;
-            }
-        }
+        insert_all(&mut store, total, &obs, &act, |_, _| {});
         let ins = start.elapsed().as_secs_f64();
+        // The same with every insert logged and fsynced every 100 ms, as the replay server does.
+        let dir = std::env::temp_dir().join(format!("tcl-bench-wal-{}", std::process::id()));
+        std::fs::create_dir_all(&dir)?;
+        let log = dir.join("bench.wal");
+        let mut wal = replay::wal::Wal::start(&log, &[Mark::default(); 4], Duration::from_millis(100))?;
+        let mut logged_store = SequenceStore::new(self.capacity, dims);
+        let start = Instant::now();
+        let mut syncs = 0u64;
+        insert_all(&mut logged_store, total, &obs, &act, |index, h| {
+            wal.append(index, Mark { sender: h.sender, next: index + 1 }, h, &obs, &act, &[]);
+            if index % 256 == 0 && wal.sync_if_due().ok().flatten().is_some() {
+                syncs += 1;
+            }
+        });
+        wal.sync().map_err(anyhow::Error::msg)?;
+        let logged = start.elapsed().as_secs_f64();
+        let log_bytes = wal.bytes();
+        drop(wal);
+        let _ = std::fs::remove_dir_all(&dir);
         let layout = BatchLayout { n: self.n, t: self.t, obs_dim: self.obs, act_dim: self.act, state_dim: 0 };
         let mut out = vec![0.0f32; layout.len()];
         let mut rng = Rng::seed_from(1);
@@ -125,6 +153,12 @@ impl ReplayBench {
         let smp = start.elapsed().as_secs_f64();
         println!("# tcl bench replay: obs {} + action {}, capacity {}", self.obs, self.act, self.capacity);
         println!("- inserts: {:.0}/s ({} transitions incl. {} evictions, {:.2} s)", total as f64 / ins, total, total - self.capacity as u64, ins);
+        println!(
+            "- inserts with the insert log: {:.0}/s ({:.0} MiB/s to the log, {syncs} fsyncs at 100 ms, {:.2} s)",
+            total as f64 / logged,
+            log_bytes as f64 / (1 << 20) as f64 / logged,
+            logged
+        );
         println!(
             "- sampling: {:.1} batches/s of N={} x T={} ({:.0} window steps/s, {:.2} MiB per batch)",
             self.batches as f64 / smp,

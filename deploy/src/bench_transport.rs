@@ -90,6 +90,7 @@ fn sizing(max_actors: usize, subscribers: usize) -> Sizing {
         max_nodes: max_actors + subscribers + 8,
         transition_buffer: 4096,
         stall_timeout: Duration::from_secs(5),
+        resend_bytes: 64 << 20,
     }
 }
 

@@ -119,7 +119,7 @@ impl ActorCmd {
         println!("{}", Report::Done { steps });
         let stalls = tx.stalls();
         acting::flush(&tx, stop, |note| eprintln!("actor {}: {note}", self.actor)).context("flush transitions to the replay")?;
-        eprintln!("actor {}: {steps} env steps, {stalls} stalls on a full replay", self.actor);
+        eprintln!("actor {}: {steps} env steps, {stalls} stalls on a full replay, {} frames resent to a restarted replay", self.actor, tx.resent());
         Ok(())
     }
 }

@@ -391,6 +391,62 @@ fn killed_actor_replay_and_learner_are_restarted_and_training_goes_on() {
 }
 
 #[test]
+fn a_replay_killed_twice_mid_run_loses_and_doubles_no_transition() {
+    let dir = temp_dir("nolose");
+    let cfg = small_config(&dir, "nolose", 3000);
+    // No periodic checkpoint: what survives the kills is the insert log's.
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("checkpoint_every_s = 0.5", "checkpoint_every_s = 1000");
+    std::fs::write(&cfg, text).unwrap();
+    let mut l = launch(&[cfg.to_str().unwrap()]);
+    let run = wait_some("the run directory", Duration::from_secs(60), || run_dir(&dir, "nolose"));
+    let key = run.to_string_lossy().into_owned();
+    for k in 1..=2u64 {
+        wait_for("progress", Duration::from_secs(120), || progress(&run).is_some_and(|(s, _)| s >= 900 * k));
+        let replay = pids_with(&key, " replay ");
+        assert_eq!(replay.len(), 1);
+        kill(replay[0], libc::SIGKILL);
+        wait_for("replay restart", Duration::from_secs(30), || pids_with(&key, " replay ").iter().any(|p| *p != replay[0]));
+    }
+    assert!(l.0.wait().unwrap().success());
+    let progress = std::fs::read_to_string(run.join("progress.toml")).unwrap();
+    let steps: u64 = progress.lines().find_map(|l| l.strip_prefix("env_steps = ")).unwrap().parse().unwrap();
+    let r = replay::checkpoint::load(&run.join("checkpoints/replay.ckpt"), None, None).unwrap();
+    let finals = (0..r.store.len()).filter(|&s| r.store.step_at(s).1 & proto::wire::flags::FINAL_OBS != 0).count() as u64;
+    // One transition per env step, plus each episode's final observation.
+    assert_eq!(r.store.len() as u64, steps + finals, "{steps} env steps, {finals} finals");
+    assert_eq!(r.store.breaks(), 0, "a lost or doubled step breaks its stream");
+    let log = std::fs::read_to_string(run.join("logs/replay.log")).unwrap();
+    // (A replay killed before its first fsync restored nothing and says nothing.)
+    let restores = log.matches("the insert log restored").count();
+    assert!(restores >= 1 && log.matches("; 0 lost;").count() == restores, "{log}");
+}
+
+#[test]
+fn a_launcher_killed_9_leaves_every_sent_transition_stored_once() {
+    // Its children all get SIGTERM at once (PDEATHSIG): the replay keeps
+    // taking the stopping actors' frames until they have left.
+    let dir = temp_dir("orphan");
+    let cfg = small_config(&dir, "orphan", 100_000);
+    let mut l = launch(&[cfg.to_str().unwrap()]);
+    let run = wait_some("the run directory", Duration::from_secs(60), || run_dir(&dir, "orphan"));
+    let key = run.to_string_lossy().into_owned();
+    wait_for("progress", Duration::from_secs(120), || progress(&run).is_some_and(|(s, _)| s >= 700));
+    kill(l.0.id() as i32, libc::SIGKILL);
+    l.0.wait().unwrap();
+    wait_for("every child gone", Duration::from_secs(60), || pids_with(&key, "--run-id").is_empty());
+    let mut steps = 0u64;
+    for a in 0..2 {
+        let log = std::fs::read_to_string(run.join(format!("logs/actor-{a}.log"))).unwrap();
+        let line = log.lines().rfind(|l| l.contains(" env steps, ")).unwrap_or_else(|| panic!("actor {a} did not finish: {log}"));
+        steps += line.split_whitespace().nth(2).unwrap().parse::<u64>().unwrap();
+    }
+    let r = replay::checkpoint::load(&run.join("checkpoints/replay.ckpt"), None, None).unwrap();
+    let finals = (0..r.store.len()).filter(|&s| r.store.step_at(s).1 & proto::wire::flags::FINAL_OBS != 0).count() as u64;
+    assert_eq!(r.store.len() as u64, steps + finals, "{steps} env steps, {finals} finals");
+    assert_eq!(r.store.breaks(), 0);
+}
+
+#[test]
 fn a_hardware_actor_trains_beside_a_native_one() {
     let dir = temp_dir("exec");
     let cfg = small_config(&dir, "exec", 1200);

@@ -1,6 +1,7 @@
 //! `tcl replay` as a real process: ingest from this test (acting as an
 //! actor over shared memory), serve batches to it (acting as the learner),
-//! survive kill -9 through its checkpoint, stop cleanly on SIGTERM.
+//! survive kill -9 through its insert log and checkpoint without losing or
+//! doubling a transition, stop cleanly on SIGTERM.
 
 mod common;
 
@@ -21,8 +22,9 @@ fn scrape(port: u16, name: &str) -> Option<f64> {
 }
 
 fn config(dir: &Path) -> (PathBuf, Config) {
+    // No periodic checkpoint before the kills: what survives is the log's.
     let text = "[env]\ntask = \"pendulum-p\"\nactors = 1\n\
-                [replay]\ncapacity = 100000\nmin_size = 50\ncheckpoint_every_s = 0.3\nprefetch = 2\n\
+                [replay]\ncapacity = 100000\nmin_size = 50\ncheckpoint_every_s = 1000\nprefetch = 2\n\
                 [learner]\nbatch_size = 8\nl1 = 4\nl2 = 4\n";
     let p = dir.join("c.toml");
     std::fs::write(&p, text).unwrap();
@@ -111,35 +113,41 @@ fn replay_process_serves_batches_and_survives_kill_9() {
         got += ok.is_some() as usize;
     }
     wait_for("size metric", Duration::from_secs(10), || scrape(port, "tcl_replay_size") == Some(sent as f64));
-    // A checkpoint after everything was stored, then kill -9.
-    let stamp = std::time::SystemTime::now();
-    wait_for("a newer checkpoint", Duration::from_secs(10), || {
-        std::fs::metadata(&ckpt).and_then(|m| m.modified()).map(|m| m > stamp + Duration::from_millis(50)).unwrap_or(false)
-    });
+    // kill -9 with no checkpoint written: the acknowledged transitions are in the log.
+    assert!(!ckpt.exists());
     kill(replay.0.id() as i32, libc::SIGKILL);
     replay.0.wait().unwrap();
-
-    // Restart from the checkpoint: nothing older than the interval is lost.
     let port2 = free_port();
     let mut replay = start(&cfg_path, &run, &ckpt, port2);
     wait_for("restored size", Duration::from_secs(20), || scrape(port2, "tcl_replay_size") == Some(sent as f64));
-    // It keeps ingesting and serving (the limiter is not stuck).
-    let more = send_episodes(&tx, 10..12, 50);
-    tx.close(Duration::from_secs(20)).unwrap();
-    wait_for("new inserts", Duration::from_secs(20), || scrape(port2, "tcl_replay_size") == Some((sent + more) as f64));
+    // kill -9 right after a burst nobody waited on (some of it in shared
+    // memory, some staged, some logged but not yet fsynced): the sender
+    // resends exactly what the next replay lacks.
+    let mut more = send_episodes(&tx, 10..11, 50);
+    std::thread::sleep(Duration::from_millis(400));
+    more += send_episodes(&tx, 11..12, 50);
+    kill(replay.0.id() as i32, libc::SIGKILL);
+    replay.0.wait().unwrap();
+    let port3 = free_port();
+    let mut replay = start(&cfg_path, &run, &ckpt, port3);
+    tx.flush(Duration::from_secs(30)).unwrap();
+    wait_for("every transition", Duration::from_secs(20), || scrape(port3, "tcl_replay_size") == Some((sent + more) as f64));
+    // It keeps serving (the limiter is not stuck).
     let mut after = 0;
     let end = Instant::now() + Duration::from_secs(20);
     while after < 3 {
         assert!(Instant::now() < end, "no batches after restore");
         after += rx.recv_with(Duration::from_millis(200), |_, _| ()).unwrap().is_some() as usize;
     }
-    // SIGTERM: clean exit with a final checkpoint holding everything.
-    std::fs::remove_file(&ckpt).unwrap();
+    // SIGTERM: clean exit with a final checkpoint holding every transition once.
     kill(replay.0.id() as i32, libc::SIGTERM);
     let st = replay.0.wait().unwrap();
     assert!(st.success(), "replay exit {st}");
     let r = replay::checkpoint::load(&ckpt, None, None).unwrap();
-    assert_eq!(r.store.len() as u64, sent + more);
+    let mut seen: Vec<(u64, u64)> = (0..r.store.len()).map(|slot| (r.store.obs_at(slot)[0] as u64, r.store.obs_at(slot)[1] as u64)).collect();
+    seen.sort();
+    let want: Vec<(u64, u64)> = (0..12).flat_map(|ep| (0..=50).map(move |step| (ep, step))).collect();
+    assert_eq!(seen, want, "every (episode, step) exactly once");
 }
 
 #[test]

@@ -261,8 +261,10 @@ section! {
         burn_in: usize = 0usize, Rule::Range(0.0, 4096.0);
         /// Batches prefetched for the learner.
         prefetch: usize = 4usize, Rule::Range(1.0, 64.0);
-        /// Seconds between buffer checkpoints; 0 = never.
+        /// Seconds between buffer checkpoints; 0 = only at shutdown.
         checkpoint_every_s: f64 = 60.0, Rule::Range(0.0, 1e7);
+        /// Milliseconds between fsyncs of the insert log beside the checkpoint (every stored transition since the last checkpoint); actors hear a transition acknowledged once it is synced, and resend the rest after a replay restart. 0 = no log: acknowledged once in memory, and a kill -9 loses what came after the last checkpoint.
+        sync_every_ms: u64 = 100u64, Rule::Range(0.0, 3.6e6);
         /// Dataset preloaded into an empty replay (`tcl replay export`): a dataset file or a Minari dataset directory; empty = none.
         dataset: String = "", Rule::Any;
     }
@@ -363,6 +365,8 @@ section! {
         spare_subscribers: usize = 4usize, Rule::Range(0.0, 1024.0);
         /// Milliseconds a frame send waits on a full replay buffer before it reports a stall.
         stall_timeout_ms: u64 = 2000u64, Rule::Range(1.0, 3.6e6);
+        /// MiB of sent frames each actor keeps until the replay has made them durable, to resend after a replay restart; a full buffer applies backpressure (never drops).
+        resend_buffer_mb: usize = 64usize, Rule::Range(1.0, 65536.0);
     }
 }
 

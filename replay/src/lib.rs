@@ -9,6 +9,7 @@
 //! - [`limiter`]: the [`RateLimiter`] (Reverb's SampleToInsertRatio).
 //! - [`staging`]: frames drained from shared memory, waiting for the limiter.
 //! - [`checkpoint`]: the crash-safe buffer file (also the `tclr` dataset format).
+//! - [`wal`]: the insert log beside it (what a kill -9 between checkpoints would lose).
 //! - [`minari`]: Minari 0.5 datasets (HDF5), export and import.
 //! - [`server`]: the replay process loop (its metrics: `proto::metrics::ReplayMetrics`).
 
@@ -20,6 +21,7 @@ pub mod sample;
 pub mod server;
 pub mod staging;
 pub mod store;
+pub mod wal;
 
 pub use limiter::RateLimiter;
 pub use store::{Dims, SequenceStore};

@@ -13,7 +13,8 @@ use proto::config::Replay as ReplayConfig;
 use proto::plan::Plan;
 use proto::report::{Report, ReplayReport};
 use proto::rng::Rng;
-use proto::transport::{Sizing, Transport, TransportError};
+use proto::transport::{Mark, Sizing, Transport, TransportError};
+use crate::wal::{self, Wal, WalError};
 use proto::wire::BatchLayout;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -54,6 +55,8 @@ pub enum ServerError {
     Checkpoint(#[from] CheckpointError),
     #[error(transparent)]
     Limiter(#[from] LimiterError),
+    #[error(transparent)]
+    Wal(#[from] WalError),
     #[error(transparent)]
     Minari(#[from] crate::minari::MinariError),
     #[error("replay.capacity = {capacity} transitions of {per} bytes needs {need_gib:.1} GiB, but only {avail_gib:.1} GiB of memory is available: lower replay.capacity")]
@@ -108,6 +111,8 @@ fn available_memory() -> Option<u64> {
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Summary {
     pub restored: usize,
+    /// Transitions neither the checkpoint nor the insert log held at start.
+    pub lost: u64,
     pub inserted: u64,
     pub rejected: u64,
     pub batches: u64,
@@ -225,13 +230,38 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
         let from = opts.checkpoint.as_ref().filter(|p| p.exists() || checkpoint::previous_of(p).exists()).or(opts.dataset.as_ref()).unwrap();
         eprintln!("replay: restored {restored} transitions from {}", from.display());
     }
+    let mut summary = Summary { restored, ..Default::default() };
+    let actors = opts.sizing.max_publishers;
+    // The insert log adds what the checkpoint lacks, then starts anew.
+    let log = opts.checkpoint.as_ref().filter(|_| opts.replay.sync_every_ms > 0).map(|p| wal::log_of(p));
+    let sync_every = Duration::from_millis(opts.replay.sync_every_ms);
+    let mut stored = vec![Mark::default(); actors];
+    let mut wal = None;
+    if let (Some(lp), Some(ckpt)) = (&log, &opts.checkpoint) {
+        let limiter = &mut replay.limiter;
+        let rec = wal::recover(lp, &mut replay.store, actors, || limiter.on_insert())?;
+        if rec.applied + rec.skipped + rec.lost + rec.torn_bytes > 0 {
+            eprintln!(
+                "replay: the insert log restored {} transitions beyond the checkpoint ({} it held already; {} lost; {} bytes of a torn record ignored)",
+                rec.applied, rec.skipped, rec.lost, rec.torn_bytes
+            );
+        }
+        metrics.restored_from_log.set(rec.applied as i64);
+        metrics.lost_at_start.set(rec.lost as i64);
+        summary.restored += rec.applied as usize;
+        summary.lost = rec.lost;
+        stored = rec.marks;
+        if rec.applied > 0 {
+            checkpoint_now(&replay, ckpt, opts, metrics, &mut summary)?;
+        }
+        wal = Some(Wal::start(lp, &stored, sync_every)?);
+    }
     let t = Transport::open(&opts.run_id, "replay", opts.sizing)?;
     let l = &opts.layout;
-    let rx = t.transition_receiver_with_state((l.obs_dim as u32, l.act_dim as u32, l.state_dim as u32))?;
+    let rx = t.transition_receiver_durable((l.obs_dim as u32, l.act_dim as u32, l.state_dim as u32), &stored)?;
     let mut tx = t.batch_sender(replay.layout, opts.replay.prefetch)?;
     metrics.capacity.set(replay.store.capacity() as i64);
     metrics.memory_bytes.set(replay.store.memory_bytes() as i64);
-    let mut summary = Summary { restored, ..Default::default() };
     let every = (opts.replay.checkpoint_every_s > 0.0).then(|| Duration::from_secs_f64(opts.replay.checkpoint_every_s));
     let mut last_ckpt = Instant::now();
     let mut last_cleanup = Instant::now();
@@ -266,22 +296,13 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
             if let Some(s) = insert_blocked.take() {
                 metrics.insert_blocked_seconds.inc_by(s.elapsed().as_secs_f64());
             }
-            let store = &mut replay.store;
-            let limiter = &mut replay.limiter;
-            let mut episodes = replay.episodes.as_mut();
-            let max_steps = replay.layout.t - 1;
-            let n = staging.pop_fair(budget, |h, obs, act, state| {
-                store.insert_with_state(h, obs, act, state);
-                if let Some(q) = episodes.as_deref_mut() {
-                    q.on_insert(store, max_steps);
-                }
-                limiter.on_insert();
-                metrics.inserted_by_actor.get_or_create(&ActorLabel { actor: h.actor }).inc();
-            });
+            let n = insert_staged(&mut staging, &mut replay, &mut wal, &mut stored, metrics, budget);
             progress |= n > 0;
         } else if insert_blocked.is_none() && !staging.is_empty() {
             insert_blocked = Some(Instant::now());
         }
+        // Actors hear what is durable (without a log: what is stored).
+        acknowledge(&rx, wal.as_mut(), log.is_some(), &stored, metrics, false)?;
         // Serve the learner.
         if let (Some(q), true) = (replay.episodes.as_mut(), tx.has_room()?) {
             if let Some(starts) = q.take(&replay.store, replay.layout.n, tx.min_policy_version()) {
@@ -329,6 +350,8 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
         metrics.inserted.inner().store(replay.store.inserted(), Ordering::Relaxed);
         metrics.stream_breaks.set(replay.store.breaks() as i64);
         metrics.transport_gaps.set(rx.gaps() as i64);
+        metrics.frames_dropped.get_or_create(&ReasonLabel { reason: "duplicate" }).inner().store(rx.duplicates(), Ordering::Relaxed);
+        metrics.frames_dropped.get_or_create(&ReasonLabel { reason: "stale" }).inner().store(rx.stale(), Ordering::Relaxed);
         if last_report.elapsed() >= REPORT_EVERY {
             last_report = Instant::now();
             if let Some(q) = &replay.episodes {
@@ -341,9 +364,12 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
                 // A failed periodic checkpoint (disk full, say) keeps the
                 // previous file and the replay running; the final one at
                 // shutdown reports its error.
-                if let Err(e) = checkpoint_now(&replay, path, opts, metrics, &mut summary) {
-                    metrics.checkpoint_errors.inc();
-                    eprintln!("replay: checkpoint failed, kept the previous one, retrying in {every:?}: {e}");
+                match checkpoint_now(&replay, path, opts, metrics, &mut summary) {
+                    Ok(()) => rotate_log(&mut wal, log.as_deref(), &stored, sync_every, &rx, metrics),
+                    Err(e) => {
+                        metrics.checkpoint_errors.inc();
+                        eprintln!("replay: checkpoint failed, kept the previous one, retrying in {every:?}: {e}");
+                    }
                 }
                 last_ckpt = Instant::now();
             }
@@ -357,17 +383,26 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
             rx.wait(Duration::from_millis(50))?;
         }
     }
-    // Store what is still staged or queued before the final checkpoint.
-    rx.drain(usize::MAX, |f| staging.push(&f), |_| summary.rejected += 1)?;
-    let store = &mut replay.store;
-    let limiter = &mut replay.limiter;
-    staging.pop_fair(u64::MAX, |h, obs, act, state| {
-        store.insert_with_state(h, obs, act, state);
-        limiter.on_insert();
-    });
+    // Stopped. Actors stopping at the same moment (a launcher that died
+    // signals every child at once) still flush to this replay: store and
+    // acknowledge, limiter aside, until every sender has left (or LINGER).
+    let stopped = Instant::now();
+    loop {
+        rx.drain(usize::MAX, |f| staging.push(&f), |_| summary.rejected += 1)?;
+        insert_staged(&mut staging, &mut replay, &mut wal, &mut stored, metrics, u64::MAX);
+        acknowledge(&rx, wal.as_mut(), log.is_some(), &stored, metrics, true)?;
+        rx.publish_acks()?;
+        t.cleanup_dead_nodes();
+        if rx.publishers() == 0 || stopped.elapsed() >= LINGER {
+            break;
+        }
+        rx.wait(Duration::from_millis(10))?;
+    }
     if let Some(path) = &opts.checkpoint {
         checkpoint_now(&replay, path, opts, metrics, &mut summary)?;
+        rotate_log(&mut wal, log.as_deref(), &stored, sync_every, &rx, metrics);
     }
+    rx.publish_acks()?;
     summary.inserted = replay.store.inserted();
     report(&replay_report(&replay, &summary, metrics));
     Ok(summary)
@@ -379,6 +414,86 @@ fn record_episodes(q: &EpisodeQueue, metrics: &ReplayMetrics) {
     metrics.episodes_queued.set(q.len() as i64);
     for (reason, v) in [("stale", c.stale), ("evicted", c.evicted), ("unusable", c.unusable)] {
         metrics.episodes_dropped.get_or_create(&ReasonLabel { reason }).inner().store(v, Ordering::Relaxed);
+    }
+}
+
+/// How long a stopped replay keeps taking frames from senders still attached.
+pub const LINGER: Duration = Duration::from_secs(15);
+
+/// Stores up to `budget` staged transitions (as the limiter allows),
+/// logging each and moving its sender's mark.
+fn insert_staged(staging: &mut Staging, replay: &mut Replay, wal: &mut Option<Wal>, stored: &mut [Mark], metrics: &ReplayMetrics, budget: u64) -> u64 {
+    let store = &mut replay.store;
+    let limiter = &mut replay.limiter;
+    let mut episodes = replay.episodes.as_mut();
+    let max_steps = replay.layout.t - 1;
+    staging.pop_fair(budget, |h, obs, act, state, mark| {
+        let index = store.inserted();
+        store.insert_with_state(h, obs, act, state);
+        if let Some(w) = wal.as_mut() {
+            w.append(index, mark, h, obs, act, state);
+        }
+        if let Some(m) = stored.get_mut(h.actor as usize) {
+            *m = mark;
+        }
+        if let Some(q) = episodes.as_deref_mut() {
+            q.on_insert(store, max_steps);
+        }
+        limiter.on_insert();
+        metrics.inserted_by_actor.get_or_create(&ActorLabel { actor: h.actor }).inc();
+    })
+}
+
+/// Tells the receiver what actors may forget: with a log, what its last
+/// fsync made durable (fsyncing when due, or now with `now`); without one,
+/// what is stored.
+fn acknowledge(rx: &proto::transport::TransitionReceiver, wal: Option<&mut Wal>, logged: bool, stored: &[Mark], metrics: &ReplayMetrics, now: bool) -> Result<(), ServerError> {
+    match wal {
+        Some(w) => {
+            let start = Instant::now();
+            let synced = if now { w.sync().map(|_| Some(w.durable())) } else { w.sync_if_due() };
+            match synced {
+                Ok(Some(durable)) => {
+                    rx.acknowledge(durable);
+                    metrics.log_sync_seconds.set(start.elapsed().as_secs_f64());
+                    metrics.log_bytes.set(w.bytes() as i64);
+                    rx.publish_acks()?;
+                }
+                Ok(None) => {}
+                Err(e) => {
+                    if metrics.log_errors.get() == 0 {
+                        eprintln!("replay: the insert log {} failed ({e}): nothing more is acknowledged until the next checkpoint starts a new one", w.path().display());
+                    }
+                    metrics.log_errors.inc();
+                }
+            }
+        }
+        // A log that could not be started acknowledges nothing.
+        None if logged => {}
+        None => rx.acknowledge(stored),
+    }
+    Ok(())
+}
+
+/// After a checkpoint: the log starts a new generation, and everything
+/// stored (now in the checkpoint) is acknowledged. A log that cannot be
+/// started is retried after the next checkpoint.
+fn rotate_log(wal: &mut Option<Wal>, log: Option<&std::path::Path>, stored: &[Mark], every: Duration, rx: &proto::transport::TransitionReceiver, metrics: &ReplayMetrics) {
+    let Some(log) = log else { return };
+    if let Some(mut old) = wal.take() {
+        // Complete, as the fallback of the checkpoint before.
+        let _ = old.sync();
+    }
+    match Wal::start(log, stored, every) {
+        Ok(w) => {
+            metrics.log_bytes.set(w.bytes() as i64);
+            *wal = Some(w);
+            rx.acknowledge(stored);
+        }
+        Err(e) => {
+            metrics.log_errors.inc();
+            eprintln!("replay: cannot start a new insert log ({e}); acknowledging nothing until the next checkpoint");
+        }
     }
 }
 

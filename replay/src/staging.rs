@@ -5,7 +5,7 @@
 //! room) and inserts from it round-robin across actors. While staging is
 //! full the replay takes nothing, so actors still feel backpressure.
 
-use proto::transport::Frame;
+use proto::transport::{Frame, Mark};
 use proto::wire::TransitionHeader;
 use std::collections::VecDeque;
 
@@ -14,6 +14,8 @@ use std::collections::VecDeque;
 #[derive(Default)]
 struct Queue {
     headers: VecDeque<TransitionHeader>,
+    /// Each transition's sender mark once it is stored.
+    marks: VecDeque<Mark>,
     data: VecDeque<f32>,
 }
 
@@ -55,15 +57,17 @@ impl Staging {
         }
         let q = &mut self.queues[a];
         q.headers.push_back(*f.header);
+        q.marks.push_back(f.mark);
         q.data.extend(f.obs);
         q.data.extend(f.action);
         q.data.extend(f.state);
         self.total += 1;
     }
 
-    /// Hands up to `budget` transitions to `insert`, one actor after the
-    /// other (each actor's in their order). Returns how many.
-    pub fn pop_fair(&mut self, budget: u64, mut insert: impl FnMut(&TransitionHeader, &[f32], &[f32], &[f32])) -> u64 {
+    /// Hands up to `budget` transitions to `insert` (with their sender
+    /// marks), one actor after the other (each actor's in their order).
+    /// Returns how many.
+    pub fn pop_fair(&mut self, budget: u64, mut insert: impl FnMut(&TransitionHeader, &[f32], &[f32], &[f32], Mark)) -> u64 {
         let mut n = 0;
         let k = self.queues.len();
         let mut idle = 0;
@@ -73,11 +77,12 @@ impl Staging {
             let q = &mut self.queues[a];
             match q.headers.pop_front() {
                 Some(h) => {
+                    let mark = q.marks.pop_front().expect("one mark per header");
                     self.scratch.clear();
                     self.scratch.extend(q.data.drain(..h.payload_len()));
                     let (obs, rest) = self.scratch.split_at(h.obs_dim as usize);
                     let (act, state) = rest.split_at(h.act_dim as usize);
-                    insert(&h, obs, act, state);
+                    insert(&h, obs, act, state, mark);
                     self.total -= 1;
                     n += 1;
                     idle = 0;
@@ -101,14 +106,14 @@ mod tests {
         // Actor 0 floods, actor 1 sends two.
         for (actor, step) in [(0, 0), (0, 1), (0, 2), (0, 3), (1, 0), (1, 1)] {
             let h = TransitionHeader { actor, step, obs_dim: 2, act_dim: 1, ..Default::default() };
-            s.push(&Frame { header: &h, obs: &obs, action: &act, state: &[] });
+            s.push(&Frame { header: &h, obs: &obs, action: &act, state: &[], mark: Mark { sender: 1, next: step + 1 } });
         }
         let mut got = Vec::new();
-        assert_eq!(s.pop_fair(4, |h, _, _, _| got.push((h.actor, h.step))), 4);
-        assert_eq!(got, vec![(0, 0), (1, 0), (0, 1), (1, 1)]);
+        assert_eq!(s.pop_fair(4, |h, _, _, _, m| got.push((h.actor, h.step, m.next))), 4);
+        assert_eq!(got, vec![(0, 0, 1), (1, 0, 1), (0, 1, 2), (1, 1, 2)]);
         got.clear();
-        assert_eq!(s.pop_fair(10, |h, _, _, _| got.push((h.actor, h.step))), 2);
-        assert_eq!(got, vec![(0, 2), (0, 3)]);
+        assert_eq!(s.pop_fair(10, |h, _, _, _, m| got.push((h.actor, h.step, m.next))), 2);
+        assert_eq!(got, vec![(0, 2, 3), (0, 3, 4)]);
         assert!(s.is_empty());
     }
 
@@ -116,7 +121,7 @@ mod tests {
     fn room_is_bounded() {
         let mut s = Staging::new(2);
         let h = TransitionHeader { obs_dim: 1, ..Default::default() };
-        let f = Frame { header: &h, obs: &[1.0], action: &[], state: &[] };
+        let f = Frame { header: &h, obs: &[1.0], action: &[], state: &[], mark: Mark::default() };
         s.push(&f);
         assert!(s.has_room());
         s.push(&f);

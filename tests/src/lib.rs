@@ -17,6 +17,7 @@ pub fn test_sizing() -> Sizing {
         max_nodes: 24,
         transition_buffer: 256,
         stall_timeout: Duration::from_millis(500),
+        resend_bytes: 16 << 20,
     }
 }
 

@@ -217,3 +217,108 @@ fn malformed_frames_are_rejected_and_counted_good_ones_pass() {
     assert!(messages.iter().any(|m| m.starts_with("actor 3 env 0 episode 0 step 0 (frame 4): action[0]")), "{messages:?}");
     assert!(messages.iter().any(|m| m.contains("action[0] is not finite")), "{messages:?}");
 }
+
+/// Sends transitions `steps` (one per frame; obs = [step, 0], action = [0]).
+fn send_steps(tx: &proto::transport::TransitionSender, steps: std::ops::Range<u64>) {
+    for step in steps {
+        let h = wire::TransitionHeader { step, ..Default::default() };
+        let end = Instant::now() + Duration::from_secs(10);
+        loop {
+            match tx.send(h, &[step as f32, 0.0], &[0.0]) {
+                Ok(()) => break,
+                Err(proto::transport::TransportError::Stalled { .. }) if Instant::now() < end => tx.notify().unwrap(),
+                Err(e) => panic!("send {step}: {e}"),
+            }
+        }
+    }
+    tx.notify().unwrap();
+}
+
+/// Drains until `n` transitions came: their steps, and the mark of the last.
+fn take(rx: &proto::transport::TransitionReceiver, n: usize) -> (Vec<u64>, proto::transport::Mark) {
+    let (mut got, mut mark) = (Vec::new(), Default::default());
+    let end = Instant::now() + Duration::from_secs(10);
+    while got.len() < n {
+        assert!(Instant::now() < end, "got {got:?}");
+        let k = rx
+            .drain(
+                64,
+                |f| {
+                    got.push(f.obs[0] as u64);
+                    mark = f.mark;
+                },
+                |e| panic!("{e}"),
+            )
+            .unwrap();
+        if k == 0 {
+            rx.wait(Duration::from_millis(5)).unwrap();
+        }
+    }
+    (got, mark)
+}
+
+#[test]
+fn a_restarted_replay_gets_exactly_what_it_lacks_resent_in_order() {
+    let run = unique_run("resend");
+    let t = Transport::open(&run, "replay", test_sizing()).unwrap();
+    let shape = (2, 1, 0);
+    // Replay 1 takes 10 frames but makes only the first 4 durable.
+    let rx = t.transition_receiver_durable(shape, &[]).unwrap();
+    let tx = t.transition_sender(0, 3).unwrap();
+    // What the replay's loop does: hand its board to senders that attached.
+    rx.publish_acks().unwrap();
+    send_steps(&tx, 0..10);
+    let (got, last) = take(&rx, 10);
+    assert_eq!(got, (0..10).collect::<Vec<_>>());
+    assert_eq!(last.next, 10);
+    let sender = last.sender;
+    rx.acknowledge(&[proto::transport::Mark { sender, next: 4 }]);
+    rx.publish_acks().unwrap();
+    assert_eq!(tx.acknowledged().unwrap(), 4);
+    assert_eq!(tx.unacknowledged().0, 6, "the sender keeps what is not durable");
+    drop(rx);
+    // Replay 2 restored frames 0..6 (say, from its log): its board says so,
+    // the sender forgets 4 and 5 and sends 6.. again, then the new ones.
+    let rx = t.transition_receiver_durable(shape, &[proto::transport::Mark { sender, next: 6 }]).unwrap();
+    send_steps(&tx, 10..12);
+    let (got, last) = take(&rx, 6);
+    assert_eq!(got, (6..12).collect::<Vec<_>>(), "exactly what replay 2 lacked, in order");
+    assert_eq!((rx.duplicates(), rx.gaps()), (0, 0));
+    assert_eq!(tx.resent(), 4);
+    rx.acknowledge(&[last]);
+    rx.publish_acks().unwrap();
+    tx.flush(Duration::from_secs(5)).unwrap();
+    assert_eq!(tx.unacknowledged(), (0, 0));
+    drop(rx);
+    // Replay 3 lost more than the sender kept (restored only 0..2): the
+    // frames nobody holds are counted as a gap, not silently skipped.
+    let rx3 = t.transition_receiver_durable(shape, &[proto::transport::Mark { sender, next: 2 }]).unwrap();
+    send_steps(&tx, 12..14);
+    let (got, _) = take(&rx3, 2);
+    assert_eq!(got, [12, 13]);
+    assert_eq!(rx3.gaps(), 10);
+}
+
+#[test]
+fn a_full_outbox_applies_backpressure_and_drops_nothing() {
+    let run = unique_run("outbox");
+    let mut sizing = test_sizing();
+    // Room for about 4 frames of 2 + 1 + 10 floats.
+    sizing.resend_bytes = 4 * (std::mem::size_of::<wire::FrameHeader>() + 4 * 13);
+    let t = Transport::open(&run, "replay", sizing).unwrap();
+    let rx = t.transition_receiver_durable((2, 1, 0), &[]).unwrap();
+    let tx = t.transition_sender(0, 3).unwrap();
+    rx.publish_acks().unwrap();
+    send_steps(&tx, 0..4);
+    let h = wire::TransitionHeader { step: 4, ..Default::default() };
+    match tx.send(h, &[4.0, 0.0], &[0.0]) {
+        Err(proto::transport::TransportError::Stalled { .. }) => {}
+        r => panic!("a full outbox must stall the sender, got {r:?}"),
+    }
+    let (got, last) = take(&rx, 4);
+    assert_eq!(got, [0, 1, 2, 3]);
+    rx.acknowledge(&[last]);
+    rx.publish_acks().unwrap();
+    send_steps(&tx, 4..5);
+    assert_eq!(take(&rx, 1).0, [4]);
+}

@@ -11,9 +11,14 @@
 //!   silently.
 //! - `transitions.ready` (event): actors after a burst and the learner after
 //!   each consumed batch -> replay, so the replay sleeps instead of polling.
-//! - `transitions.acks` (pub-sub board, `[u64]`): replay -> actors, history 1
-//!   with overwrite; only the newest `[sender, frames]` per actor id matters
-//!   (senders wait on it before closing).
+//! - `transitions.acks` (pub-sub board, `[u64]` with the replay instance's
+//!   id as its header): replay -> actors, history 1 with overwrite; only the
+//!   newest `[sender, frames]` per actor id matters: the frames the replay
+//!   holds durably ([`Mark`]). A sender keeps every frame until it is
+//!   acknowledged there, sends only once it has seen a replay instance,
+//!   addresses each frame to it, and after a new instance appears sends
+//!   again, in order, what that one lacks; the replay drops duplicates and
+//!   frames addressed to an earlier instance ([`receipts`]).
 //! - `params` (pub-sub, `[f32]` snapshots with a `ParamsHeader`): learner ->
 //!   actors, history 1 with overwrite, so a late actor gets the newest
 //!   snapshot at once and only the newest matters.
@@ -32,13 +37,16 @@
 
 mod batches;
 mod error;
+pub mod outbox;
 mod params;
+pub mod receipts;
 mod role_lock;
 mod transitions;
 
 pub use batches::{BatchError, BatchReceiver, BatchSender};
 pub use error::TransportError;
 pub use params::{ParamsError, ParamsPublisher, ParamsSubscriber};
+pub use receipts::Mark;
 pub use role_lock::RoleLock;
 pub use transitions::{Frame, TransitionReceiver, TransitionSender};
 
@@ -62,6 +70,8 @@ pub struct Sizing {
     pub max_nodes: usize,
     pub transition_buffer: usize,
     pub stall_timeout: Duration,
+    /// Bytes of sent frames each sender keeps until acknowledged.
+    pub resend_bytes: usize,
 }
 
 impl Sizing {
@@ -77,6 +87,7 @@ impl Sizing {
             max_nodes: max_publishers + max_param_subscribers + 8,
             transition_buffer: t.transition_buffer,
             stall_timeout: Duration::from_millis(t.stall_timeout_ms),
+            resend_bytes: t.resend_buffer_mb << 20,
         }
     }
 }

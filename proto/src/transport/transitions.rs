@@ -1,8 +1,11 @@
 //! `transitions` (actors -> replay), with its wake-up event
 //! `transitions.ready` and the replay's receipts board `transitions.acks`.
 
+use super::outbox::Outbox;
+use super::receipts::{Admit, Mark, Receipts};
 use super::{err_string, interrupted_is_wakeup, listener, notifier, random_u64, AckService, BoardPublisher, BoardSubscriber, EventService, PubSub, Transport, TransportError};
 use crate::wire::{self, FrameError, FrameHeader, FrameShape, TransitionHeader};
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -78,7 +81,7 @@ impl Transport {
         let notifier = notifier(&ev_name, &ev)?;
         let (ack_name, ack_svc) = self.acks_service()?;
         let acks = Self::board_subscriber(&ack_name, &ack_svc)?;
-        Ok(TransitionSender {
+        let tx = TransitionSender {
             publisher,
             notifier,
             acks,
@@ -88,6 +91,9 @@ impl Transport {
             sender: random_u64(),
             sent: std::cell::Cell::new(0),
             acked: std::cell::Cell::new(0),
+            replay: std::cell::Cell::new(0),
+            outbox: std::cell::RefCell::new(Outbox::new(self.sizing.resend_bytes)),
+            resent: std::cell::Cell::new(0),
             max_floats,
             max_records,
             pending: std::cell::RefCell::new(Pending { data: Vec::with_capacity(max_records * (wire::RECORD_META + max_floats)), count: 0, dims: (0, 0, 0) }),
@@ -95,19 +101,40 @@ impl Transport {
             stalls,
             _svc: svc,
             _ack_svc: ack_svc,
-        })
+        };
+        tx.poll_acks()?;
+        Ok(tx)
     }
 
-    /// The replay's receiver for transitions without acting state; frames
-    /// not matching `(obs_dim, act_dim)` are rejected.
+    /// A receiver for transitions without acting state that acknowledges
+    /// each frame once taken; frames not matching `(obs_dim, act_dim)` are
+    /// rejected.
     pub fn transition_receiver(&self, shape_dims: (u32, u32)) -> Result<TransitionReceiver, TransportError> {
         self.transition_receiver_with_state((shape_dims.0, shape_dims.1, 0))
     }
 
-    /// The replay's receiver; frames not matching `(obs_dim, act_dim,
-    /// state_dim)` are rejected.
+    /// A receiver that acknowledges each frame once taken; frames not
+    /// matching `(obs_dim, act_dim, state_dim)` are rejected.
     pub fn transition_receiver_with_state(&self, shape_dims: (u32, u32, u32)) -> Result<TransitionReceiver, TransportError> {
+        let instance = replay_instance();
+        self.receiver(shape_dims, Receipts::taken_is_acked(instance, self.sizing.max_publishers))
+    }
+
+    /// The replay's receiver: it acknowledges only what
+    /// [`TransitionReceiver::acknowledge`] says is stored (durably), and
+    /// starts from the marks `restored` with the replay's state, so that
+    /// senders resend exactly what it lost.
+    pub fn transition_receiver_durable(&self, shape_dims: (u32, u32, u32), restored: &[Mark]) -> Result<TransitionReceiver, TransportError> {
+        let instance = replay_instance();
+        self.receiver(shape_dims, Receipts::durable(instance, self.sizing.max_publishers, restored))
+    }
+
+    fn receiver(&self, shape_dims: (u32, u32, u32), receipts: Receipts) -> Result<TransitionReceiver, TransportError> {
         let (service, svc) = self.transitions_service()?;
+        // The board first: a sender sends only once it knows this instance.
+        let (ack_name, ack_svc) = self.acks_service()?;
+        let acks = Self::board_publisher(&ack_name, &ack_svc, 2 * self.sizing.max_publishers)?;
+        let rx_acks = TransitionReceiver::publish_board(&acks, &receipts, &service)?;
         let subscriber = svc
             .subscriber_builder()
             .buffer_size(self.sizing.transition_buffer)
@@ -115,18 +142,13 @@ impl Transport {
             .map_err(|e| TransportError::Port { service: service.clone(), msg: err_string(e) })?;
         let (ev_name, ev) = self.transitions_ready()?;
         let listener = listener(&ev_name, &ev)?;
-        let (ack_name, ack_svc) = self.acks_service()?;
-        let acks = Self::board_publisher(&ack_name, &ack_svc, 2 * self.sizing.max_publishers)?;
         Ok(TransitionReceiver {
             subscriber,
             listener,
             acks,
-            receipts: std::cell::RefCell::new(Receipts {
-                per_actor: vec![(0, 0); self.sizing.max_publishers],
-                gaps: 0,
-                dirty: false,
-                published: std::time::Instant::now(),
-            }),
+            receipts: std::cell::RefCell::new(receipts),
+            published: std::cell::Cell::new(rx_acks),
+            checks: std::cell::RefCell::new(Vec::new()),
             service,
             shape: FrameShape {
                 run: wire::run_hash(&self.run_id),
@@ -141,7 +163,29 @@ impl Transport {
     }
 }
 
-/// An actor's end of `transitions`.
+/// One record of a checked frame: its header, obs, action and state.
+fn split<'a>(f: &FrameHeader, rec: &'a [f32]) -> (TransitionHeader, &'a [f32], &'a [f32], &'a [f32]) {
+    let h = wire::decode_record(f, rec);
+    let (obs, rest) = rec[wire::RECORD_META..].split_at(f.obs_dim as usize);
+    let (action, state) = rest.split_at(f.act_dim as usize);
+    (h, obs, action, state)
+}
+
+/// A random non-zero id of one replay instance (0 means "none seen").
+fn replay_instance() -> u32 {
+    loop {
+        let x = random_u64();
+        let id = (x ^ (x >> 32)) as u32;
+        if id != 0 {
+            return id;
+        }
+    }
+}
+
+/// An actor's end of `transitions`. Every frame it sends is kept (in its
+/// outbox, bounded by `transport.resend_buffer_mb`) until the replay
+/// acknowledges it; when the acks board shows a new replay instance, the
+/// frames that replay does not have are sent again first, in order.
 pub struct TransitionSender {
     publisher: iceoryx2::port::publisher::Publisher<ipc::Service, [f32], FrameHeader>,
     notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
@@ -151,7 +195,12 @@ pub struct TransitionSender {
     actor: u32,
     sender: u64,
     sent: std::cell::Cell<u64>,
+    /// The current replay's mark for this sender.
     acked: std::cell::Cell<u64>,
+    /// The replay instance frames are addressed to (0: none seen yet).
+    replay: std::cell::Cell<u32>,
+    outbox: std::cell::RefCell<Outbox>,
+    resent: std::cell::Cell<u64>,
     max_floats: usize,
     max_records: usize,
     pending: std::cell::RefCell<Pending>,
@@ -172,8 +221,8 @@ struct Pending {
 impl TransitionSender {
     /// Sends one transition in a frame (with whatever was queued before
     /// it). `header`'s run, actor, dims, sender, seq and stamp are the
-    /// frame's. Waits while the replay's buffer is full or the replay is not
-    /// (yet) attached; after the stall timeout returns
+    /// frame's. Waits while the replay's buffer or this sender's outbox is
+    /// full or no replay is attached (yet); after the stall timeout returns
     /// [`TransportError::Stalled`], nothing was delivered and the caller
     /// still owns this transition (send it again).
     pub fn send(&self, header: TransitionHeader, obs: &[f32], action: &[f32]) -> Result<(), TransportError> {
@@ -229,12 +278,13 @@ impl TransitionSender {
         self.max_records
     }
 
-    /// Sends the queued transitions as one frame (nothing when none are
-    /// queued). On [`TransportError::Stalled`] they stay queued.
+    /// Sends the queued transitions as one frame (after any resend a
+    /// replay restart asks for; with nothing queued, only those). On
+    /// [`TransportError::Stalled`] they stay queued.
     pub fn send_queued(&self) -> Result<(), TransportError> {
         let mut p = self.pending.borrow_mut();
         if p.count == 0 {
-            return Ok(());
+            return self.deliver(None).map_err(|(e, _)| e);
         }
         let header = FrameHeader {
             run: self.run,
@@ -245,50 +295,113 @@ impl TransitionSender {
             state_dim: p.dims.2 as u32,
             ..Default::default()
         };
-        let data = &p.data;
-        self.deliver(header, data.len(), |buf| {
-            for (d, s) in buf.iter_mut().zip(data.iter()) {
-                d.write(*s);
+        let data = std::mem::take(&mut p.data);
+        match self.deliver(Some((header, data))) {
+            Ok(()) => {
+                p.count = 0;
+                p.data = self.outbox.borrow_mut().buffer(self.max_records * (wire::RECORD_META + self.max_floats));
+                Ok(())
             }
-        })?;
-        p.data.clear();
-        p.count = 0;
-        Ok(())
+            Err((e, data)) => {
+                p.data = data.expect("a new frame's data comes back with its error");
+                Err(e)
+            }
+        }
     }
 
-    /// Loans a sample of `n` floats, lets `write` fill all of them, and sends
-    /// it until one receiver took it. iceoryx2 reports a frame that found a
-    /// full queue of a not-yet-attached receiver as delivered to nobody
-    /// (Ok(0)); such a frame is written and sent again, never lost.
-    fn deliver(&self, mut header: FrameHeader, n: usize, write: impl Fn(&mut [std::mem::MaybeUninit<f32>])) -> Result<(), TransportError> {
+    /// Sends what the outbox has to resend, then `new` (if given) as the
+    /// next frame, until delivered or the stall timeout. On an error a new
+    /// frame's data comes back to the caller.
+    fn deliver(&self, mut new: Option<(FrameHeader, Vec<f32>)>) -> Result<(), DeliverError> {
         let start = std::time::Instant::now();
-        let send_err = |e: String| TransportError::Send { service: self.service.clone(), msg: e };
+        let mut waited = false;
         loop {
-            let mut sample = self.publisher.loan_slice_uninit(n).map_err(|e| send_err(err_string(e)))?;
-            header.sender = self.sender;
-            header.seq = self.sent.get();
-            header.stamp_ns = wire::monotonic_ns();
-            *sample.user_header_mut() = header;
-            write(sample.payload_mut());
-            // SAFETY: `write` initialised all n floats.
-            let sample = unsafe { sample.assume_init() };
-            let stalled = match sample.send() {
-                Ok(0) => start.elapsed() >= self.stall_timeout,
-                Ok(_) => {
-                    self.sent.set(self.sent.get() + 1);
-                    return Ok(());
+            self.poll_acks().map_err(|e| (e, take_data(&mut new)))?;
+            let resend = self.outbox.borrow().next_resend().cloned();
+            if let Some(k) = resend {
+                if self.try_publish(k.header, &k.data).map_err(|e| (e, take_data(&mut new)))? {
+                    self.outbox.borrow_mut().resent();
+                    self.resent.set(self.resent.get() + 1);
+                    continue;
                 }
-                Err(iceoryx2::port::SendError::UnableToDeliver) => true,
-                Err(e) => return Err(send_err(err_string(e))),
-            };
-            if stalled {
-                return Err(TransportError::Stalled {
-                    service: self.service.clone(),
-                    waited_ms: start.elapsed().as_millis() as u64,
-                });
+            } else if let Some((header, data)) = new.as_mut() {
+                let ready = self.replay.get() != 0 && self.outbox.borrow().has_room(data.len());
+                header.seq = self.sent.get();
+                if ready {
+                    match self.try_publish(*header, data) {
+                        Ok(true) => {
+                            let (header, data) = new.take().expect("checked");
+                            self.sent.set(self.sent.get() + 1);
+                            self.outbox.borrow_mut().push(header, data);
+                            return Ok(());
+                        }
+                        Ok(false) => {}
+                        Err(e) => return Err((e, take_data(&mut new))),
+                    }
+                }
+            } else {
+                return Ok(());
             }
-            std::thread::yield_now();
+            if !waited {
+                waited = true;
+                self.stalls.fetch_add(1, Ordering::Relaxed);
+            }
+            if start.elapsed() >= self.stall_timeout {
+                let e = TransportError::Stalled { service: self.service.clone(), waited_ms: start.elapsed().as_millis() as u64 };
+                return Err((e, take_data(&mut new)));
+            }
+            // The replay may be waiting for a wake-up to drain.
+            let _ = self.notifier.notify();
+            std::thread::sleep(Duration::from_micros(200));
         }
+    }
+
+    /// One attempt to hand a frame to the replay: false when no replay took
+    /// it for sure (none attached, its buffer stayed full, or a signal). iceoryx2 reports a
+    /// frame that found a full queue of a not-yet-attached receiver as
+    /// delivered to nobody (Ok(0)); such a frame is sent again, never lost.
+    fn try_publish(&self, mut header: FrameHeader, data: &[f32]) -> Result<bool, TransportError> {
+        let send_err = |e: String| TransportError::Send { service: self.service.clone(), msg: e };
+        let mut sample = self.publisher.loan_slice_uninit(data.len()).map_err(|e| send_err(err_string(e)))?;
+        header.sender = self.sender;
+        header.replay = self.replay.get();
+        header.stamp_ns = wire::monotonic_ns();
+        *sample.user_header_mut() = header;
+        let sample = sample.write_from_slice(data);
+        match sample.send() {
+            Ok(0) => Ok(false),
+            Ok(_) => Ok(true),
+            Err(iceoryx2::port::SendError::UnableToDeliver) => Ok(false),
+            // A signal (EINTR) cut a blocking send short, delivered or not:
+            // sent again with the same sequence number, a copy is dropped.
+            Err(iceoryx2::port::SendError::InternalError) => Ok(false),
+            Err(e) => Err(send_err(err_string(e))),
+        }
+    }
+
+    /// Reads the acks board: forgets what the replay has acknowledged, and
+    /// rewinds the outbox when the board is a new replay instance's.
+    fn poll_acks(&self) -> Result<(), TransportError> {
+        while let Some(s) = self
+            .acks
+            .receive()
+            .map_err(|e| TransportError::Receive { service: format!("{}.acks", self.service), msg: err_string(e) })?
+        {
+            let instance = *s.user_header() as u32;
+            let mut outbox = self.outbox.borrow_mut();
+            if instance != 0 && instance != self.replay.get() {
+                if self.replay.get() != 0 {
+                    outbox.rewind();
+                }
+                self.replay.set(instance);
+            }
+            let p = s.payload();
+            let i = 2 * self.actor as usize;
+            let mark = if p.len() > i + 1 && p[i] == self.sender { p[i + 1] } else { 0 };
+            self.acked.set(mark);
+            outbox.release(mark);
+        }
+        Ok(())
     }
 
     /// Sends a one-record frame with `header`'s run, dims and fields and
@@ -308,29 +421,13 @@ impl TransitionSender {
         let mut rec = vec![0.0; wire::RECORD_META + payload.len()];
         wire::encode_record(&header, &[], &[], &[], &mut rec[..wire::RECORD_META]);
         rec[wire::RECORD_META..].copy_from_slice(payload);
-        self.deliver(frame, rec.len(), |buf| {
-            for (d, s) in buf.iter_mut().zip(&rec) {
-                d.write(*s);
-            }
-        })
+        self.deliver(Some((frame, rec))).map_err(|(e, _)| e)
     }
 
-    /// Frames the replay has acknowledged from this sender instance.
+    /// Frames of this sender instance the current replay acknowledges.
     pub fn acknowledged(&self) -> Result<u64, TransportError> {
-        let mut acked = self.acked.get();
-        while let Some(s) = self
-            .acks
-            .receive()
-            .map_err(|e| TransportError::Receive { service: format!("{}.acks", self.service), msg: err_string(e) })?
-        {
-            let p = s.payload();
-            let i = 2 * self.actor as usize;
-            if p.len() > i + 1 && p[i] == self.sender {
-                acked = acked.max(p[i + 1]);
-            }
-        }
-        self.acked.set(acked);
-        Ok(acked)
+        self.poll_acks()?;
+        Ok(self.acked.get())
     }
 
     /// Frames sent by this sender instance.
@@ -338,31 +435,38 @@ impl TransitionSender {
         self.sent.get()
     }
 
-    /// Waits until the replay has taken every frame this sender sent, so
-    /// that closing the port loses nothing (a publisher's undelivered frames
-    /// vanish with it). Call before a clean exit.
+    /// Frames sent again to a restarted replay.
+    pub fn resent(&self) -> u64 {
+        self.resent.get()
+    }
+
+    /// Frames kept for a resend, and their bytes.
+    pub fn unacknowledged(&self) -> (usize, usize) {
+        let o = self.outbox.borrow();
+        (o.len(), o.bytes())
+    }
+
+    /// Waits until the replay has acknowledged every frame this sender
+    /// sent, so that closing the port loses nothing. Call before a clean
+    /// exit.
     pub fn close(self, timeout: Duration) -> Result<(), TransportError> {
         self.flush(timeout)
     }
 
-    /// Sends what is queued, then waits up to `timeout` until the replay has
-    /// taken every frame sent so far.
+    /// Sends what is queued, then waits up to `timeout` until the replay
+    /// has acknowledged every frame sent so far (resending to a restarted
+    /// replay as needed).
     pub fn flush(&self, timeout: Duration) -> Result<(), TransportError> {
         let end = std::time::Instant::now() + timeout;
         loop {
             match self.send_queued() {
                 Err(TransportError::Stalled { .. }) if std::time::Instant::now() < end => {}
-                Err(TransportError::Stalled { .. }) => break,
+                Err(TransportError::Stalled { .. }) => {}
                 r => r?,
             }
-            if self.queued() == 0 {
-                break;
-            }
-        }
-        loop {
             let acked = self.acknowledged()?;
             let queued = self.queued();
-            if acked >= self.sent.get() && queued == 0 {
+            if self.outbox.borrow().is_empty() && queued == 0 {
                 return Ok(());
             }
             if std::time::Instant::now() >= end {
@@ -381,10 +485,18 @@ impl TransitionSender {
             .map_err(|e| TransportError::Send { service: format!("{}.ready", self.service), msg: err_string(e) })
     }
 
-    /// How many sends found the replay's buffer full and had to wait.
+    /// How many sends found the replay's buffer or this outbox full, or no
+    /// replay, and had to wait.
     pub fn stalls(&self) -> u64 {
         self.stalls.load(Ordering::Relaxed)
     }
+}
+
+/// A failed delivery, with the new frame's data handed back.
+type DeliverError = (TransportError, Option<Vec<f32>>);
+
+fn take_data(new: &mut Option<(FrameHeader, Vec<f32>)>) -> Option<Vec<f32>> {
+    new.take().map(|(_, d)| d)
 }
 
 /// A frame that passed the checks.
@@ -395,6 +507,9 @@ pub struct Frame<'a> {
     pub action: &'a [f32],
     /// The acting state before the step (empty without stored state).
     pub state: &'a [f32],
+    /// Where its sender's acknowledgement may move once this transition
+    /// is stored: frames below `mark.next` are then complete.
+    pub mark: Mark,
 }
 
 /// The replay's end of `transitions`.
@@ -403,37 +518,23 @@ pub struct TransitionReceiver {
     listener: iceoryx2::port::listener::Listener<ipc::Service>,
     acks: BoardPublisher,
     receipts: std::cell::RefCell<Receipts>,
+    /// When the board was last published.
+    published: std::cell::Cell<std::time::Instant>,
+    /// Per record of the frame being drained: its check's error, if any.
+    checks: std::cell::RefCell<Vec<Option<FrameError>>>,
     service: String,
     shape: FrameShape,
     _svc: PubSub<FrameHeader>,
     _ack_svc: AckService,
 }
 
-/// Per actor id: (sender instance, frames taken from it).
-struct Receipts {
-    per_actor: Vec<(u64, u64)>,
-    gaps: u64,
-    dirty: bool,
-    published: std::time::Instant,
-}
-
-impl Receipts {
-    /// Records a frame; counts a gap when frames of one sender went missing.
-    fn record(&mut self, h: &FrameHeader) {
-        if let Some(r) = self.per_actor.get_mut(h.actor as usize) {
-            if r.0 == h.sender && h.seq > r.1 {
-                self.gaps += h.seq - r.1;
-            }
-            *r = (h.sender, h.seq + 1);
-            self.dirty = true;
-        }
-    }
-}
-
 impl TransitionReceiver {
-    /// Receives up to `max` frames: each valid transition goes to `accept`,
-    /// each invalid frame or transition to `reject` (it never reaches
-    /// `accept`). Returns how many frames were taken from shared memory.
+    /// Receives up to `max` frames: each valid transition of a frame taken
+    /// goes to `accept` (with the mark its sender reaches once it is
+    /// stored), each invalid frame or transition to `reject` (it never
+    /// reaches `accept`). Duplicates and frames addressed to an earlier
+    /// replay are dropped and counted. Returns how many frames were taken
+    /// from shared memory.
     pub fn drain(
         &self,
         max: usize,
@@ -441,6 +542,7 @@ impl TransitionReceiver {
         mut reject: impl FnMut(FrameError),
     ) -> Result<usize, TransportError> {
         let mut n = 0;
+        let mut checks = self.checks.borrow_mut();
         while n < max {
             let sample = self
                 .subscriber
@@ -449,51 +551,100 @@ impl TransitionReceiver {
             let Some(sample) = sample else { break };
             n += 1;
             let f = sample.user_header();
-            self.receipts.borrow_mut().record(f);
             let p = sample.payload();
-            if let Err(e) = wire::check_frame(f, p, &self.shape) {
+            let checked = wire::check_frame(f, p, &self.shape);
+            // Receipts are per run and actor id: a frame failing those says nothing of a sender.
+            if let Err(e @ (FrameError::WrongRun { .. } | FrameError::Actor { .. })) = checked {
                 reject(e);
                 continue;
             }
-            let (od, ad) = (f.obs_dim as usize, f.act_dim as usize);
-            for rec in p.chunks_exact(wire::record_len(od, ad, f.state_dim as usize)) {
-                let h = wire::decode_record(f, rec);
-                let (obs, rest) = rec[wire::RECORD_META..].split_at(od);
-                let (action, state) = rest.split_at(ad);
-                match wire::check_record(&h, obs, action, state) {
-                    Ok(()) => accept(Frame { header: &h, obs, action, state }),
-                    Err(e) => reject(e),
+            if self.receipts.borrow_mut().admit(f) != Admit::Take {
+                continue;
+            }
+            if let Err(e) = checked {
+                self.receipts.borrow_mut().settle(f.actor, f.sender, f.seq);
+                reject(e);
+                continue;
+            }
+            let records = || p.chunks_exact(wire::record_len(f.obs_dim as usize, f.act_dim as usize, f.state_dim as usize));
+            checks.clear();
+            checks.extend(records().map(|rec| {
+                let (h, obs, action, state) = split(f, rec);
+                wire::check_record(&h, obs, action, state).err()
+            }));
+            let Some(last) = checks.iter().rposition(Option::is_none) else {
+                self.receipts.borrow_mut().settle(f.actor, f.sender, f.seq);
+                checks.drain(..).flatten().for_each(&mut reject);
+                continue;
+            };
+            for (i, rec) in records().enumerate() {
+                match checks[i].take() {
+                    Some(e) => reject(e),
+                    None => {
+                        let (h, obs, action, state) = split(f, rec);
+                        let mark = Mark { sender: f.sender, next: if i == last { f.seq + 1 } else { f.seq } };
+                        accept(Frame { header: &h, obs, action, state, mark });
+                    }
                 }
             }
         }
-        if n < max || self.receipts.borrow().published.elapsed() > Duration::from_millis(5) {
+        if n < max || self.published.get().elapsed() > Duration::from_millis(5) {
             self.publish_acks()?;
         }
         Ok(n)
     }
 
-    /// Publishes the receipts if they changed (drain does this when the
-    /// queue runs dry and at least every 5 ms).
+    /// For a durable receiver: the marks (per actor id) of what is stored
+    /// durably now; published with the next [`Self::publish_acks`].
+    pub fn acknowledge(&self, marks: &[Mark]) {
+        self.receipts.borrow_mut().acknowledge(marks);
+    }
+
+    /// Publishes the receipts if they changed, else hands the board to
+    /// senders that attached since (drain does this when the queue runs dry
+    /// and at least every 5 ms).
     pub fn publish_acks(&self) -> Result<(), TransportError> {
-        let mut r = self.receipts.borrow_mut();
-        if !r.dirty {
-            return Ok(());
+        if !self.receipts.borrow().dirty {
+            return self
+                .acks
+                .update_connections()
+                .map_err(|e| TransportError::Send { service: format!("{}.acks", self.service), msg: err_string(e) });
         }
-        let send_err = |msg: String| TransportError::Send { service: format!("{}.acks", self.service), msg };
-        let sample = self
-            .acks
-            .loan_slice_uninit(2 * r.per_actor.len())
-            .map_err(|e| send_err(err_string(e)))?;
-        let sample = sample.write_from_fn(|i| if i % 2 == 0 { r.per_actor[i / 2].0 } else { r.per_actor[i / 2].1 });
-        sample.send().map_err(|e| send_err(err_string(e)))?;
-        r.dirty = false;
-        r.published = std::time::Instant::now();
+        let at = Self::publish_board(&self.acks, &self.receipts.borrow(), &self.service)?;
+        self.receipts.borrow_mut().dirty = false;
+        self.published.set(at);
         Ok(())
+    }
+
+    fn publish_board(acks: &BoardPublisher, r: &Receipts, service: &str) -> Result<std::time::Instant, TransportError> {
+        let send_err = |msg: String| TransportError::Send { service: format!("{service}.acks"), msg };
+        let board = r.board();
+        let mut sample = acks.loan_slice_uninit(2 * board.len()).map_err(|e| send_err(err_string(e)))?;
+        *sample.user_header_mut() = r.instance() as u64;
+        let sample = sample.write_from_fn(|i| if i % 2 == 0 { board[i / 2].sender } else { board[i / 2].next });
+        sample.send().map_err(|e| send_err(err_string(e)))?;
+        Ok(std::time::Instant::now())
     }
 
     /// Frames that never arrived from senders still attached (sequence gaps).
     pub fn gaps(&self) -> u64 {
         self.receipts.borrow().gaps
+    }
+
+    /// Frames dropped as resends of frames already taken.
+    pub fn duplicates(&self) -> u64 {
+        self.receipts.borrow().duplicates
+    }
+
+    /// Frames dropped because they were addressed to an earlier replay
+    /// instance (their senders resend them).
+    pub fn stale(&self) -> u64 {
+        self.receipts.borrow().stale
+    }
+
+    /// This replay instance's id (on the acks board; frames carry it).
+    pub fn instance(&self) -> u32 {
+        self.receipts.borrow().instance()
     }
 
     /// Sleeps until a sender notifies or `timeout` passes. Returns the

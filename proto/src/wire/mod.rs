@@ -78,7 +78,7 @@ impl TransitionHeader {
 /// step.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tcl::FrameHeader.v4")]
+#[type_name("tcl::FrameHeader.v5")]
 pub struct FrameHeader {
     /// Hash of the run id ([`run_hash`]), so a stray publisher is recognised.
     pub run: u64,
@@ -94,7 +94,10 @@ pub struct FrameHeader {
     pub obs_dim: u32,
     pub act_dim: u32,
     pub state_dim: u32,
-    pub _pad: u32,
+    /// The replay instance this frame is addressed to (from the acks
+    /// board's header): a frame sent to a replay that has since restarted is
+    /// dropped there and resent by its sender.
+    pub replay: u32,
 }
 
 /// Words in front of each record's obs and action: episode, step and
@@ -375,7 +378,7 @@ mod tests {
 
     #[test]
     fn records_round_trip_every_field() {
-        let f = FrameHeader { run: 1, sender: 2, seq: 3, stamp_ns: 4, actor: 5, count: 1, obs_dim: 2, act_dim: 1, state_dim: 2, _pad: 0 };
+        let f = FrameHeader { run: 1, sender: 2, seq: 3, stamp_ns: 4, actor: 5, count: 1, obs_dim: 2, act_dim: 1, state_dim: 2, replay: 0 };
         let h = TransitionHeader {
             episode: u64::MAX - 7,
             step: 1 << 40 | 3,
