@@ -478,19 +478,33 @@ pub fn visit_rollouts(
     Ok(episodes)
 }
 
-/// After the loop: waits until the replay has taken every frame sent. The
-/// replay may be pacing inserts (rate limiter), so this waits as long as it
-/// makes progress (each 10 s), or until `stop`; `say` hears the waits.
+/// After the loop: waits until the replay has acknowledged every frame
+/// sent. The replay may be pacing inserts (rate limiter) or restarting, so
+/// this waits as long as it makes progress or a new replay instance appears
+/// (each within `FLUSH_PATIENCE`, a sixth of it once stopped); `say` hears
+/// the waits.
 pub fn flush(tx: &TransitionSender, stop: &AtomicBool, mut say: impl FnMut(&str)) -> Result<(), TransportError> {
     let mut acked = tx.acknowledged()?;
+    let mut instance = tx.replay_instance();
+    let mut since = std::time::Instant::now();
     loop {
-        match tx.flush(std::time::Duration::from_secs(10)) {
+        match tx.flush(std::time::Duration::from_secs(2)) {
             Ok(()) => return Ok(()),
-            Err(TransportError::Unacknowledged { acked: now, sent, .. }) if now > acked && !stop.load(Ordering::Relaxed) => {
-                say(&format!("replay has taken {now} of {sent} frames, waiting"));
-                acked = now;
+            Err(TransportError::Unacknowledged { acked: now, sent, .. }) => {
+                // Stopped (Ctrl-C, a dying launcher): less patience.
+                let patience = if stop.load(Ordering::Relaxed) { FLUSH_PATIENCE / 6 } else { FLUSH_PATIENCE };
+                if now != acked || tx.replay_instance() != instance {
+                    say(&format!("replay has acknowledged {now} of {sent} frames, waiting"));
+                    (acked, instance, since) = (now, tx.replay_instance(), std::time::Instant::now());
+                } else if since.elapsed() >= patience {
+                    return Err(TransportError::Unacknowledged { sent, acked: now, queued: tx.queued() });
+                }
             }
             Err(e) => return Err(e),
         }
     }
 }
+
+/// How long [`flush`] waits without progress: longer than a replay's
+/// restart (backoff, checkpoint load, log recovery).
+pub const FLUSH_PATIENCE: std::time::Duration = std::time::Duration::from_secs(60);

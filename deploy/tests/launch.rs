@@ -394,8 +394,9 @@ fn killed_actor_replay_and_learner_are_restarted_and_training_goes_on() {
 fn a_replay_killed_twice_mid_run_loses_and_doubles_no_transition() {
     let dir = temp_dir("nolose");
     let cfg = small_config(&dir, "nolose", 3000);
-    // No periodic checkpoint: what survives the kills is the insert log's.
-    let text = std::fs::read_to_string(&cfg).unwrap().replace("checkpoint_every_s = 0.5", "checkpoint_every_s = 1000");
+    // Checkpoints (and new log generations) every 0.2 s: a kill lands
+    // anywhere between log appends, fsyncs, checkpoints and rotations.
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("checkpoint_every_s = 0.5", "checkpoint_every_s = 0.2");
     std::fs::write(&cfg, text).unwrap();
     let mut l = launch(&[cfg.to_str().unwrap()]);
     let run = wait_some("the run directory", Duration::from_secs(60), || run_dir(&dir, "nolose"));

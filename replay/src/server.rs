@@ -251,10 +251,15 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
         summary.restored += rec.applied as usize;
         summary.lost = rec.lost;
         stored = rec.marks;
-        if rec.applied > 0 {
+        // Something came back (or a torn tail must go): into a checkpoint,
+        // then a new generation. Else the current one goes on, so that the
+        // previous one still backs the previous checkpoint.
+        wal = Some(if rec.applied > 0 || rec.torn_bytes > 0 {
             checkpoint_now(&replay, ckpt, opts, metrics, &mut summary)?;
-        }
-        wal = Some(Wal::start(lp, &stored, sync_every)?);
+            Wal::start(lp, &stored, sync_every)?
+        } else {
+            Wal::resume(lp, &stored, sync_every)?
+        });
     }
     let t = Transport::open(&opts.run_id, "replay", opts.sizing)?;
     let l = &opts.layout;
@@ -364,8 +369,8 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
                 // A failed periodic checkpoint (disk full, say) keeps the
                 // previous file and the replay running; the final one at
                 // shutdown reports its error.
-                match checkpoint_now(&replay, path, opts, metrics, &mut summary) {
-                    Ok(()) => rotate_log(&mut wal, log.as_deref(), &stored, sync_every, &rx, metrics),
+                match checkpoint_and_rotate(&replay, path, opts, metrics, &mut summary, &mut wal, log.as_deref(), &stored, &rx) {
+                    Ok(()) => {}
                     Err(e) => {
                         metrics.checkpoint_errors.inc();
                         eprintln!("replay: checkpoint failed, kept the previous one, retrying in {every:?}: {e}");
@@ -399,8 +404,7 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
         rx.wait(Duration::from_millis(10))?;
     }
     if let Some(path) = &opts.checkpoint {
-        checkpoint_now(&replay, path, opts, metrics, &mut summary)?;
-        rotate_log(&mut wal, log.as_deref(), &stored, sync_every, &rx, metrics);
+        checkpoint_and_rotate(&replay, path, opts, metrics, &mut summary, &mut wal, log.as_deref(), &stored, &rx)?;
     }
     rx.publish_acks()?;
     summary.inserted = replay.store.inserted();
@@ -475,16 +479,30 @@ fn acknowledge(rx: &proto::transport::TransitionReceiver, wal: Option<&mut Wal>,
     Ok(())
 }
 
-/// After a checkpoint: the log starts a new generation, and everything
-/// stored (now in the checkpoint) is acknowledged. A log that cannot be
-/// started is retried after the next checkpoint.
-fn rotate_log(wal: &mut Option<Wal>, log: Option<&std::path::Path>, stored: &[Mark], every: Duration, rx: &proto::transport::TransitionReceiver, metrics: &ReplayMetrics) {
-    let Some(log) = log else { return };
-    if let Some(mut old) = wal.take() {
-        // Complete, as the fallback of the checkpoint before.
-        let _ = old.sync();
+/// A checkpoint, then a new log generation; everything stored (now in
+/// the checkpoint) is acknowledged. The log is fsynced first, so a crash
+/// between the two finds every mark the checkpoint holds in the log. A log
+/// that cannot be started is retried after the next checkpoint.
+#[allow(clippy::too_many_arguments)]
+fn checkpoint_and_rotate(
+    replay: &Replay,
+    path: &std::path::Path,
+    opts: &ServerOptions,
+    metrics: &ReplayMetrics,
+    summary: &mut Summary,
+    wal: &mut Option<Wal>,
+    log: Option<&std::path::Path>,
+    stored: &[Mark],
+    rx: &proto::transport::TransitionReceiver,
+) -> Result<(), ServerError> {
+    if let Some(w) = wal.as_mut() {
+        // A failed log is replaced below; the checkpoint still goes on.
+        let _ = w.sync();
     }
-    match Wal::start(log, stored, every) {
+    checkpoint_now(replay, path, opts, metrics, summary)?;
+    let Some(log) = log else { return Ok(()) };
+    *wal = None;
+    match Wal::start(log, stored, Duration::from_millis(opts.replay.sync_every_ms)) {
         Ok(w) => {
             metrics.log_bytes.set(w.bytes() as i64);
             *wal = Some(w);
@@ -495,6 +513,7 @@ fn rotate_log(wal: &mut Option<Wal>, log: Option<&std::path::Path>, stored: &[Ma
             eprintln!("replay: cannot start a new insert log ({e}); acknowledging nothing until the next checkpoint");
         }
     }
+    Ok(())
 }
 
 fn checkpoint_now(replay: &Replay, path: &std::path::Path, opts: &ServerOptions, metrics: &ReplayMetrics, summary: &mut Summary) -> Result<(), ServerError> {

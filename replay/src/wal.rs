@@ -190,13 +190,13 @@ pub fn recover(log: &Path, store: &mut SequenceStore, actors: usize, mut on_inse
                     if let Some(m) = out.marks.get_mut(actor as usize) {
                         *m = mark;
                     }
-                    let next = store.inserted() + shift;
+                    let next = store.inserted().saturating_add(shift);
                     if index < next {
                         out.skipped += 1;
                         return Ok(());
                     }
-                    out.lost += index - next;
-                    shift += index - next;
+                    out.lost = out.lost.saturating_add(index - next);
+                    shift = shift.saturating_add(index - next);
                     let (obs, rest) = floats.split_at(o);
                     let (act, state) = rest.split_at(a);
                     let state = if state.len() == sd { state } else { &[] };
@@ -226,6 +226,8 @@ pub struct Wal {
     /// The first I/O error since the generation began: nothing after it
     /// is acknowledged until a checkpoint starts a new generation.
     failed: Option<String>,
+    /// The failure was returned once.
+    reported: bool,
     buf: Vec<u8>,
 }
 
@@ -248,6 +250,7 @@ impl Wal {
             synced: marks.to_vec(),
             bytes: 0,
             failed: None,
+            reported: false,
             buf: Vec::new(),
         };
         w.buf.clear();
@@ -261,6 +264,30 @@ impl Wal {
         w.file.flush().and_then(|_| w.file.get_ref().sync_data()).map_err(io)?;
         proto::durable::sync_dir(path.parent().unwrap_or(Path::new("."))).map_err(io)?;
         Ok(w)
+    }
+
+    /// Goes on with the generation at `path` (appending; created, with
+    /// `marks`, when missing), whose records recovery found intact.
+    pub fn resume(path: &Path, marks: &[Mark], every: Duration) -> Result<Wal, WalError> {
+        if !path.exists() {
+            return Wal::start(path, marks, every);
+        }
+        let io = |source| WalError::Io { path: path.to_owned(), source };
+        let file = std::fs::OpenOptions::new().append(true).open(path).map_err(io)?;
+        let bytes = file.metadata().map_err(io)?.len();
+        Ok(Wal {
+            path: path.to_owned(),
+            file: BufWriter::with_capacity(1 << 20, file),
+            every,
+            last_sync: Instant::now(),
+            unsynced: false,
+            written: marks.to_vec(),
+            synced: marks.to_vec(),
+            bytes,
+            failed: None,
+            reported: false,
+            buf: Vec::new(),
+        })
     }
 
     fn write_buf(&mut self) -> std::io::Result<()> {
@@ -306,10 +333,11 @@ impl Wal {
         self.unsynced = true;
     }
 
-    /// Fsyncs when due; returns the marks now durable when they moved.
+    /// Fsyncs when due; returns the marks now durable when they moved. A
+    /// failure is returned once; the log then acknowledges nothing more.
     pub fn sync_if_due(&mut self) -> Result<Option<&[Mark]>, String> {
-        if let Some(e) = &self.failed {
-            return Err(e.clone());
+        if self.failed.is_some() {
+            return if std::mem::replace(&mut self.reported, true) { Ok(None) } else { Err(self.failed.clone().unwrap_or_default()) };
         }
         if !self.unsynced || self.last_sync.elapsed() < self.every {
             return Ok(None);
@@ -317,13 +345,15 @@ impl Wal {
         self.sync().map(|_| Some(&self.synced[..]))
     }
 
-    /// Writes out and fsyncs what was appended.
+    /// Writes out and fsyncs what was appended (a failure is returned
+    /// once, as by [`Self::sync_if_due`]).
     pub fn sync(&mut self) -> Result<(), String> {
-        if let Some(e) = &self.failed {
-            return Err(e.clone());
+        if self.failed.is_some() {
+            return if std::mem::replace(&mut self.reported, true) { Ok(()) } else { Err(self.failed.clone().unwrap_or_default()) };
         }
         if let Err(e) = self.file.flush().and_then(|_| self.file.get_ref().sync_data()) {
             self.failed = Some(e.to_string());
+            self.reported = true;
             return Err(e.to_string());
         }
         self.last_sync = Instant::now();
@@ -474,6 +504,36 @@ mod tests {
         let mut s = SequenceStore::new(100, DIMS);
         let rec = recover(&log, &mut s, 1, || {}).unwrap();
         assert_eq!((rec.applied, rec.lost), (1, 50), "the log does not continue the checkpoint");
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_restart_that_restores_nothing_goes_on_in_the_current_generation() {
+        let d = dir("resume");
+        let log = d.join("r.wal");
+        let mut live = SequenceStore::new(100, DIMS);
+        let mut w = Wal::start(&log, &[Mark::default()], Duration::ZERO).unwrap();
+        for step in 0..3 {
+            store_step(&mut live, &mut w, step);
+        }
+        w.sync().unwrap();
+        // A checkpoint at 3, a new generation, 2 more, then a restart that
+        // found nothing to apply: it appends to the same generation.
+        let mut w = Wal::start(&log, &[Mark { sender: 1, next: 3 }], Duration::ZERO).unwrap();
+        for step in 3..5 {
+            store_step(&mut live, &mut w, step);
+        }
+        w.sync().unwrap();
+        drop(w);
+        let mut w = Wal::resume(&log, &[Mark { sender: 1, next: 5 }], Duration::ZERO).unwrap();
+        store_step(&mut live, &mut w, 5);
+        w.sync().unwrap();
+        // Falling back to a checkpoint before all of it still loses nothing.
+        let mut s = SequenceStore::new(100, DIMS);
+        let rec = recover(&log, &mut s, 1, || {}).unwrap();
+        assert_eq!((rec.applied, rec.lost, rec.torn_bytes), (6, 0, 0));
+        assert_eq!(steps(&s), (0..6).collect::<Vec<_>>());
+        assert_eq!(rec.marks[0], Mark { sender: 1, next: 6 });
         std::fs::remove_dir_all(&d).unwrap();
     }
 

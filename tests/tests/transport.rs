@@ -281,10 +281,15 @@ fn a_restarted_replay_gets_exactly_what_it_lacks_resent_in_order() {
     // the sender forgets 4 and 5 and sends 6.. again, then the new ones.
     let rx = t.transition_receiver_durable(shape, &[proto::transport::Mark { sender, next: 6 }]).unwrap();
     send_steps(&tx, 10..12);
+    // A sender reads the board every few frames: frames it sent before it
+    // noticed the new replay are dropped there as stale, and its next send
+    // (here, a send of nothing queued) sends everything again in order.
+    tx.send_queued().unwrap();
     let (got, last) = take(&rx, 6);
     assert_eq!(got, (6..12).collect::<Vec<_>>(), "exactly what replay 2 lacked, in order");
     assert_eq!((rx.duplicates(), rx.gaps()), (0, 0));
-    assert_eq!(tx.resent(), 4);
+    assert!(rx.stale() <= 2, "{}", rx.stale());
+    assert_eq!(tx.resent() as usize, 4 + rx.stale() as usize);
     rx.acknowledge(&[last]);
     rx.publish_acks().unwrap();
     tx.flush(Duration::from_secs(5)).unwrap();
@@ -294,6 +299,7 @@ fn a_restarted_replay_gets_exactly_what_it_lacks_resent_in_order() {
     // frames nobody holds are counted as a gap, not silently skipped.
     let rx3 = t.transition_receiver_durable(shape, &[proto::transport::Mark { sender, next: 2 }]).unwrap();
     send_steps(&tx, 12..14);
+    tx.send_queued().unwrap();
     let (got, _) = take(&rx3, 2);
     assert_eq!(got, [12, 13]);
     assert_eq!(rx3.gaps(), 10);

@@ -14,6 +14,9 @@
 
 use crate::wire::FrameHeader;
 
+/// Rejected frames remembered per actor id until acknowledged.
+const MAX_SETTLED: usize = 1 << 20;
+
 /// How far a sender's frames are taken or acknowledged: all frames of
 /// `sender` with a sequence number below `next`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -36,8 +39,9 @@ pub struct Receipts {
     instance: u32,
     taken: Vec<Mark>,
     acked: Vec<Mark>,
-    /// A frame that left nothing to store: (sender, seq).
-    settled: Vec<Option<(u64, u64)>>,
+    /// Frames that left nothing to store, per actor id: (sender, seq),
+    /// oldest first.
+    settled: Vec<std::collections::VecDeque<(u64, u64)>>,
     /// Acknowledged only as far as [`Self::acknowledge`] says.
     explicit: bool,
     pub gaps: u64,
@@ -65,7 +69,7 @@ impl Receipts {
         for (t, r) in taken.iter_mut().zip(restored) {
             *t = *r;
         }
-        Receipts { instance, acked: taken.clone(), taken, settled: vec![None; actors], explicit, gaps: 0, duplicates: 0, stale: 0, dirty: true }
+        Receipts { instance, acked: taken.clone(), taken, settled: vec![Default::default(); actors], explicit, gaps: 0, duplicates: 0, stale: 0, dirty: true }
     }
 
     pub fn instance(&self) -> u32 {
@@ -76,6 +80,8 @@ impl Receipts {
     pub fn admit(&mut self, h: &FrameHeader) -> Admit {
         if h.replay != self.instance {
             self.stale += 1;
+            // Republish: its sender may hold an older board than this one.
+            self.dirty = true;
             return Admit::Stale;
         }
         let a = h.actor as usize;
@@ -85,9 +91,9 @@ impl Receipts {
                 self.duplicates += 1;
                 return Admit::Duplicate;
             }
-            self.gaps += h.seq - t.next;
+            self.gaps = self.gaps.saturating_add(h.seq - t.next);
         }
-        *t = Mark { sender: h.sender, next: h.seq + 1 };
+        *t = Mark { sender: h.sender, next: h.seq.saturating_add(1) };
         if !self.explicit {
             self.acked[a] = *t;
             self.dirty = true;
@@ -99,7 +105,14 @@ impl Receipts {
     /// acknowledged once everything before it is.
     pub fn settle(&mut self, actor: u32, sender: u64, seq: u64) {
         if self.explicit {
-            self.settled[actor as usize] = Some((sender, seq));
+            let q = &mut self.settled[actor as usize];
+            if q.back().is_some_and(|&(s, _)| s != sender) {
+                // A new sender: the old one's frames are no longer acknowledged.
+                q.clear();
+            }
+            if q.len() < MAX_SETTLED {
+                q.push_back((sender, seq));
+            }
             let now = self.acked.clone();
             self.acknowledge(&now);
         }
@@ -111,12 +124,13 @@ impl Receipts {
         for a in 0..self.acked.len() {
             let (cur, newest) = (self.acked[a], self.taken[a].sender);
             let mut m = marks.get(a).copied().unwrap_or(cur);
-            if let Some((s, q)) = self.settled[a] {
+            while let Some(&(s, q)) = self.settled[a].front() {
                 let before_done = if m.sender == s { m.next >= q } else { q == 0 };
-                if before_done {
-                    m = Mark { sender: s, next: if m.sender == s { m.next.max(q + 1) } else { q + 1 } };
-                    self.settled[a] = None;
+                if !before_done {
+                    break;
                 }
+                m = Mark { sender: s, next: if m.sender == s { m.next.max(q.saturating_add(1)) } else { q.saturating_add(1) } };
+                self.settled[a].pop_front();
             }
             if cur.sender == newest && (m.sender != newest || m.next < cur.next) {
                 m = cur;
@@ -176,6 +190,17 @@ mod tests {
         assert_eq!(r.board()[0].next, 4);
         r.acknowledge(&[Mark { sender: 9, next: 5 }]);
         assert_eq!(r.board()[0].next, 6);
+        // Two rejected in a row behind an unsynced one: both follow it.
+        for seq in 6..9 {
+            assert_eq!(r.admit(&h(0, 9, seq, 8)), Admit::Take);
+        }
+        r.settle(0, 9, 7);
+        r.settle(0, 9, 8);
+        assert_eq!(r.board()[0].next, 6);
+        r.acknowledge(&[Mark { sender: 9, next: 7 }]);
+        assert_eq!(r.board()[0].next, 9, "7 and 8 settle once 6 is stored");
+        // A sequence number at the end of the range does not overflow.
+        assert_eq!(r.admit(&h(0, 9, u64::MAX, 8)), Admit::Take);
         // A new sender's first frame rejected: acknowledged at once.
         assert_eq!(r.admit(&h(1, 11, 0, 8)), Admit::Take);
         r.settle(1, 11, 0);
@@ -184,6 +209,6 @@ mod tests {
         r.acknowledge(&[Mark { sender: 9, next: 6 }, Mark::default()]);
         assert_eq!(r.board()[1], Mark { sender: 11, next: 1 });
         r.acknowledge(&[Mark { sender: 9, next: 5 }]);
-        assert_eq!(r.board()[0].next, 6, "never back within one sender");
+        assert_eq!(r.board()[0].next, 9, "never back within one sender");
     }
 }

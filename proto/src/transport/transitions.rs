@@ -94,6 +94,7 @@ impl Transport {
             replay: std::cell::Cell::new(0),
             outbox: std::cell::RefCell::new(Outbox::new(self.sizing.resend_bytes)),
             resent: std::cell::Cell::new(0),
+            since_poll: std::cell::Cell::new(0),
             max_floats,
             max_records,
             pending: std::cell::RefCell::new(Pending { data: Vec::with_capacity(max_records * (wire::RECORD_META + max_floats)), count: 0, dims: (0, 0, 0) }),
@@ -201,6 +202,8 @@ pub struct TransitionSender {
     replay: std::cell::Cell<u32>,
     outbox: std::cell::RefCell<Outbox>,
     resent: std::cell::Cell<u64>,
+    /// Frames sent since the acks board was last read.
+    since_poll: std::cell::Cell<u32>,
     max_floats: usize,
     max_records: usize,
     pending: std::cell::RefCell<Pending>,
@@ -223,8 +226,9 @@ impl TransitionSender {
     /// it). `header`'s run, actor, dims, sender, seq and stamp are the
     /// frame's. Waits while the replay's buffer or this sender's outbox is
     /// full or no replay is attached (yet); after the stall timeout returns
-    /// [`TransportError::Stalled`], nothing was delivered and the caller
-    /// still owns this transition (send it again).
+    /// [`TransportError::Stalled`] and the caller still owns this
+    /// transition (send it again: should a signal have cut a send short
+    /// after delivery, the replay drops the copy by its sequence number).
     pub fn send(&self, header: TransitionHeader, obs: &[f32], action: &[f32]) -> Result<(), TransportError> {
         let before = {
             let p = self.pending.borrow();
@@ -316,10 +320,20 @@ impl TransitionSender {
         let start = std::time::Instant::now();
         let mut waited = false;
         loop {
-            self.poll_acks().map_err(|e| (e, take_data(&mut new)))?;
-            let resend = self.outbox.borrow().next_resend().cloned();
-            if let Some(k) = resend {
-                if self.try_publish(k.header, &k.data).map_err(|e| (e, take_data(&mut new)))? {
+            // The board is read every few frames, and whenever waiting: a
+            // replay restart noticed a few frames late only means those
+            // are dropped as stale there and sent again.
+            let room = new.as_ref().is_none_or(|(_, d)| self.outbox.borrow().has_room(d.len()));
+            if waited || new.is_none() || !room || self.replay.get() == 0 || self.since_poll.get() >= POLL_EVERY {
+                self.poll_acks().map_err(|e| (e, take_data(&mut new)))?;
+                self.since_poll.set(0);
+            }
+            let resent = {
+                let o = self.outbox.borrow();
+                o.next_resend().map(|k| self.try_publish(k.header, &k.data))
+            };
+            if let Some(r) = resent {
+                if r.map_err(|e| (e, take_data(&mut new)))? {
                     self.outbox.borrow_mut().resent();
                     self.resent.set(self.resent.get() + 1);
                     continue;
@@ -332,6 +346,7 @@ impl TransitionSender {
                         Ok(true) => {
                             let (header, data) = new.take().expect("checked");
                             self.sent.set(self.sent.get() + 1);
+                            self.since_poll.set(self.since_poll.get() + 1);
                             self.outbox.borrow_mut().push(header, data);
                             return Ok(());
                         }
@@ -424,6 +439,11 @@ impl TransitionSender {
         self.deliver(Some((frame, rec))).map_err(|(e, _)| e)
     }
 
+    /// The replay instance frames are addressed to (0: none seen yet).
+    pub fn replay_instance(&self) -> u32 {
+        self.replay.get()
+    }
+
     /// Frames of this sender instance the current replay acknowledges.
     pub fn acknowledged(&self) -> Result<u64, TransportError> {
         self.poll_acks()?;
@@ -491,6 +511,9 @@ impl TransitionSender {
         self.stalls.load(Ordering::Relaxed)
     }
 }
+
+/// Frames a sender sends between two reads of the acks board.
+const POLL_EVERY: u32 = 16;
 
 /// A failed delivery, with the new frame's data handed back.
 type DeliverError = (TransportError, Option<Vec<f32>>);
@@ -582,7 +605,7 @@ impl TransitionReceiver {
                     Some(e) => reject(e),
                     None => {
                         let (h, obs, action, state) = split(f, rec);
-                        let mark = Mark { sender: f.sender, next: if i == last { f.seq + 1 } else { f.seq } };
+                        let mark = Mark { sender: f.sender, next: if i == last { f.seq.saturating_add(1) } else { f.seq } };
                         accept(Frame { header: &h, obs, action, state, mark });
                     }
                 }
