@@ -168,24 +168,45 @@ fn uniform_action(spec: &EnvSpec, rng: &mut Rng, a: &mut [f32]) {
 }
 
 /// Sends the queued frame until delivered: a stalled replay (full,
-/// restarting) keeps it queued here, so nothing is dropped. Returns false
-/// when stopped first.
-fn send_queued_reliably(tx: &TransitionSender, stop: &AtomicBool) -> Result<bool, TransportError> {
+/// restarting) keeps it queued here, so nothing is dropped. A hardware
+/// actor's robots are safe-stopped at the first stall (their episodes end
+/// at the next step), since no step can follow until the frame is out.
+/// Returns false when stopped first.
+fn send_queued_reliably(tx: &TransitionSender, stop: &AtomicBool, safety: Option<&Safety<'_>>) -> Result<bool, TransportError> {
+    let mut stopped_robots = false;
     loop {
         match tx.send_queued() {
             Ok(()) => return Ok(true),
-            Err(TransportError::Stalled { .. }) if !stop.load(Ordering::Relaxed) => continue,
-            Err(TransportError::Stalled { .. }) => return Ok(false),
+            Err(TransportError::Stalled { waited_ms, .. }) => {
+                if let (Some(s), false) = (safety, stopped_robots) {
+                    for h in s.handles {
+                        h.safe_stop(&format!("the replay took no transition for {waited_ms} ms (down, restarting or full)"));
+                    }
+                    stopped_robots = true;
+                }
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(false);
+                }
+            }
             Err(e) => return Err(e),
         }
     }
 }
 
 /// Queues a transition into this step's frame; a full frame is sent first.
-fn queue_reliably(tx: &TransitionSender, h: TransitionHeader, obs: &[f32], act: &[f32], state: &[f32], stop: &AtomicBool) -> Result<bool, TransportError> {
+#[allow(clippy::too_many_arguments)]
+fn queue_reliably(
+    tx: &TransitionSender,
+    h: TransitionHeader,
+    obs: &[f32],
+    act: &[f32],
+    state: &[f32],
+    stop: &AtomicBool,
+    safety: Option<&Safety<'_>>,
+) -> Result<bool, TransportError> {
     match tx.queue_with_state(h, obs, act, state) {
         Err(TransportError::PackFull { .. }) => {
-            if !send_queued_reliably(tx, stop)? {
+            if !send_queued_reliably(tx, stop, safety)? {
                 return Ok(false);
             }
             tx.queue_with_state(h, obs, act, state).map(|_| true)
@@ -332,7 +353,7 @@ pub fn run(
             }
             let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: f, reward: st.reward, log_prob: logp_b[e], ..Default::default() };
             let state = &state_b[e * sd..(e + 1) * sd];
-            if !queue_reliably(tx, h, &s.obs, a, state, stop)? {
+            if !queue_reliably(tx, h, &s.obs, a, state, stop, safety.as_ref())? {
                 return Ok(steps);
             }
             s.ret += st.reward as f64;
@@ -341,7 +362,7 @@ pub fn run(
             if st.done() {
                 // o_T follows the last step so its target can bootstrap.
                 let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: flags::FINAL_OBS, ..Default::default() };
-                if !queue_reliably(tx, h, &st.obs, a, state, stop)? {
+                if !queue_reliably(tx, h, &st.obs, a, state, stop, safety.as_ref())? {
                     return Ok(steps);
                 }
                 ended.push(Report::Episode { env: e, ret: s.ret, length: s.step, steps: steps + 1, version });
@@ -357,7 +378,7 @@ pub fn run(
             }
         }
         // One frame per step for all envs (a sender sized for 2 E records).
-        if !send_queued_reliably(tx, stop)? {
+        if !send_queued_reliably(tx, stop, safety.as_ref())? {
             return Ok(steps);
         }
         for ev in &ended {

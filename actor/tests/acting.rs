@@ -209,3 +209,41 @@ fn a_stochastic_policy_explores_by_its_own_samples_and_evaluates_with_its_mode()
     let mut zero = Linear { w: vec![0.0; 3], state: vec![0], obs_dim: 2 };
     assert_eq!(ev, acting::evaluate(&mut env, &mut zero, 1, 5).unwrap());
 }
+
+#[test]
+fn a_hardware_actor_safe_stops_its_robot_while_no_replay_takes_its_transitions() {
+    // No replay at all: the first frame stalls (stall timeout 200 ms).
+    let run = format!("t-acting-safety-{}", std::process::id());
+    let t = Transport::open(&run, "actor-test", sizing()).unwrap();
+    let mut policy = Linear { w: vec![0.0; 3], state: vec![0; 1], obs_dim: 2 };
+    let publisher = t.params_publisher(3, policy.layout_hash()).unwrap();
+    publisher.publish(1, 10, &[0.1, 0.0, 0.0]).unwrap();
+    let tx = t.transition_sender(0, 3).unwrap();
+    let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
+    publisher.maintain().unwrap();
+    let log = std::env::temp_dir().join(format!("tcl-acting-safety-{}.jsonl", std::process::id()));
+    let _ = std::fs::remove_file(&log);
+    let python = actor::python::venv_python().map(|p| p.display().to_string()).unwrap_or_else(|| "python3".into());
+    let argv = vec![python, "-B".into(), actor::python::script("robot_driver.py").display().to_string(), "--log".into(), log.display().to_string()];
+    let exec = actor::exec::ExecEnv::spawn_argv(argv, Default::default()).unwrap();
+    let handles = [exec.handle()];
+    let mut envs: Vec<Box<dyn actor::Env>> = vec![Box::new(exec)];
+    let mut watchdog = actor::exec::Watchdog::new(Duration::from_secs(3600));
+    let safety = acting::Safety { watchdog: &mut watchdog, handles: &handles };
+    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0 };
+    let stop = AtomicBool::new(false);
+    let steps = std::thread::scope(|sc| {
+        sc.spawn(|| {
+            std::thread::sleep(Duration::from_millis(1500));
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        });
+        acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |_| {}).unwrap()
+    });
+    assert_eq!(steps, 0, "no step completes while its frame cannot go out");
+    assert_eq!(handles[0].stats().safe_stops, 1, "the robot was told to stop once");
+    drop(envs);
+    let text = std::fs::read_to_string(&log).unwrap();
+    let kinds: Vec<&str> = text.lines().filter_map(|l| l.split("\"type\":").nth(1)).map(|t| t.trim_start_matches([' ', '"']).split('"').next().unwrap()).collect();
+    assert!(kinds.contains(&"safe_stop"), "the driver heard the safe-stop: {kinds:?}");
+    std::fs::remove_file(&log).ok();
+}

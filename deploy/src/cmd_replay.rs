@@ -76,12 +76,13 @@ fn run_config(checkpoint: &std::path::Path, config: Option<&std::path::Path>) ->
     Ok(Config::from_file(&path)?)
 }
 
-fn print_store(s: &replay::SequenceStore) {
+/// A store's figures; `capacity` is the one it was written with.
+fn print_store(s: &replay::SequenceStore, capacity: usize) {
     let rets = s.episode_returns();
     let mean = rets.iter().sum::<f64>() / rets.len().max(1) as f64;
     let std = (rets.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / rets.len().max(1) as f64).sqrt();
     println!("dims: obs {} action {}", s.dims().obs, s.dims().act);
-    println!("transitions: {} stored of {} inserted, capacity {}", s.len(), s.inserted(), s.capacity());
+    println!("transitions: {} stored of {} inserted, capacity {capacity}", s.len(), s.inserted());
     println!("streams: {}", s.streams().len());
     println!("complete episodes: {} (return {mean:.2} ± {std:.2})", rets.len());
     println!("memory: {} bytes", s.memory_bytes());
@@ -123,13 +124,13 @@ impl DatasetCmd {
                 println!("algorithm: {}", i.algorithm);
                 println!("description: {}", i.description);
                 println!("episodes: {}, steps: {}", i.total_episodes, i.total_steps);
-                print_store(&store);
+                print_store(&store, store.capacity());
             }
             DatasetCmd::Info { file } => {
                 let r = replay::checkpoint::load(&file, None, None)?;
                 println!("file: {}", file.display());
                 println!("note: {}", r.note);
-                print_store(&r.store);
+                print_store(&r.store, r.capacity);
             }
         }
         Ok(())

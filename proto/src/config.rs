@@ -239,7 +239,7 @@ section! {
         eval_episodes: usize = 5usize, Rule::Range(1.0, 10000.0);
         /// Hardware actors: seconds without a fresh snapshot before the robot is safe-stopped and acting pauses.
         watchdog_s: f64 = 10.0, Rule::Range(0.1, 1e6);
-        /// Hardware actors: seconds a step may wait for the driver; 0 = 10 control periods (at least 0.25 s).
+        /// Hardware actors: seconds a step may wait for the driver; 0 = 10 control periods of the driver's spec, within 0.25-10 s.
         step_timeout_s: f64 = 0.0, Rule::Range(0.0, 1e4);
         /// Torch threads for inference in each actor.
         threads: usize = 1usize, Rule::Range(1.0, 256.0);

@@ -8,6 +8,7 @@
 //!   snapshot source, task) as types.
 //! - [`config`]: the TOML config schema, its defaults and validation.
 //! - [`durable`]: files replaced whole or not at all, fsynced.
+//! - [`fuzz`]: the fuzz targets' entry points (arbitrary bytes in).
 //! - [`metrics`]: one way to declare a process's Prometheus metrics.
 //! - [`plan`]: the config resolved with its task's spec: batch layout,
 //!   service sizes, actor count, metrics ports.
@@ -24,6 +25,7 @@
 pub mod choices;
 pub mod config;
 pub mod durable;
+pub mod fuzz;
 pub mod metrics;
 pub mod plan;
 pub mod report;

@@ -71,6 +71,8 @@ pub struct Restored {
     pub limiter: LimiterState,
     pub rng: [u64; 4],
     pub note: String,
+    /// The capacity the file was written with (the store's may be smaller).
+    pub capacity: usize,
 }
 
 struct CrcWriter<W: Write> {
@@ -202,8 +204,9 @@ const MAX_STATE_DIM: usize = 2 * 65536;
 const META_LIMIT: usize = 64 << 20;
 
 /// Reads and verifies a checkpoint; `dims` must match the running replay
-/// (`None` accepts any). The capacity is the file's unless `capacity` is
-/// given (then the newest transitions that fit are kept).
+/// (`None` accepts any). The store holds the newest transitions that fit
+/// `capacity`; without one, exactly those stored (a file's claimed capacity
+/// is not allocated on its word; it is in [`Restored::capacity`]).
 pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<Restored, CheckpointError> {
     let io = |source| CheckpointError::Io { path: path.to_owned(), source };
     let bytes = {
@@ -212,6 +215,11 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
         f.read_to_end(&mut v).map_err(io)?;
         v
     };
+    decode(&bytes, path, dims, capacity)
+}
+
+/// [`load`] of a file's bytes (`path` names it in errors).
+pub fn decode(bytes: &[u8], path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<Restored, CheckpointError> {
     let truncated = |what: &str| CheckpointError::Truncated { path: path.to_owned(), what: what.to_owned() };
     if bytes.len() < 8 + 8 + 4 {
         return Err(truncated("shorter than the fixed header"));
@@ -274,7 +282,13 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
             return Err(CheckpointError::Dims { path: path.to_owned(), got_obs: d.obs, got_act: d.act, want_obs: w.obs, want_act: w.act });
         }
     }
-    let cap = capacity.unwrap_or(meta.capacity).max(1);
+    let cap = capacity.unwrap_or(meta.capacity.min(meta.stored)).max(1);
+    // Dims come from the file: the store they ask for must fit in memory.
+    let want = SequenceStore::bytes_per_transition(d, sd).checked_mul(cap);
+    let avail = crate::store::available_memory().unwrap_or(u64::MAX);
+    if want.is_none_or(|b| b as u64 > avail) {
+        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("a store of {cap} transitions of obs {} + action {} + state {sd} floats needs more than the {avail} bytes of memory available", d.obs, d.act) });
+    }
     let mut store = SequenceStore::with_state(cap, d, sd);
     let skip = meta.stored.saturating_sub(cap);
     let mut at = arrays + skip * per;
@@ -305,7 +319,7 @@ pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<
         next_ages.push(if next == u32::MAX { None } else { Some(next as usize) });
     }
     store.finish_restore(&next_ages, skip, &meta.tails, meta.written, meta.breaks);
-    Ok(Restored { store, limiter: meta.limiter, rng: meta.rng, note: meta.note })
+    Ok(Restored { store, limiter: meta.limiter, rng: meta.rng, note: meta.note, capacity: meta.capacity })
 }
 
 #[cfg(test)]
@@ -417,8 +431,11 @@ mod tests {
         assert_eq!((two.store.log_prob[..10].to_vec(), two.store.state_dim()), (s.log_prob[..10].to_vec(), 0));
         let v1 = temp("logp-v1.ckpt");
         std::fs::write(&v1, as_old_format(&std::fs::read(&p).unwrap(), 1)).unwrap();
-        let old = load(&v1, None, None).unwrap();
+        let old = load(&v1, None, Some(50)).unwrap();
         assert_eq!((old.store.obs.clone(), old.store.flags.clone(), old.store.reward.clone()), (s.obs.clone(), s.flags.clone(), s.reward.clone()));
+        // Without a capacity the store holds what the file stores, not what it claims.
+        let sized = load(&v1, None, None).unwrap();
+        assert_eq!((sized.store.capacity(), sized.capacity), (10, 50));
         assert!(old.store.log_prob.iter().all(|x| *x == 0.0), "format 1 has no log-probabilities: 0");
     }
 
@@ -541,6 +558,13 @@ mod tests {
             let e = load(&p, None, None).err().unwrap();
             assert!(matches!(e, CheckpointError::Meta { .. }) && e.to_string().contains("overflow"), "{what}: {e}");
         }
+        // Dims that fit the arithmetic but not the memory (no transition
+        // stored, so no array length gives them away): refused before
+        // anything that size is allocated.
+        let empty = Meta { stored: 0, dims: Dims { obs: 1 << 40, act: 1 }, ..meta.clone() };
+        std::fs::write(&p, assemble(&encode(&empty), &arrays[..4])).unwrap();
+        let e = load(&p, None, None).err().unwrap();
+        assert!(e.to_string().contains("memory available"), "{e}");
         // A string that claims 2^60 bytes: refused by the decoder's limit,
         // nothing that size allocated.
         let mut m = encode(&Meta { note: "x".into(), ..meta.clone() });

@@ -10,10 +10,12 @@
 //! - [`staging`]: frames drained from shared memory, waiting for the limiter.
 //! - [`checkpoint`]: the crash-safe buffer file (also the `tclr` dataset format).
 //! - [`wal`]: the insert log beside it (what a kill -9 between checkpoints would lose).
+//! - [`fuzz`]: the fuzz targets' entry points (checkpoint and log decoders).
 //! - [`minari`]: Minari 0.5 datasets (HDF5), export and import.
 //! - [`server`]: the replay process loop (its metrics: `proto::metrics::ReplayMetrics`).
 
 pub mod checkpoint;
+pub mod fuzz;
 pub mod limiter;
 pub mod minari;
 pub mod on_policy;

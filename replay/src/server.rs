@@ -100,13 +100,6 @@ pub fn load_dataset(path: &std::path::Path, dims: Dims, capacity: usize) -> Resu
     })
 }
 
-/// MemAvailable of /proc/meminfo in bytes (None where unreadable).
-fn available_memory() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    line.split_whitespace().nth(1)?.parse::<u64>().ok().map(|kb| kb * 1024)
-}
-
 /// What a server run did.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Summary {
@@ -149,7 +142,7 @@ impl Replay {
         let mut restored = 0;
         let per = SequenceStore::bytes_per_transition(dims, layout.state_dim);
         let need = (r.capacity * per) as u64;
-        if let Some(avail) = available_memory() {
+        if let Some(avail) = crate::store::available_memory() {
             if need > avail {
                 let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
                 return Err(ServerError::Memory { capacity: r.capacity, per, need_gib: gib(need), avail_gib: gib(avail) });

@@ -239,7 +239,7 @@ impl SequenceStore {
         let tail_alive = t.slot != NONE && self.generation[t.slot as usize] == t.generation;
         let same_episode = t.sender == h.sender && t.episode == h.episode;
         let tail_open = tail_alive && self.flags[t.slot as usize] & flags::FINAL_OBS == 0;
-        if tail_open && same_episode && h.step == t.step + 1 {
+        if tail_open && same_episode && t.step.checked_add(1) == Some(h.step) {
             self.next[t.slot as usize] = slot as u32;
             self.prev[slot] = t.slot;
         } else if h.flags & flags::FIRST == 0 && t.slot != NONE {
@@ -419,6 +419,13 @@ impl SequenceStore {
     }
 }
 
+/// MemAvailable of /proc/meminfo in bytes (None where unreadable).
+pub fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    line.split_whitespace().nth(1)?.parse::<u64>().ok().map(|kb| kb.saturating_mul(1024))
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -506,6 +513,18 @@ pub(crate) mod tests {
         }
         insert_step(&mut s, 0, 0, 1, 0, 3); // unfinished episode
         assert_eq!(s.episode_returns(), vec![3.0]);
+    }
+
+    #[test]
+    fn a_step_at_the_end_of_the_range_is_stored_without_overflow() {
+        // From the wire or a file: no check bounds a step index.
+        let mut s = SequenceStore::new(8, Dims { obs: 3, act: 1 });
+        for step in [u64::MAX, u64::MAX, 0] {
+            let h = TransitionHeader { step, sender: 1, ..Default::default() };
+            s.insert(&h, &[0.0; 3], &[0.0]);
+        }
+        assert_eq!(s.len(), 3);
+        assert_eq!(s.breaks(), 2);
     }
 
     #[test]

@@ -26,6 +26,7 @@
 //!   parameter snapshot for T seconds, or the learner gone).
 
 pub mod cmdline;
+pub mod fuzz;
 pub mod json;
 pub mod protocol;
 pub mod watchdog;
@@ -56,11 +57,23 @@ pub const STEP_TIMEOUT_PERIODS: f64 = 10.0;
 /// ... but never less than this.
 pub const MIN_STEP_TIMEOUT: Duration = Duration::from_millis(250);
 
+/// The most a step timeout derived from the driver's own spec may be: a
+/// driver cannot make its actor wait on it unboundedly by declaring a huge
+/// control period (a longer wait is the user's `actor.step_timeout_s`).
+pub const MAX_STEP_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// [`STEP_TIMEOUT_PERIODS`] control periods, within
+/// [`MIN_STEP_TIMEOUT`]..=[`MAX_STEP_TIMEOUT`].
+pub fn derived_step_timeout(control_period_s: f64) -> Duration {
+    Duration::try_from_secs_f64(control_period_s * STEP_TIMEOUT_PERIODS).unwrap_or(MAX_STEP_TIMEOUT).clamp(MIN_STEP_TIMEOUT, MAX_STEP_TIMEOUT)
+}
+
 /// How an [`ExecEnv`] runs and guards its driver.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExecOptions {
     /// Longest wait for a step reply; `None`: [`STEP_TIMEOUT_PERIODS`]
-    /// control periods of the driver's spec, at least [`MIN_STEP_TIMEOUT`].
+    /// control periods of the driver's spec, within [`MIN_STEP_TIMEOUT`] and
+    /// [`MAX_STEP_TIMEOUT`] ([`derived_step_timeout`]).
     pub step_timeout: Option<Duration>,
     /// Longest wait for a reset reply (a robot may need a person to reset it).
     pub reset_timeout: Duration,
@@ -429,9 +442,7 @@ impl ExecEnv {
             Err(StartError::Other(msg)) => return Err(backend(&task, env.with_tail(msg))),
         };
         let spec = env.apply_options(hello.spec);
-        env.step_timeout = env.opts.step_timeout.unwrap_or_else(|| {
-            Duration::try_from_secs_f64(spec.control_period_s * STEP_TIMEOUT_PERIODS).unwrap_or(Duration::MAX).max(MIN_STEP_TIMEOUT)
-        });
+        env.step_timeout = env.opts.step_timeout.unwrap_or_else(|| derived_step_timeout(spec.control_period_s));
         env.clock = EpisodeClock::new(spec.max_episode_steps);
         env.last_obs = vec![0.0; spec.obs_dim()];
         env.last_info = Info { scalars: vec![0.0; spec.info.len()], privileged: vec![0.0; spec.privileged_dim()] };
@@ -1014,6 +1025,14 @@ impl Drop for ExecEnv {
 mod tests {
     use super::*;
     use crate::pendulum::{spec, Variant};
+
+    #[test]
+    fn a_driver_cannot_choose_an_unbounded_step_timeout() {
+        assert_eq!(derived_step_timeout(0.05), Duration::from_millis(500));
+        assert_eq!(derived_step_timeout(0.001), MIN_STEP_TIMEOUT);
+        assert_eq!(derived_step_timeout(1e9), MAX_STEP_TIMEOUT);
+        assert_eq!(derived_step_timeout(f64::MAX), MAX_STEP_TIMEOUT);
+    }
 
     #[test]
     fn driver_stderr_lines_are_capped_and_the_cut_said() {
