@@ -406,6 +406,16 @@ mod tests {
         w.append(index, Mark { sender: h.sender, next: step + 1 }, &h, &obs, &act, &[]);
     }
 
+    /// A new generation at `log` with steps `steps` stored into `live`, synced.
+    fn logged(log: &Path, marks: &[Mark], steps: std::ops::Range<u64>, live: &mut SequenceStore) -> Wal {
+        let mut w = Wal::start(log, marks, Duration::ZERO).unwrap();
+        for step in steps {
+            store_step(live, &mut w, step);
+        }
+        w.sync().unwrap();
+        w
+    }
+
     fn steps(s: &SequenceStore) -> Vec<u64> {
         let mut v: Vec<u64> = (0..s.len()).map(|slot| s.obs_at(slot)[2] as u64).collect();
         v.sort();
@@ -459,12 +469,7 @@ mod tests {
         let d = dir("torn");
         let log = d.join("r.wal");
         let mut live = SequenceStore::new(100, DIMS);
-        let mut w = Wal::start(&log, &[Mark::default()], Duration::ZERO).unwrap();
-        for step in 0..4 {
-            store_step(&mut live, &mut w, step);
-        }
-        w.sync().unwrap();
-        drop(w);
+        drop(logged(&log, &[Mark::default()], 0..4, &mut live));
         let full = std::fs::read(&log).unwrap();
         let per = (full.len() - (8 + 1 + 4 + 16)) / 4;
         // Half a record at the end (a write torn by the crash).
@@ -512,19 +517,10 @@ mod tests {
         let d = dir("resume");
         let log = d.join("r.wal");
         let mut live = SequenceStore::new(100, DIMS);
-        let mut w = Wal::start(&log, &[Mark::default()], Duration::ZERO).unwrap();
-        for step in 0..3 {
-            store_step(&mut live, &mut w, step);
-        }
-        w.sync().unwrap();
+        drop(logged(&log, &[Mark::default()], 0..3, &mut live));
         // A checkpoint at 3, a new generation, 2 more, then a restart that
         // found nothing to apply: it appends to the same generation.
-        let mut w = Wal::start(&log, &[Mark { sender: 1, next: 3 }], Duration::ZERO).unwrap();
-        for step in 3..5 {
-            store_step(&mut live, &mut w, step);
-        }
-        w.sync().unwrap();
-        drop(w);
+        drop(logged(&log, &[Mark { sender: 1, next: 3 }], 3..5, &mut live));
         let mut w = Wal::resume(&log, &[Mark { sender: 1, next: 5 }], Duration::ZERO).unwrap();
         store_step(&mut live, &mut w, 5);
         w.sync().unwrap();
