@@ -36,9 +36,7 @@ pub fn frame(data: &[u8]) {
         }
         let one = wire::record_len(h.obs_dim as usize, h.act_dim as usize, h.state_dim as usize);
         for rec in payload.chunks_exact(one) {
-            let t = wire::decode_record(&h, rec);
-            let (obs, rest) = rec[wire::RECORD_META..].split_at(h.obs_dim as usize);
-            let (act, state) = rest.split_at(h.act_dim as usize);
+            let (t, obs, act, state) = wire::split_record(&h, rec);
             let _ = wire::check_record(&t, obs, act, state);
         }
         r.acknowledge(&[Mark { sender: h.sender, next: h.seq }]);

@@ -240,20 +240,7 @@ impl Wal {
             std::fs::rename(path, previous_of(path)).map_err(io)?;
         }
         let file = std::fs::OpenOptions::new().create(true).write(true).truncate(true).open(path).map_err(io)?;
-        let mut w = Wal {
-            path: path.to_owned(),
-            file: BufWriter::with_capacity(1 << 20, file),
-            every,
-            last_sync: Instant::now(),
-            unsynced: false,
-            written: marks.to_vec(),
-            synced: marks.to_vec(),
-            bytes: 0,
-            failed: None,
-            reported: false,
-            buf: Vec::new(),
-        };
-        w.buf.clear();
+        let mut w = Wal::on(path, file, marks, every, 0);
         w.buf.push(MARKS);
         w.buf.extend((marks.len() as u32).to_le_bytes());
         for m in marks {
@@ -275,7 +262,13 @@ impl Wal {
         let io = |source| WalError::Io { path: path.to_owned(), source };
         let file = std::fs::OpenOptions::new().append(true).open(path).map_err(io)?;
         let bytes = file.metadata().map_err(io)?.len();
-        Ok(Wal {
+        Ok(Wal::on(path, file, marks, every, bytes))
+    }
+
+    /// A log writing to `file` (`bytes` already in it), everything in it
+    /// durable up to `marks`.
+    fn on(path: &Path, file: std::fs::File, marks: &[Mark], every: Duration, bytes: u64) -> Wal {
+        Wal {
             path: path.to_owned(),
             file: BufWriter::with_capacity(1 << 20, file),
             every,
@@ -287,7 +280,7 @@ impl Wal {
             failed: None,
             reported: false,
             buf: Vec::new(),
-        })
+        }
     }
 
     fn write_buf(&mut self) -> std::io::Result<()> {

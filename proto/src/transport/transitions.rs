@@ -164,14 +164,6 @@ impl Transport {
     }
 }
 
-/// One record of a checked frame: its header, obs, action and state.
-fn split<'a>(f: &FrameHeader, rec: &'a [f32]) -> (TransitionHeader, &'a [f32], &'a [f32], &'a [f32]) {
-    let h = wire::decode_record(f, rec);
-    let (obs, rest) = rec[wire::RECORD_META..].split_at(f.obs_dim as usize);
-    let (action, state) = rest.split_at(f.act_dim as usize);
-    (h, obs, action, state)
-}
-
 /// A random non-zero id of one replay instance (0 means "none seen").
 fn replay_instance() -> u32 {
     loop {
@@ -592,7 +584,7 @@ impl TransitionReceiver {
             let records = || p.chunks_exact(wire::record_len(f.obs_dim as usize, f.act_dim as usize, f.state_dim as usize));
             checks.clear();
             checks.extend(records().map(|rec| {
-                let (h, obs, action, state) = split(f, rec);
+                let (h, obs, action, state) = wire::split_record(f, rec);
                 wire::check_record(&h, obs, action, state).err()
             }));
             let Some(last) = checks.iter().rposition(Option::is_none) else {
@@ -604,7 +596,7 @@ impl TransitionReceiver {
                 match checks[i].take() {
                     Some(e) => reject(e),
                     None => {
-                        let (h, obs, action, state) = split(f, rec);
+                        let (h, obs, action, state) = wire::split_record(f, rec);
                         let mark = Mark { sender: f.sender, next: if i == last { f.seq.saturating_add(1) } else { f.seq } };
                         accept(Frame { header: &h, obs, action, state, mark });
                     }

@@ -164,6 +164,15 @@ pub fn decode_record(f: &FrameHeader, rec: &[f32]) -> TransitionHeader {
     }
 }
 
+/// One record of a frame that passed [`check_frame`]: its header, obs,
+/// action and state.
+pub fn split_record<'a>(f: &FrameHeader, rec: &'a [f32]) -> (TransitionHeader, &'a [f32], &'a [f32], &'a [f32]) {
+    let h = decode_record(f, rec);
+    let (obs, rest) = rec[RECORD_META..].split_at(f.obs_dim as usize);
+    let (action, state) = rest.split_at(f.act_dim as usize);
+    (h, obs, action, state)
+}
+
 /// Header of a parameter snapshot; the payload is the flat `[f32]` of all
 /// acting-network tensors in layout order.
 #[repr(C)]
