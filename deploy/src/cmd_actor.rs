@@ -116,7 +116,8 @@ impl ActorCmd {
         })
         .with_context(|| format!("actor {}", self.actor))?;
         // Steps since the last episode end count too (the launcher reads this).
-        println!("{}", Report::Done { steps });
+        // A launcher that died leaves a broken pipe: the transitions still go out.
+        let _ = writeln!(out, "{}", Report::Done { steps });
         let stalls = tx.stalls();
         acting::flush(&tx, stop, |note| eprintln!("actor {}: {note}", self.actor)).context("flush transitions to the replay")?;
         eprintln!("actor {}: {steps} env steps, {stalls} stalls on a full replay, {} frames resent to a restarted replay", self.actor, tx.resent());
