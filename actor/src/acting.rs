@@ -344,29 +344,37 @@ pub fn run(
             }
             let st = env.step(a)?;
             let s = &mut slots[e];
-            let mut f = if s.step == 0 { flags::FIRST } else { 0 };
-            if st.terminated {
-                f |= flags::TERMINATED;
-            }
-            if st.truncated {
-                f |= flags::TRUNCATED;
-            }
-            let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: f, reward: st.reward, log_prob: logp_b[e], ..Default::default() };
             let state = &state_b[e * sd..(e + 1) * sd];
-            if !queue_reliably(tx, h, &s.obs, a, state, stop, safety.as_ref())? {
-                return Ok(steps);
-            }
-            s.ret += st.reward as f64;
-            s.step += 1;
-            s.prev_action.copy_from_slice(a);
-            if st.done() {
-                // o_T follows the last step so its target can bootstrap.
-                let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: flags::FINAL_OBS, ..Default::default() };
-                if !queue_reliably(tx, h, &st.obs, a, state, stop, safety.as_ref())? {
+            // A cut step never happened (the driver timed out, failed or
+            // was safe-stopped): no transition, and the episode ends at its
+            // last real step, whose next observation is st.obs.
+            if !st.cut {
+                let mut f = if s.step == 0 { flags::FIRST } else { 0 };
+                if st.terminated {
+                    f |= flags::TERMINATED;
+                }
+                if st.truncated {
+                    f |= flags::TRUNCATED;
+                }
+                let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: f, reward: st.reward, log_prob: logp_b[e], ..Default::default() };
+                if !queue_reliably(tx, h, &s.obs, a, state, stop, safety.as_ref())? {
                     return Ok(steps);
                 }
-                ended.push(Report::Episode { env: e, ret: s.ret, length: s.step, steps: steps + 1, version });
-                episodes_this_version += 1;
+                s.ret += st.reward as f64;
+                s.step += 1;
+                s.prev_action.copy_from_slice(a);
+            }
+            if st.done() {
+                // o_T follows the last step so its target can bootstrap (a
+                // cut first step leaves no episode to close).
+                if s.step > 0 {
+                    let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: flags::FINAL_OBS, ..Default::default() };
+                    if !queue_reliably(tx, h, &st.obs, a, state, stop, safety.as_ref())? {
+                        return Ok(steps);
+                    }
+                    ended.push(Report::Episode { env: e, ret: s.ret, length: s.step, steps: steps + 1, version });
+                    episodes_this_version += 1;
+                }
                 s.episode += 1;
                 s.step = 0;
                 s.ret = 0.0;

@@ -45,6 +45,11 @@ pub struct Step {
     pub terminated: bool,
     pub truncated: bool,
     pub info: Info,
+    /// The step did not happen as asked: a hardware driver timed out,
+    /// failed or was safe-stopped before it. `obs` is the last real
+    /// observation, the episode is over (`truncated`), and the action and
+    /// reward are not a transition: acting stores none for this step.
+    pub cut: bool,
 }
 
 impl Step {

@@ -651,7 +651,7 @@ impl env::Env for LunarLander {
         let p = self.physics_step([a[0] as f64, a[1] as f64]);
         let terminated = p.outcome != Outcome::Flying;
         let truncated = self.clock.tick(terminated);
-        Ok(Step { obs: self.observation(&p.state), reward: p.reward as f32, terminated, truncated, info: self.info(&p) })
+        Ok(Step { obs: self.observation(&p.state), reward: p.reward as f32, terminated, truncated, info: self.info(&p), cut: false })
     }
 
     /// See the module docs for the 20 values. The seed drives the dispersion

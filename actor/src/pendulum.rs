@@ -172,7 +172,7 @@ impl env::Env for Pendulum {
         self.theta = angle_update(self.theta, new_theta_dot);
         self.theta_dot = new_theta_dot;
         let truncated = self.clock.tick(false);
-        Ok(Step { obs: self.observation(), reward: reward as f32, terminated: false, truncated, info: self.info(u) })
+        Ok(Step { obs: self.observation(), reward: reward as f32, terminated: false, truncated, info: self.info(u), cut: false })
     }
 
     /// State `[θ, θ̇]` (rad, rad/s), as setting `env.unwrapped.state` in

@@ -247,3 +247,51 @@ fn a_hardware_actor_safe_stops_its_robot_while_no_replay_takes_its_transitions()
     assert!(kinds.contains(&"safe_stop"), "the driver heard the safe-stop: {kinds:?}");
     std::fs::remove_file(&log).ok();
 }
+
+#[test]
+fn a_step_the_driver_cut_is_never_stored_and_its_episode_ends_at_the_last_real_step() {
+    // The reference driver reports an error on the 6th step: the actor
+    // safe-stops, and that step is cut.
+    let run = format!("t-acting-cut-{}", std::process::id());
+    let t = Transport::open(&run, "actor-test", sizing()).unwrap();
+    let rx = t.transition_receiver((2, 1)).unwrap();
+    let mut policy = Linear { w: vec![0.0; 3], state: vec![0; 1], obs_dim: 2 };
+    let publisher = t.params_publisher(3, policy.layout_hash()).unwrap();
+    publisher.publish(1, 10, &[0.1, 0.0, 0.0]).unwrap();
+    let tx = t.transition_sender(0, 3).unwrap();
+    rx.publish_acks().unwrap();
+    let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
+    publisher.maintain().unwrap();
+    let python = actor::python::venv_python().map(|p| p.display().to_string()).unwrap_or_else(|| "python3".into());
+    let argv = vec![python, "-B".into(), actor::python::script("robot_driver.py").display().to_string(), "--error-after".into(), "5".into()];
+    let exec = actor::exec::ExecEnv::spawn_argv(argv, Default::default()).unwrap();
+    let handles = [exec.handle()];
+    let mut envs: Vec<Box<dyn actor::Env>> = vec![Box::new(exec)];
+    let mut watchdog = actor::exec::Watchdog::new(Duration::from_secs(3600));
+    let safety = acting::Safety { watchdog: &mut watchdog, handles: &handles };
+    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 50, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0 };
+    let stop = AtomicBool::new(false);
+    let mut events = Vec::new();
+    let steps = acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
+    assert_eq!(steps, 50);
+    assert_eq!((handles[0].stats().cut_steps, handles[0].stats().safe_stops), (1, 1));
+    let mut frames = Vec::new();
+    rx.drain(usize::MAX, |f| frames.push(*f.header), |e| panic!("{e}")).unwrap();
+    // Episode 0: steps 0..5 stored, then its final observation at step 5;
+    // the cut 6th step is no transition. Episode 1: the other 44 steps.
+    let ep0: Vec<_> = frames.iter().filter(|h| h.episode == 0).map(|h| (h.step, h.flags & flags::FINAL_OBS != 0)).collect();
+    assert_eq!(ep0, [(0, false), (1, false), (2, false), (3, false), (4, false), (5, true)]);
+    assert!(frames.iter().filter(|h| h.episode == 0 && h.flags & flags::FINAL_OBS == 0).all(|h| h.flags & flags::TRUNCATED == 0 && h.reward.is_finite()));
+    let ep1: Vec<_> = frames.iter().filter(|h| h.episode == 1).collect();
+    assert_eq!(ep1.len(), 44);
+    assert!(ep1[0].flags & flags::FIRST != 0 && ep1.iter().enumerate().all(|(i, h)| h.step == i as u64));
+    assert!(events.iter().any(|e| matches!(e, Report::Episode { length: 5, .. })), "{events:?}");
+    // In the store, episode 0's last real step trains and bootstraps from
+    // the final observation; the episode is not complete (not exported).
+    let mut store = replay::SequenceStore::new(1024, replay::Dims { obs: 2, act: 1 });
+    for h in &frames {
+        store.insert(h, &[0.0, 0.0], &[0.0]);
+    }
+    assert_eq!(store.breaks(), 0);
+    assert!(store.episodes().is_empty(), "a cut episode is not a complete one");
+}

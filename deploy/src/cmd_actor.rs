@@ -27,7 +27,8 @@ pub struct ActorCmd {
     /// Stop after this many env steps of this actor (default: its share of actor.total_env_steps).
     #[arg(long)]
     max_steps: Option<u64>,
-    /// Random-action steps of this actor (default: its share of actor.start_steps).
+    /// Random-action steps of this actor (default: its share of
+    /// actor.start_steps; 0 for a hardware actor).
     #[arg(long)]
     start_steps: Option<u64>,
     /// Run evaluation episodes every actor.eval_every env steps (of the whole run).
@@ -97,7 +98,9 @@ impl ActorCmd {
         let opts = ActingOptions {
             actor: self.actor,
             seed: cfg.run.seed,
-            start_steps: self.start_steps.unwrap_or(cfg.actor.start_steps.div_ceil(actors)),
+            // Hardware acts with the policy from its first step (uniform random
+            // targets on a real robot are unsafe), as the launcher starts it.
+            start_steps: self.start_steps.unwrap_or(if hardware { 0 } else { cfg.actor.start_steps.div_ceil(actors) }),
             expl_noise: cfg.actor.expl_noise,
             max_steps: self.max_steps.unwrap_or(cfg.actor.total_env_steps.div_ceil(actors)),
             eval_every: cfg.actor.eval_every.div_ceil(actors),

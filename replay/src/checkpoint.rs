@@ -5,7 +5,7 @@
 //! ```text
 //! magic    8 bytes  "TCLRPLY1"
 //! meta_len u64      length of meta
-//! meta     bincode 2 (standard config) of `Meta`
+//! meta     `Meta`, field by field (`meta_codec`)
 //! state_dim u32     floats of acting state per slot (format 3 on; older
 //!          files have none)
 //! arrays   for each stored slot, oldest first: obs f32 x obs_dim, then
@@ -109,8 +109,7 @@ pub fn save(path: &Path, store: &SequenceStore, limiter: LimiterState, rng: [u64
         tails: store.tails_by_age(),
         note: note.to_owned(),
     };
-    let meta_bytes = bincode::serde::encode_to_vec(&meta, bincode::config::standard())
-        .map_err(|e| CheckpointError::Meta { path: path.to_owned(), msg: e.to_string() })?;
+    let meta_bytes = crate::meta_codec::encode(&meta);
     // On any I/O error the temporary goes and `path` stays as it was.
     if let Err(e) = write_body(&tmp, &meta_bytes, store) {
         let _ = std::fs::remove_file(&tmp);
@@ -199,10 +198,6 @@ pub fn load_with_fallback(path: &Path, dims: Option<Dims>, capacity: Option<usiz
 /// config allows.
 const MAX_STATE_DIM: usize = 2 * 65536;
 
-/// Bytes the metadata decoder may allocate (the metadata is small: dims,
-/// counters and one tail per stream).
-const META_LIMIT: usize = 64 << 20;
-
 /// Reads and verifies a checkpoint; `dims` must match the running replay
 /// (`None` accepts any). The store holds the newest transitions that fit
 /// `capacity`; without one, exactly those stored (a file's claimed capacity
@@ -240,9 +235,9 @@ pub fn decode(bytes: &[u8], path: &Path, dims: Option<Dims>, capacity: Option<us
         return Err(CheckpointError::Checksum { path: path.to_owned(), got, want });
     }
     // A file with a valid CRC may still be hostile: the metadata decoder
-    // allocates at most META_LIMIT, and every size below is checked.
-    let (meta, _): (Meta, usize) = bincode::serde::decode_from_slice(&body[16..16 + meta_len], bincode::config::standard().with_limit::<META_LIMIT>())
-        .map_err(|e| CheckpointError::Meta { path: path.to_owned(), msg: e.to_string() })?;
+    // bounds every length by the bytes it has, and every size below is
+    // checked.
+    let meta = crate::meta_codec::decode(&body[16..16 + meta_len]).map_err(|msg| CheckpointError::Meta { path: path.to_owned(), msg })?;
     if meta.format == 0 || meta.format > FORMAT {
         return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("format {} (this build reads 1 to {FORMAT})", meta.format) });
     }
@@ -391,10 +386,10 @@ mod tests {
     /// either.
     fn as_old_format(v3: &[u8], format: u32) -> Vec<u8> {
         let meta_len = u64::from_le_bytes(v3[8..16].try_into().unwrap()) as usize;
-        let (mut meta, _): (Meta, usize) = bincode::serde::decode_from_slice(&v3[16..16 + meta_len], bincode::config::standard()).unwrap();
+        let mut meta = crate::meta_codec::decode(&v3[16..16 + meta_len]).unwrap();
         assert_eq!(&v3[16 + meta_len..20 + meta_len], &[0; 4], "no acting state");
         meta.format = format;
-        let m = bincode::serde::encode_to_vec(&meta, bincode::config::standard()).unwrap();
+        let m = crate::meta_codec::encode(&meta);
         let mut out = MAGIC.to_vec();
         out.extend((m.len() as u64).to_le_bytes());
         out.extend(&m);
@@ -536,7 +531,7 @@ mod tests {
         // Hostile files with a valid CRC (the CRC is fixed up).
         let parts = |b: &[u8]| {
             let meta_len = u64::from_le_bytes(b[8..16].try_into().unwrap()) as usize;
-            let meta: Meta = bincode::serde::decode_from_slice(&b[16..16 + meta_len], bincode::config::standard()).unwrap().0;
+            let meta = crate::meta_codec::decode(&b[16..16 + meta_len]).unwrap();
             (meta, b[16 + meta_len..b.len() - 4].to_vec())
         };
         let assemble = |meta_bytes: &[u8], arrays: &[u8]| {
@@ -548,7 +543,7 @@ mod tests {
             f.extend(crc.to_le_bytes());
             f
         };
-        let encode = |m: &Meta| bincode::serde::encode_to_vec(m, bincode::config::standard()).unwrap();
+        let encode = crate::meta_codec::encode;
         let (meta, arrays) = parts(&good);
         for (what, m) in [
             ("stored", Meta { stored: usize::MAX / 3, ..meta.clone() }),
@@ -565,7 +560,7 @@ mod tests {
         std::fs::write(&p, assemble(&encode(&empty), &arrays[..4])).unwrap();
         let e = load(&p, None, None).err().unwrap();
         assert!(e.to_string().contains("memory available"), "{e}");
-        // A string that claims 2^60 bytes: refused by the decoder's limit,
+        // A string that claims 2^60 bytes: refused by the decoder's bound,
         // nothing that size allocated.
         let mut m = encode(&Meta { note: "x".into(), ..meta.clone() });
         assert_eq!(&m[m.len() - 2..], &[1, b'x']);

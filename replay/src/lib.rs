@@ -9,6 +9,7 @@
 //! - [`limiter`]: the [`RateLimiter`] (Reverb's SampleToInsertRatio).
 //! - [`staging`]: frames drained from shared memory, waiting for the limiter.
 //! - [`checkpoint`]: the crash-safe buffer file (also the `tclr` dataset format).
+//! - [`meta_codec`]: the checkpoint metadata's bytes, decoded with explicit bounds.
 //! - [`wal`]: the insert log beside it (what a kill -9 between checkpoints would lose).
 //! - [`fuzz`]: the fuzz targets' entry points (checkpoint and log decoders).
 //! - [`minari`]: Minari 0.5 datasets (HDF5), export and import.
@@ -17,6 +18,7 @@
 pub mod checkpoint;
 pub mod fuzz;
 pub mod limiter;
+pub mod meta_codec;
 pub mod minari;
 pub mod on_policy;
 pub mod sample;

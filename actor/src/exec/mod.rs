@@ -667,11 +667,12 @@ impl ExecEnv {
         }
     }
 
-    /// Ends the episode as truncated, repeating the last observation.
+    /// Ends the episode as truncated at the last real observation; the
+    /// step is [`Step::cut`] (never stored as a transition).
     fn cut_episode(&mut self) -> Step {
         self.open = false;
         bump(&self.shared.counters.cut_steps);
-        Step { obs: self.last_obs.clone(), reward: 0.0, terminated: false, truncated: true, info: self.last_info.clone() }
+        Step { obs: self.last_obs.clone(), reward: 0.0, terminated: false, truncated: true, info: self.last_info.clone(), cut: true }
     }
 
     /// Restarts the driver if it is not running (with backoff, giving up
@@ -968,7 +969,7 @@ impl env::Env for ExecEnv {
                     self.open = !(truncated || r.terminated);
                     self.last_obs = r.obs.clone();
                     self.last_info = r.info.clone();
-                    Ok(Step { obs: r.obs, reward: r.reward, terminated: r.terminated, truncated, info: r.info })
+                    Ok(Step { obs: r.obs, reward: r.reward, terminated: r.terminated, truncated, info: r.info, cut: false })
                 }
                 Err(e) => {
                     self.fail_driver(format!("step {n}: {e}"));

@@ -1,6 +1,6 @@
 //! A dead-man's switch for acting on hardware: fed on every fresh
-//! parameter snapshot, it expires when none arrived for `timeout` (or at
-//! once when tripped, e.g. because the learner is gone). The actor process
+//! parameter snapshot, it expires when none arrived for `timeout` (a
+//! learner that is gone publishes none). The actor process
 //! checks it between steps; on expiry it sends a safe-stop to every
 //! [`super::ExecEnv`] (through an [`super::ExecHandle`]) and pauses
 //! until the watchdog is fed again.
@@ -12,7 +12,6 @@ use std::time::{Duration, Instant};
 pub struct Watchdog {
     timeout: Duration,
     last_feed: Instant,
-    tripped: bool,
     /// Whether the current expiry has been reported by `poll`.
     reported: bool,
     expiries: u64,
@@ -37,37 +36,30 @@ impl Watchdog {
 
     /// As [`Watchdog::new`], fed at `now`.
     pub fn new_at(timeout: Duration, now: Instant) -> Self {
-        Self { timeout, last_feed: now, tripped: false, reported: false, expiries: 0 }
+        Self { timeout, last_feed: now, reported: false, expiries: 0 }
     }
 
     pub fn timeout(&self) -> Duration {
         self.timeout
     }
 
-    /// A fresh snapshot arrived: the clock restarts and a trip is cleared.
+    /// A fresh snapshot arrived: the clock restarts.
     pub fn feed(&mut self) {
         self.feed_at(Instant::now());
     }
 
     pub fn feed_at(&mut self, now: Instant) {
         self.last_feed = now;
-        self.tripped = false;
         self.reported = false;
     }
 
-    /// Expires the watchdog now, whatever the time (e.g. the learner is
-    /// known to be gone), until the next [`Watchdog::feed`].
-    pub fn trip(&mut self) {
-        self.tripped = true;
-    }
-
-    /// No fresh snapshot for longer than the timeout, or tripped.
+    /// No fresh snapshot for longer than the timeout.
     pub fn expired(&self) -> bool {
         self.expired_at(Instant::now())
     }
 
     pub fn expired_at(&self, now: Instant) -> bool {
-        self.tripped || now.saturating_duration_since(self.last_feed) > self.timeout
+        now.saturating_duration_since(self.last_feed) > self.timeout
     }
 
     /// Time since the last feed.
@@ -77,9 +69,6 @@ impl Watchdog {
 
     /// Time left before expiry (zero once expired).
     pub fn remaining(&self) -> Duration {
-        if self.tripped {
-            return Duration::ZERO;
-        }
         self.timeout.saturating_sub(self.last_feed.elapsed())
     }
 
@@ -124,18 +113,5 @@ mod tests {
         assert_eq!(w.poll_at(t0 + Duration::from_secs(6)), WatchState::Fresh);
         assert_eq!(w.poll_at(t0 + Duration::from_secs(8)), WatchState::JustExpired);
         assert_eq!(w.expiries(), 2);
-    }
-
-    #[test]
-    fn trip_expires_at_once_until_fed() {
-        let mut w = Watchdog::new(Duration::from_secs(3600));
-        assert!(!w.expired());
-        w.trip();
-        assert!(w.expired());
-        assert_eq!(w.remaining(), Duration::ZERO);
-        assert_eq!(w.poll(), WatchState::JustExpired);
-        w.feed();
-        assert!(!w.expired());
-        assert!(w.remaining() > Duration::from_secs(3500));
     }
 }

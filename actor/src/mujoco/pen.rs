@@ -577,7 +577,7 @@ impl Env for Pen {
         }
         let g = self.goal();
         let truncated = self.clock.tick(false);
-        Ok(Step { obs: self.observation(&g), reward: g.reward() as f32, terminated: false, truncated, info: self.info(&g) })
+        Ok(Step { obs: self.observation(&g), reward: g.reward() as f32, terminated: false, truncated, info: self.info(&g), cut: false })
     }
 
     /// v1's `initial_state_dict`: `[qpos (30), qvel (30), goal quaternion

@@ -533,7 +533,7 @@ impl Env for Quadruped {
         }
         let truncated = self.clock.tick(false);
         let (obs, blanked) = self.observe()?;
-        Ok(Step { obs, reward: reward as f32, terminated: false, truncated, info: self.info(blanked) })
+        Ok(Step { obs, reward: reward as f32, terminated: false, truncated, info: self.info(blanked), cut: false })
     }
 
     /// State `[qpos (23), qvel (22), act (12)]` set inside a reset (as
