@@ -16,6 +16,7 @@ use proto::rng::Rng;
 use proto::spec::EnvSpec;
 use proto::transport::{ParamsError, ParamsSubscriber, TransitionSender, TransportError};
 use proto::wire::{flags, TransitionHeader};
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Batched inference over E envs with per-env recurrent state.
@@ -240,8 +241,18 @@ pub struct Evaluator<'a> {
     pub policy: &'a mut dyn Policy,
 }
 
+/// What [`run`] did: its env steps, and the episodes whose frames the
+/// replay had not yet acknowledged ([`finish`] reports them once it has).
+#[derive(Debug, Default)]
+pub struct Acted {
+    pub steps: u64,
+    pub unreported: Vec<Report>,
+}
+
 /// Runs the acting loop until `stop` or `max_steps`; `report` receives
-/// every [`Report`].
+/// every [`Report`] — an episode's once the replay has acknowledged its
+/// frames (made them durable), so that what actors report is what a crash
+/// of any process keeps.
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     opts: &ActingOptions,
@@ -253,7 +264,7 @@ pub fn run(
     params: &mut ParamsSubscriber,
     stop: &AtomicBool,
     mut report: impl FnMut(&Report),
-) -> Result<u64, ActingError> {
+) -> Result<Acted, ActingError> {
     let e_count = envs.len();
     let spec = envs[0].spec().clone();
     let (od, ad) = (spec.obs_dim(), spec.action_dim);
@@ -276,7 +287,10 @@ pub fn run(
         return Err(ActingError::StateWidth { want: sd, policy: policy.state_len() });
     }
     let mut state_b = vec![0.0f32; e_count * sd];
-    while !stop.load(Ordering::Relaxed) && (opts.max_steps == 0 || steps < opts.max_steps) {
+    // Ended episodes, each with the frames the replay must acknowledge first.
+    let mut unreported: VecDeque<(u64, Report)> = VecDeque::new();
+    'acting: while !stop.load(Ordering::Relaxed) && (opts.max_steps == 0 || steps < opts.max_steps) {
+        report_acknowledged(tx, &mut unreported, &mut report);
         let adopted = match eval.as_mut() {
             Some(ev) => adopt(params, &mut [&mut *policy, &mut *ev.policy])?,
             None => adopt(params, &mut [&mut *policy])?,
@@ -358,7 +372,7 @@ pub fn run(
                 }
                 let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: f, reward: st.reward, log_prob: logp_b[e], ..Default::default() };
                 if !queue_reliably(tx, h, &s.obs, a, state, stop, safety.as_ref())? {
-                    return Ok(steps);
+                    break 'acting;
                 }
                 s.ret += st.reward as f64;
                 s.step += 1;
@@ -370,7 +384,7 @@ pub fn run(
                 if s.step > 0 {
                     let h = TransitionHeader { env: e as u32, episode: s.episode, step: s.step, policy_version: version, flags: flags::FINAL_OBS, ..Default::default() };
                     if !queue_reliably(tx, h, &st.obs, a, state, stop, safety.as_ref())? {
-                        return Ok(steps);
+                        break 'acting;
                     }
                     ended.push(Report::Episode { env: e, ret: s.ret, length: s.step, steps: steps + 1, version });
                     episodes_this_version += 1;
@@ -387,11 +401,9 @@ pub fn run(
         }
         // One frame per step for all envs (a sender sized for 2 E records).
         if !send_queued_reliably(tx, stop, safety.as_ref())? {
-            return Ok(steps);
+            break 'acting;
         }
-        for ev in &ended {
-            report(ev);
-        }
+        unreported.extend(ended.into_iter().map(|ev| (tx.sent(), ev)));
         tx.notify()?;
         steps += e_count as u64;
         if opts.eval_every > 0 && steps >= next_eval && version > 0 {
@@ -402,7 +414,26 @@ pub fn run(
             }
         }
     }
-    Ok(steps)
+    report_acknowledged(tx, &mut unreported, &mut report);
+    Ok(Acted { steps, unreported: unreported.into_iter().map(|(_, r)| r).collect() })
+}
+
+/// Reports the episodes whose frames the replay has acknowledged (as of the
+/// sender's last look at the board).
+fn report_acknowledged(tx: &TransitionSender, unreported: &mut VecDeque<(u64, Report)>, report: &mut impl FnMut(&Report)) {
+    while unreported.front().is_some_and(|(frames, _)| tx.acked() >= *frames) {
+        report(&unreported.pop_front().expect("checked").1);
+    }
+}
+
+/// After [`run`]: waits until the replay has acknowledged every frame
+/// ([`flush`]), then reports what `acted` left unreported.
+pub fn finish(tx: &TransitionSender, stop: &AtomicBool, acted: Acted, say: impl FnMut(&str), mut report: impl FnMut(&Report)) -> Result<u64, TransportError> {
+    flush(tx, stop, say)?;
+    for r in &acted.unreported {
+        report(r);
+    }
+    Ok(acted.steps)
 }
 
 /// Results of deterministic evaluation episodes.

@@ -59,10 +59,14 @@ fn transitions_are_tagged_flagged_and_complete() {
     let opts = ActingOptions { actor: 1, seed: 3, start_steps: 100, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0 };
     let mut events = Vec::new();
     let stop = AtomicBool::new(false);
-    let steps = acting::run(&opts, &mut envs, None, None, &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
-    assert_eq!(steps, 1000);
+    let acted = acting::run(&opts, &mut envs, None, None, &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
+    assert_eq!(acted.steps, 1000);
+    // Nothing taken yet: no episode is reported before the replay has it.
+    assert!(!events.iter().any(|e| matches!(e, Report::Episode { .. })));
+    assert_eq!(acted.unreported.len(), 4);
     let mut frames = Vec::new();
     rx.drain(usize::MAX, |f| frames.push((*f.header, f.obs.to_vec(), f.action.to_vec())), |e| panic!("{e}")).unwrap();
+    acting::finish(&tx, &stop, acted, |_| {}, |e| events.push(e.clone())).unwrap();
     // 1000 steps over 2 envs = 500 per env = 2.5 episodes of 200: 2 finals each.
     assert_eq!(frames.len(), 1000 + 4);
     assert!(events.contains(&Report::Adopted { version: 7, steps: 0 }));
@@ -237,7 +241,7 @@ fn a_hardware_actor_safe_stops_its_robot_while_no_replay_takes_its_transitions()
             std::thread::sleep(Duration::from_millis(1500));
             stop.store(true, std::sync::atomic::Ordering::Relaxed);
         });
-        acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |_| {}).unwrap()
+        acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |_| {}).unwrap().steps
     });
     assert_eq!(steps, 0, "no step completes while its frame cannot go out");
     assert_eq!(handles[0].stats().safe_stops, 1, "the robot was told to stop once");
@@ -272,11 +276,12 @@ fn a_step_the_driver_cut_is_never_stored_and_its_episode_ends_at_the_last_real_s
     let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 50, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0 };
     let stop = AtomicBool::new(false);
     let mut events = Vec::new();
-    let steps = acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
-    assert_eq!(steps, 50);
+    let acted = acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
+    assert_eq!(acted.steps, 50);
     assert_eq!((handles[0].stats().cut_steps, handles[0].stats().safe_stops), (1, 1));
     let mut frames = Vec::new();
     rx.drain(usize::MAX, |f| frames.push(*f.header), |e| panic!("{e}")).unwrap();
+    acting::finish(&tx, &stop, acted, |_| {}, |e| events.push(e.clone())).unwrap();
     // Episode 0: steps 0..5 stored, then its final observation at step 5;
     // the cut 6th step is no transition. Episode 1: the other 44 steps.
     let ep0: Vec<_> = frames.iter().filter(|h| h.episode == 0).map(|h| (h.step, h.flags & flags::FINAL_OBS != 0)).collect();

@@ -101,6 +101,9 @@ fn reference(r: Reference, obs: usize, act: usize, threads: usize, iters: usize,
     let out = actor::python::run_file(&script, &args).context("the PyTorch reference")?;
     let v: serde_json::Value = serde_json::from_str(&out).context("the reference's JSON line")?;
     let field = |k: &str| v[k].as_f64().with_context(|| format!("no {k} in {v}"));
+    if v["lstm_in_f32"].as_bool() == Some(true) {
+        eprintln!("# note: {}: oneDNN has no bf16 LSTM on this CPU, so its nn.LSTM ran in f32 (the rest under autocast)", r.name());
+    }
     Ok(UpdateTiming { wall_ms: field("wall_ms")?, cpu_ms: field("cpu_ms")? })
 }
 

@@ -34,6 +34,11 @@ pub struct ActorCmd {
     /// Run evaluation episodes every actor.eval_every env steps (of the whole run).
     #[arg(long)]
     eval: bool,
+    /// Seed stream of this process (0 = the run's seed as it is; the
+    /// launcher gives a restarted or resumed actor another, so that it does
+    /// not repeat an earlier process's episodes and noise).
+    #[arg(long, default_value_t = 0)]
+    stream: u64,
     /// Step a hardware robot through a driver process instead of env.task
     /// (`exec:<command line>`, see PLUGIN.md); its layout must match env.task's.
     #[arg(long)]
@@ -72,7 +77,8 @@ impl ActorCmd {
         }
         let envs_n = envs.len();
         let hardware = !handles.is_empty();
-        tch::manual_seed(cfg.run.seed as i64 + self.actor as i64);
+        let seed = if self.stream == 0 { cfg.run.seed } else { proto::rng::Rng::seed_stream(cfg.run.seed, self.stream).next_u64() };
+        tch::manual_seed(seed as i64 + self.actor as i64);
         let mut policy = TorchPolicy::new(cfg, spec, envs_n)?;
         let t = Transport::open(&self.run_id, &format!("actor-{}", self.actor), plan.sizing())?;
         // One frame per step: each env's transition and, at an episode's end, its final observation.
@@ -97,7 +103,7 @@ impl ActorCmd {
         };
         let opts = ActingOptions {
             actor: self.actor,
-            seed: cfg.run.seed,
+            seed,
             // Hardware acts with the policy from its first step (uniform random
             // targets on a real robot are unsafe), as the launcher starts it.
             start_steps: self.start_steps.unwrap_or(if hardware { 0 } else { cfg.actor.start_steps.div_ceil(actors) }),
@@ -112,17 +118,17 @@ impl ActorCmd {
         let metrics = ActorMetrics::register(&mut registry);
         serve::serve_metrics(registry, self.metrics_port.unwrap_or(plan.metrics_port(Process::Actor(self.actor))))?;
         let mut out = std::io::stdout();
-        let steps = acting::run(&opts, &mut envs, eval, safety, &mut policy, &tx, &mut params, stop, |e| {
+        let mut say = |e: &Report| {
             metrics.record(e);
+            // A launcher that died leaves a broken pipe: the transitions still go out.
             let _ = writeln!(out, "{e}");
             let _ = out.flush();
-        })
-        .with_context(|| format!("actor {}", self.actor))?;
-        // Steps since the last episode end count too (the launcher reads this).
-        // A launcher that died leaves a broken pipe: the transitions still go out.
-        let _ = writeln!(out, "{}", Report::Done { steps });
+        };
+        let acted = acting::run(&opts, &mut envs, eval, safety, &mut policy, &tx, &mut params, stop, &mut say).with_context(|| format!("actor {}", self.actor))?;
         let stalls = tx.stalls();
-        acting::flush(&tx, stop, |note| eprintln!("actor {}: {note}", self.actor)).context("flush transitions to the replay")?;
+        let steps = acting::finish(&tx, stop, acted, |note| eprintln!("actor {}: {note}", self.actor), &mut say).context("flush transitions to the replay")?;
+        // Every step durable, since the last episode's end too (the launcher reads this).
+        say(&Report::Done { steps });
         eprintln!("actor {}: {steps} env steps, {stalls} stalls on a full replay, {} frames resent to a restarted replay", self.actor, tx.resent());
         Ok(())
     }

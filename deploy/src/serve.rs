@@ -28,8 +28,27 @@ pub fn stop_flag() -> &'static AtomicBool {
                 eprintln!("warning: cannot handle signal {sig}: {e}; Ctrl-C will not stop cleanly");
             }
         }
+        // A supervised child starts with both blocked (see child_tcl): one
+        // that arrived while it started is handled now, as a stop.
+        // SAFETY: changes this thread's signal mask only.
+        unsafe {
+            let set = stop_signals();
+            libc::pthread_sigmask(libc::SIG_UNBLOCK, &set, std::ptr::null_mut());
+        }
     });
     &STOP
+}
+
+/// SIGINT and SIGTERM as a signal set.
+fn stop_signals() -> libc::sigset_t {
+    // SAFETY: sigemptyset/sigaddset initialise the set they are given.
+    unsafe {
+        let mut set: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut set);
+        libc::sigaddset(&mut set, libc::SIGINT);
+        libc::sigaddset(&mut set, libc::SIGTERM);
+        set
+    }
 }
 
 /// A second SIGINT or SIGTERM arrived: stop now, without the grace periods.
@@ -39,7 +58,11 @@ pub fn forced() -> bool {
 
 /// A `tcl` subcommand as a supervised child: in its own process group (a
 /// terminal's Ctrl-C reaches only the supervisor, which stops its children
-/// in order) and sent SIGTERM when the supervisor dies.
+/// in order) and sent SIGTERM when the supervisor dies — also when it dies
+/// while the child starts: the child begins with SIGINT and SIGTERM blocked
+/// (pending, not lost, and not the default action that would end it before
+/// it can stop cleanly) until [`stop_flag`] installs their handlers, and a
+/// supervisor already gone by then is told by a SIGTERM of its own.
 pub fn child_tcl() -> Result<std::process::Command> {
     use std::os::unix::process::CommandExt;
     let exe = std::env::current_exe().context("locate the tcl binary")?;
@@ -52,10 +75,17 @@ pub fn child_tcl() -> Result<std::process::Command> {
     };
     let mut cmd = std::process::Command::new(exe);
     cmd.process_group(0);
-    // SAFETY: prctl is async-signal-safe; called between fork and exec.
+    let supervisor = std::process::id() as libc::pid_t;
+    let set = stop_signals();
+    // SAFETY: sigprocmask, prctl, getppid and raise are async-signal-safe;
+    // called between fork and exec (the mask survives exec).
     unsafe {
-        cmd.pre_exec(|| {
+        cmd.pre_exec(move || {
+            libc::sigprocmask(libc::SIG_BLOCK, &set, std::ptr::null_mut());
             libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            if libc::getppid() != supervisor {
+                libc::raise(libc::SIGTERM);
+            }
             Ok(())
         });
     }

@@ -32,6 +32,25 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 
+# oneDNN builds no bf16 LSTM on a CPU without bf16 instructions: there the
+# autocast reference runs nn.LSTM in f32 (what such a user gets to work),
+# and says so in its JSON line.
+LSTM_IN_F32 = False
+
+
+def fused_lstm(lstm, x):
+    global LSTM_IN_F32
+    if not LSTM_IN_F32:
+        try:
+            return lstm(x)[0]
+        except RuntimeError as e:
+            if "primitive descriptor for the LSTM" not in str(e):
+                raise
+            LSTM_IN_F32 = True
+    with torch.autocast(x.device.type, enabled=False):
+        return lstm(x.float())[0]
+
+
 def mlp(dims):
     layers = []
     for i, (a, b) in enumerate(zip(dims[:-1], dims[1:])):
@@ -57,7 +76,7 @@ class Query(nn.Module):
     def forward(self, x, keep):  # x [N, T, in], keep [N, T]
         if self.fused:
             # Windows start at a step and stay in one episode: no reset inside.
-            return self.head(self.lstm(x)[0])
+            return self.head(fused_lstm(self.lstm, x))
         n, t_len, _ = x.shape
         h = x.new_zeros(n, self.hidden)
         c = x.new_zeros(n, self.hidden)
@@ -262,7 +281,7 @@ def main():
     sync()
     wall_ms = (time.perf_counter() - start) * 1e3 / a.iters
     cpu_ms = (time.process_time() - cpu) * 1e3 / a.iters
-    print(json.dumps({"wall_ms": wall_ms, "cpu_ms": cpu_ms, "threads": a.threads, "obs": a.obs, "act": a.act, "lstm": a.lstm_impl, "autocast": a.autocast, "device": a.device, "torch": torch.__version__}))
+    print(json.dumps({"wall_ms": wall_ms, "cpu_ms": cpu_ms, "threads": a.threads, "obs": a.obs, "act": a.act, "lstm": a.lstm_impl, "autocast": a.autocast, "device": a.device, "torch": torch.__version__, "lstm_in_f32": LSTM_IN_F32}))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
 //! Helpers shared by the `tcl` process tests.
 #![allow(dead_code)]
 
+pub mod run;
+
 use std::process::Child;
 use std::time::{Duration, Instant};
 

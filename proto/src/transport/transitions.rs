@@ -442,6 +442,12 @@ impl TransitionSender {
         Ok(self.acked.get())
     }
 
+    /// [`Self::acknowledged`] as of the last look at the board (every few
+    /// frames, and while waiting), without reading it now.
+    pub fn acked(&self) -> u64 {
+        self.acked.get()
+    }
+
     /// Frames sent by this sender instance.
     pub fn sent(&self) -> u64 {
         self.sent.get()
