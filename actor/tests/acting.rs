@@ -300,3 +300,60 @@ fn a_step_the_driver_cut_is_never_stored_and_its_episode_ends_at_the_last_real_s
     assert_eq!(store.breaks(), 0);
     assert!(store.episodes().is_empty(), "a cut episode is not a complete one");
 }
+
+#[test]
+fn a_hardware_actor_whose_snapshots_stop_safe_stops_within_the_watchdog_bound() {
+    // One snapshot, then none (the learner is gone): within the watchdog's
+    // 300 ms (plus a step) the robot hears a safe-stop, acting pauses, and
+    // the step that was cut is no transition.
+    let run = format!("t-acting-dog-{}", std::process::id());
+    let t = Transport::open(&run, "actor-test", sizing()).unwrap();
+    let rx = t.transition_receiver((2, 1)).unwrap();
+    let mut policy = Linear { w: vec![0.0; 3], state: vec![0; 1], obs_dim: 2 };
+    let publisher = t.params_publisher(3, policy.layout_hash()).unwrap();
+    publisher.publish(1, 10, &[0.1, 0.0, 0.0]).unwrap();
+    let fed = std::time::Instant::now();
+    let tx = t.transition_sender(0, 3).unwrap();
+    rx.publish_acks().unwrap();
+    let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
+    publisher.maintain().unwrap();
+    let python = actor::python::venv_python().map(|p| p.display().to_string()).unwrap_or_else(|| "python3".into());
+    // A 20 ms control period, as a real robot has.
+    let argv = vec![python, "-B".into(), actor::python::script("robot_driver.py").display().to_string(), "--delay".into(), "0.02".into()];
+    let exec = actor::exec::ExecEnv::spawn_argv(argv, Default::default()).unwrap();
+    let handle = exec.handle();
+    let handles = [exec.handle()];
+    let mut envs: Vec<Box<dyn actor::Env>> = vec![Box::new(exec)];
+    let bound = Duration::from_millis(300);
+    let mut watchdog = actor::exec::Watchdog::new(bound);
+    let safety = acting::Safety { watchdog: &mut watchdog, handles: &handles };
+    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 0, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0 };
+    let stop = AtomicBool::new(false);
+    let mut events = Vec::new();
+    let heard = std::thread::scope(|sc| {
+        let watcher = sc.spawn(|| {
+            while handle.stats().safe_stops == 0 {
+                assert!(fed.elapsed() < Duration::from_secs(10), "no safe-stop at all");
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            let heard = fed.elapsed();
+            std::thread::sleep(Duration::from_millis(300)); // paused: no more steps
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            heard
+        });
+        acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
+        watcher.join().unwrap()
+    });
+    // (Plus one 20 ms step, and slack for a loaded machine.)
+    assert!(heard < bound + Duration::from_millis(500), "safe-stop after {heard:?}, bound {bound:?}");
+    assert!(events.iter().any(|e| matches!(e, Report::Paused { .. })), "{events:?}");
+    let mut frames = Vec::new();
+    rx.drain(usize::MAX, |f| frames.push(*f.header), |e| panic!("{e}")).unwrap();
+    let st = handle.stats();
+    assert_eq!(st.safe_stops, 1);
+    assert!(st.cut_steps <= 1);
+    // Every step the driver did is a transition, and none came after the
+    // pause (the open episode's next step, on resuming, is cut and closes it).
+    let real = frames.iter().filter(|h| h.flags & flags::FINAL_OBS == 0).count() as u64;
+    assert_eq!(real, st.steps);
+}
