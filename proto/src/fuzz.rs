@@ -44,6 +44,43 @@ pub fn frame(data: &[u8]) {
     let _ = r.board();
 }
 
+/// A snapshot or batch header off the wire (first byte: which; then the
+/// header's bytes, then the payload's length as u32) through the
+/// subscriber's checks; a batch that passes is split into its arrays.
+pub fn headers(data: &[u8]) {
+    use crate::transport::{check_batch, check_snapshot};
+    use crate::wire::{BatchHeader, BatchLayout, ParamsHeader};
+    let Some((&kind, rest)) = data.split_first() else { return };
+    if kind & 1 == 0 {
+        let Some(h) = read_header::<ParamsHeader>(rest) else { return };
+        let len = payload_len::<ParamsHeader>(rest);
+        // Half the inputs carry the expected hash, so the length check is reached.
+        let hash = if kind & 2 == 0 { h.layout_hash } else { 0x1a70 };
+        let _ = check_snapshot(&h, len, hash, 5489);
+    } else {
+        let Some(h) = read_header::<BatchHeader>(rest) else { return };
+        let want = BatchLayout { n: 8, t: 5, obs_dim: 2, act_dim: 1, state_dim: if kind & 2 == 0 { 0 } else { 64 } };
+        let len = payload_len::<BatchHeader>(rest).min(MAX_FLOATS);
+        if check_batch(&h, len, &want).is_ok() {
+            let payload = vec![0f32; len];
+            let _ = want.view(&payload).expect("a checked batch splits");
+        }
+    }
+}
+
+/// A `repr(C)` header of integers from the first bytes of `data`.
+fn read_header<H: Copy>(data: &[u8]) -> Option<H> {
+    let head = data.get(..std::mem::size_of::<H>())?;
+    // SAFETY: only called with repr(C) headers of integers: any bytes are a value.
+    Some(unsafe { std::ptr::read_unaligned(head.as_ptr().cast()) })
+}
+
+/// The u32 after a header in `data` (0 when absent).
+fn payload_len<H>(data: &[u8]) -> usize {
+    let at = std::mem::size_of::<H>();
+    data.get(at..at + 4).map_or(0, |b| u32::from_le_bytes(b.try_into().unwrap()) as usize)
+}
+
 /// A run config (TOML text): parsed and validated.
 pub fn config(data: &[u8]) {
     if let Ok(text) = std::str::from_utf8(data) {

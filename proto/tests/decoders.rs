@@ -1,11 +1,10 @@
 //! proto's decoders against arbitrary bytes: `transitions` frames through
 //! the replay's ingest rules, and configs; a seeded sweep of random and
-//! mutated frames, then the fuzz corpus (`fuzz/corpus/{frame,config}`).
+//! mutated frames, then the fuzz corpus (`fuzz/corpus/{frame,headers,config}`).
 
 use proto::rng::Rng;
 use proto::wire::FrameHeader;
 use std::path::Path;
-
 
 /// A valid frame of `count` records of obs 3 + action 1 (as bytes).
 fn frame_bytes(count: u32, seq: u64) -> Vec<u8> {
@@ -59,4 +58,45 @@ fn mutated_configs_are_refused_or_accepted_without_a_panic() {
         proto::fuzz::config(&b);
     }
     proto::fuzz::each_corpus_input("config", proto::fuzz::config);
+}
+
+/// The bytes of a `repr(C)` header of integers.
+fn bytes_of<H>(h: &H) -> Vec<u8> {
+    // SAFETY: only called with repr(C) headers of integers.
+    unsafe { std::slice::from_raw_parts((h as *const H).cast::<u8>(), std::mem::size_of::<H>()) }.to_vec()
+}
+
+#[test]
+fn mutated_snapshot_and_batch_headers_are_checked_without_a_panic() {
+    use proto::transport::{check_batch, check_snapshot};
+    use proto::wire::{BatchHeader, BatchLayout, ParamsHeader};
+    let p = ParamsHeader { version: 3, layout_hash: 0xabc, len: 5489, updates: 10, stamp_ns: 1 };
+    assert!(check_snapshot(&p, 5489, 0xabc, 5489).is_ok());
+    assert!(check_snapshot(&p, 5489, 0xabd, 5489).is_err() && check_snapshot(&ParamsHeader { len: 5488, ..p }, 5489, 0xabc, 5489).is_err());
+    let want = BatchLayout { n: 8, t: 5, obs_dim: 2, act_dim: 1, state_dim: 0 };
+    let b = BatchHeader { seq: 1, inserted: 100, n: 8, t: 5, obs_dim: 2, act_dim: 1, burn_in: 0, state_dim: 0 };
+    assert!(check_batch(&b, want.len(), &want).is_ok());
+    let hostile = BatchHeader { n: u32::MAX, t: u32::MAX, obs_dim: u32::MAX, ..b };
+    assert!(check_batch(&hostile, want.len(), &want).is_err(), "sizes are compared, never multiplied");
+    let seed = |kind: u8, head: Vec<u8>, len: usize| [vec![kind], head, (len as u32).to_le_bytes().to_vec()].concat();
+    let seeds = [seed(0, bytes_of(&p), 5489), seed(1, bytes_of(&b), want.len())];
+    let mut rng = Rng::seed_from(29);
+    for s in &seeds {
+        proto::fuzz::headers(s);
+        for _ in 0..10_000 {
+            let mut m = s.clone();
+            for _ in 0..1 + (rng.next_u64() % 3) {
+                let i = (rng.next_u64() as usize) % m.len();
+                m[i] = rng.next_u64() as u8;
+            }
+            proto::fuzz::headers(&m[..(rng.next_u64() as usize) % (m.len() + 1)]);
+            proto::fuzz::headers(&m);
+        }
+    }
+    if let Some(out) = std::env::var_os("TCL_WRITE_SEEDS") {
+        for (k, s) in seeds.iter().enumerate() {
+            std::fs::write(Path::new(&out).join(format!("headers-seed-{k}")), s).unwrap();
+        }
+    }
+    proto::fuzz::each_corpus_input("headers", proto::fuzz::headers);
 }

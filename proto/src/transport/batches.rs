@@ -217,11 +217,7 @@ impl BatchReceiver {
         let Some(sample) = sample else { return Ok(None) };
         let h = *sample.user_header();
         let p = sample.payload();
-        let result = if BatchLayout::of_header(&h) != self.layout || p.len() != self.layout.len() {
-            Err(BatchError::Layout { seq: h.seq, n: h.n, t: h.t, obs: h.obs_dim, act: h.act_dim, len: p.len(), want: self.layout })
-        } else {
-            Ok(use_batch(&h, p))
-        };
+        let result = check_batch(&h, p.len(), &self.layout).map(|()| use_batch(&h, p));
         drop(sample);
         self.consumed += 1;
         self.give_credit()?;
@@ -246,4 +242,13 @@ impl BatchReceiver {
     pub fn consumed(&self) -> u64 {
         self.consumed
     }
+}
+
+/// A batch's header and payload length against the layout the learner
+/// expects (the header's sizes are compared, never multiplied).
+pub fn check_batch(h: &BatchHeader, payload_len: usize, want: &BatchLayout) -> Result<(), BatchError> {
+    if BatchLayout::of_header(h) != *want || payload_len != want.len() {
+        return Err(BatchError::Layout { seq: h.seq, n: h.n, t: h.t, obs: h.obs_dim, act: h.act_dim, len: payload_len, want: *want });
+    }
+    Ok(())
 }

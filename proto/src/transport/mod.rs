@@ -43,9 +43,9 @@ pub mod receipts;
 mod role_lock;
 mod transitions;
 
-pub use batches::{BatchError, BatchReceiver, BatchSender};
+pub use batches::{check_batch, BatchError, BatchReceiver, BatchSender};
 pub use error::TransportError;
-pub use params::{ParamsError, ParamsPublisher, ParamsSubscriber};
+pub use params::{check_snapshot, ParamsError, ParamsPublisher, ParamsSubscriber};
 pub use receipts::Mark;
 pub use role_lock::RoleLock;
 pub use transitions::{Frame, TransitionReceiver, TransitionSender};

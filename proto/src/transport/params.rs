@@ -158,13 +158,8 @@ impl ParamsSubscriber {
             if h.version <= self.version {
                 continue;
             }
-            if h.layout_hash != self.layout_hash {
-                return Err(ParamsError::LayoutMismatch { version: h.version, got: h.layout_hash, want: self.layout_hash });
-            }
             let p = sample.payload();
-            if p.len() != self.len || h.len as usize != self.len {
-                return Err(ParamsError::Length { version: h.version, got: p.len(), want: self.len });
-            }
+            check_snapshot(&h, p.len(), self.layout_hash, self.len)?;
             let r = adopt(&h, p);
             self.version = h.version;
             adopted = Some((h, r));
@@ -194,4 +189,16 @@ impl ParamsSubscriber {
     pub fn version(&self) -> u64 {
         self.version
     }
+}
+
+/// A snapshot's header and payload length against the network a subscriber
+/// holds (the layout hash, then both lengths).
+pub fn check_snapshot(h: &ParamsHeader, payload_len: usize, layout_hash: u64, len: usize) -> Result<(), ParamsError> {
+    if h.layout_hash != layout_hash {
+        return Err(ParamsError::LayoutMismatch { version: h.version, got: h.layout_hash, want: layout_hash });
+    }
+    if payload_len != len || h.len != len as u64 {
+        return Err(ParamsError::Length { version: h.version, got: payload_len, want: len });
+    }
+    Ok(())
 }
