@@ -97,11 +97,12 @@ def main():
     cmd = [str(tcl), "launch", a.config, "--quiet",
            "--set", f"replay.capacity={a.capacity}", "--set", "actor.total_env_steps=0",
            "--set", "metrics.base_port=0", "--set", f"run.runs_dir={a.runs_dir}", "--set", "run.name=soak"]
-    before = set(pathlib.Path(a.runs_dir).glob("soak*")) if pathlib.Path(a.runs_dir).exists() else set()
+    runs = ROOT / a.runs_dir
+    before = set(runs.glob("soak*"))
     launcher = subprocess.Popen(cmd, cwd=ROOT)
     run = None
     for _ in range(120):
-        new = set((ROOT / a.runs_dir).glob("soak*")) - before
+        new = set(runs.glob("soak*")) - before
         if new:
             run = sorted(new)[-1]
             break
@@ -127,6 +128,8 @@ def main():
     finally:
         launcher.send_signal(signal.SIGINT)
         launcher.wait()
+    if not rows:
+        sys.exit("soak: no sample taken")
     with open(run / "soak.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
         w.writeheader()

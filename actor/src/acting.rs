@@ -90,6 +90,10 @@ pub struct ActingOptions {
     /// Floats of acting state sent with each transition (0 = none; the
     /// plan's `state_dim`, which the policy's `state_len` must equal).
     pub state_dim: usize,
+    /// Seed stream of this process: 0 for a run's first actor processes;
+    /// another for a restarted or resumed one, so that its episodes and
+    /// exploration noise are its own (evaluation keeps the run's seed).
+    pub stream: u64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -268,10 +272,12 @@ pub fn run(
     let e_count = envs.len();
     let spec = envs[0].spec().clone();
     let (od, ad) = (spec.obs_dim(), spec.action_dim);
-    let mut rng = Rng::seed_stream(opts.seed, 0xac70 + opts.actor as u64);
+    // The seed of this process's episodes and noise.
+    let seed = if opts.stream == 0 { opts.seed } else { Rng::seed_stream(opts.seed, opts.stream).next_u64() };
+    let mut rng = Rng::seed_stream(seed, 0xac70 + opts.actor as u64);
     let mut slots = Vec::with_capacity(e_count);
     for (e, env) in envs.iter_mut().enumerate() {
-        let r = env.reset(episode_seed(opts.seed, opts.actor, e, 0))?;
+        let r = env.reset(episode_seed(seed, opts.actor, e, 0))?;
         policy.reset(e);
         slots.push(Slot { obs: r.obs, prev_action: vec![0.0; ad], episode: 0, step: 0, ret: 0.0 });
     }
@@ -289,8 +295,15 @@ pub fn run(
     let mut state_b = vec![0.0f32; e_count * sd];
     // Ended episodes, each with the frames the replay must acknowledge first.
     let mut unreported: VecDeque<(u64, Report)> = VecDeque::new();
+    // Whether the last turn sent nothing (paused or waiting): the acks board
+    // is then read here, as no send reads it.
+    let mut idle = false;
     'acting: while !stop.load(Ordering::Relaxed) && (opts.max_steps == 0 || steps < opts.max_steps) {
+        if idle && !unreported.is_empty() {
+            tx.acknowledged()?;
+        }
         report_acknowledged(tx, &mut unreported, &mut report);
+        idle = true;
         let adopted = match eval.as_mut() {
             Some(ev) => adopt(params, &mut [&mut *policy, &mut *ev.policy])?,
             None => adopt(params, &mut [&mut *policy])?,
@@ -331,6 +344,7 @@ pub fn run(
             params.wait(std::time::Duration::from_millis(100))?;
             continue;
         }
+        idle = false;
         for (e, s) in slots.iter().enumerate() {
             obs_b[e * od..(e + 1) * od].copy_from_slice(&s.obs);
             prev_b[e * ad..(e + 1) * ad].copy_from_slice(&s.prev_action);
@@ -393,19 +407,23 @@ pub fn run(
                 s.step = 0;
                 s.ret = 0.0;
                 s.prev_action.fill(0.0);
-                s.obs = env.reset(episode_seed(opts.seed, opts.actor, e, s.episode))?.obs;
+                s.obs = env.reset(episode_seed(seed, opts.actor, e, s.episode))?.obs;
                 policy.reset(e);
             } else {
                 s.obs = st.obs;
             }
         }
         // One frame per step for all envs (a sender sized for 2 E records).
-        if !send_queued_reliably(tx, stop, safety.as_ref())? {
+        // Stopped while it waits, the frame stays queued for the flush:
+        // its episodes and steps count once that has delivered it.
+        let sent = send_queued_reliably(tx, stop, safety.as_ref())?;
+        let frames = if sent { tx.sent() } else { tx.sent() + 1 };
+        unreported.extend(ended.into_iter().map(|ev| (frames, ev)));
+        steps += e_count as u64;
+        if !sent {
             break 'acting;
         }
-        unreported.extend(ended.into_iter().map(|ev| (tx.sent(), ev)));
         tx.notify()?;
-        steps += e_count as u64;
         if opts.eval_every > 0 && steps >= next_eval && version > 0 {
             next_eval += opts.eval_every;
             if let Some(Evaluator { env, policy }) = eval.as_mut() {

@@ -56,7 +56,7 @@ fn transitions_are_tagged_flagged_and_complete() {
     let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
     publisher.maintain().unwrap(); // a late subscriber gets the history
     let mut envs: Vec<Box<dyn actor::Env>> = (0..2).map(|_| actor::make_env("pendulum-p", &Default::default()).unwrap()).collect();
-    let opts = ActingOptions { actor: 1, seed: 3, start_steps: 100, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0 };
+    let opts = ActingOptions { actor: 1, seed: 3, start_steps: 100, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0 };
     let mut events = Vec::new();
     let stop = AtomicBool::new(false);
     let acted = acting::run(&opts, &mut envs, None, None, &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
@@ -115,7 +115,7 @@ fn snapshot_of_another_network_is_refused() {
     let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
     publisher.maintain().unwrap(); // a late subscriber gets the history
     let mut envs: Vec<Box<dyn actor::Env>> = vec![actor::make_env("pendulum-p", &Default::default()).unwrap()];
-    let opts = ActingOptions { actor: 0, seed: 3, start_steps: 0, expl_noise: 0.1, max_steps: 10, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0 };
+    let opts = ActingOptions { actor: 0, seed: 3, start_steps: 0, expl_noise: 0.1, max_steps: 10, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0 };
     let err = acting::run(&opts, &mut envs, None, None, &mut policy, &tx, &mut params, &AtomicBool::new(false), |_| {}).unwrap_err();
     assert!(matches!(err, acting::ActingError::Params(ParamsError::LayoutMismatch { .. })), "{err}");
 }
@@ -234,7 +234,7 @@ fn a_hardware_actor_safe_stops_its_robot_while_no_replay_takes_its_transitions()
     let mut envs: Vec<Box<dyn actor::Env>> = vec![Box::new(exec)];
     let mut watchdog = actor::exec::Watchdog::new(Duration::from_secs(3600));
     let safety = acting::Safety { watchdog: &mut watchdog, handles: &handles };
-    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0 };
+    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0 };
     let stop = AtomicBool::new(false);
     let steps = std::thread::scope(|sc| {
         sc.spawn(|| {
@@ -243,7 +243,7 @@ fn a_hardware_actor_safe_stops_its_robot_while_no_replay_takes_its_transitions()
         });
         acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |_| {}).unwrap().steps
     });
-    assert_eq!(steps, 0, "no step completes while its frame cannot go out");
+    assert_eq!(steps, 1, "one step, and no other while its frame cannot go out");
     assert_eq!(handles[0].stats().safe_stops, 1, "the robot was told to stop once");
     drop(envs);
     let text = std::fs::read_to_string(&log).unwrap();
@@ -273,7 +273,7 @@ fn a_step_the_driver_cut_is_never_stored_and_its_episode_ends_at_the_last_real_s
     let mut envs: Vec<Box<dyn actor::Env>> = vec![Box::new(exec)];
     let mut watchdog = actor::exec::Watchdog::new(Duration::from_secs(3600));
     let safety = acting::Safety { watchdog: &mut watchdog, handles: &handles };
-    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 50, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0 };
+    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 50, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0 };
     let stop = AtomicBool::new(false);
     let mut events = Vec::new();
     let acted = acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
@@ -291,14 +291,17 @@ fn a_step_the_driver_cut_is_never_stored_and_its_episode_ends_at_the_last_real_s
     assert_eq!(ep1.len(), 44);
     assert!(ep1[0].flags & flags::FIRST != 0 && ep1.iter().enumerate().all(|(i, h)| h.step == i as u64));
     assert!(events.iter().any(|e| matches!(e, Report::Episode { length: 5, .. })), "{events:?}");
-    // In the store, episode 0's last real step trains and bootstraps from
-    // the final observation; the episode is not complete (not exported).
+    // In the store, episode 0 ends truncated at its last real step, which
+    // bootstraps from the final observation (episode 1 is still open).
     let mut store = replay::SequenceStore::new(1024, replay::Dims { obs: 2, act: 1 });
     for h in &frames {
         store.insert(h, &[0.0, 0.0], &[0.0]);
     }
     assert_eq!(store.breaks(), 0);
-    assert!(store.episodes().is_empty(), "a cut episode is not a complete one");
+    let eps = store.episodes();
+    assert_eq!(eps.len(), 1);
+    assert_eq!(eps[0].steps.len(), 5);
+    assert!(eps[0].final_obs.is_some() && store.step_at(eps[0].steps[4]).1 & flags::TRUNCATED != 0);
 }
 
 #[test]
@@ -312,7 +315,6 @@ fn a_hardware_actor_whose_snapshots_stop_safe_stops_within_the_watchdog_bound() 
     let mut policy = Linear { w: vec![0.0; 3], state: vec![0; 1], obs_dim: 2 };
     let publisher = t.params_publisher(3, policy.layout_hash()).unwrap();
     publisher.publish(1, 10, &[0.1, 0.0, 0.0]).unwrap();
-    let fed = std::time::Instant::now();
     let tx = t.transition_sender(0, 3).unwrap();
     rx.publish_acks().unwrap();
     let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
@@ -327,25 +329,36 @@ fn a_hardware_actor_whose_snapshots_stop_safe_stops_within_the_watchdog_bound() 
     let bound = Duration::from_millis(300);
     let mut watchdog = actor::exec::Watchdog::new(bound);
     let safety = acting::Safety { watchdog: &mut watchdog, handles: &handles };
-    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 0, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0 };
+    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 0, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0 };
     let stop = AtomicBool::new(false);
+    // When the snapshot was adopted (the watchdog fed): from the report.
+    let fed = std::sync::Mutex::new(None::<std::time::Instant>);
     let mut events = Vec::new();
-    let heard = std::thread::scope(|sc| {
+    let (heard, steps_then) = std::thread::scope(|sc| {
         let watcher = sc.spawn(|| {
+            let t0 = std::time::Instant::now();
             while handle.stats().safe_stops == 0 {
-                assert!(fed.elapsed() < Duration::from_secs(10), "no safe-stop at all");
+                assert!(t0.elapsed() < Duration::from_secs(20), "no safe-stop at all");
                 std::thread::sleep(Duration::from_millis(2));
             }
-            let heard = fed.elapsed();
+            let heard = fed.lock().unwrap().expect("adopted before the safe-stop").elapsed();
+            let steps_then = handle.stats().steps;
             std::thread::sleep(Duration::from_millis(300)); // paused: no more steps
             stop.store(true, std::sync::atomic::Ordering::Relaxed);
-            heard
+            (heard, steps_then)
         });
-        acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
+        acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |e| {
+            if matches!(e, Report::Adopted { .. }) {
+                *fed.lock().unwrap() = Some(std::time::Instant::now());
+            }
+            events.push(e.clone());
+        })
+        .unwrap();
         watcher.join().unwrap()
     });
     // (Plus one 20 ms step, and slack for a loaded machine.)
-    assert!(heard < bound + Duration::from_millis(500), "safe-stop after {heard:?}, bound {bound:?}");
+    assert!(heard < bound + Duration::from_millis(300), "safe-stop {heard:?} after the snapshot, bound {bound:?}");
+    assert_eq!(handle.stats().steps, steps_then, "no step after the safe-stop");
     assert!(events.iter().any(|e| matches!(e, Report::Paused { .. })), "{events:?}");
     let mut frames = Vec::new();
     rx.drain(usize::MAX, |f| frames.push(*f.header), |e| panic!("{e}")).unwrap();

@@ -77,8 +77,7 @@ impl ActorCmd {
         }
         let envs_n = envs.len();
         let hardware = !handles.is_empty();
-        let seed = if self.stream == 0 { cfg.run.seed } else { proto::rng::Rng::seed_stream(cfg.run.seed, self.stream).next_u64() };
-        tch::manual_seed(seed as i64 + self.actor as i64);
+        tch::manual_seed((cfg.run.seed ^ self.stream).wrapping_add(self.actor as u64) as i64);
         let mut policy = TorchPolicy::new(cfg, spec, envs_n)?;
         let t = Transport::open(&self.run_id, &format!("actor-{}", self.actor), plan.sizing())?;
         // One frame per step: each env's transition and, at an episode's end, its final observation.
@@ -103,7 +102,7 @@ impl ActorCmd {
         };
         let opts = ActingOptions {
             actor: self.actor,
-            seed,
+            seed: cfg.run.seed,
             // Hardware acts with the policy from its first step (uniform random
             // targets on a real robot are unsafe), as the launcher starts it.
             start_steps: self.start_steps.unwrap_or(if hardware { 0 } else { cfg.actor.start_steps.div_ceil(actors) }),
@@ -113,6 +112,7 @@ impl ActorCmd {
             eval_episodes: cfg.actor.eval_episodes,
             episodes_per_snapshot: if cfg.learner.algo.on_policy() { (cfg.learner.batch_size as u64).div_ceil(actors) } else { 0 },
             state_dim: plan.state_dim(),
+            stream: self.stream,
         };
         let mut registry = proto::metrics::run_registry(&self.run_id);
         let metrics = ActorMetrics::register(&mut registry);

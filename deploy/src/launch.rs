@@ -365,7 +365,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     for i in 0..cfg.env.actors as u32 {
         let mut a = [
             common("actor"),
-            vec!["--actor".into(), i.to_string(), "--max-steps".into(), per_actor.to_string(), "--start-steps".into(), per_actor_start.to_string(), "--stream".into(), seed_stream(base.env_steps, 0).to_string()],
+            vec!["--actor".into(), i.to_string(), "--max-steps".into(), per_actor.to_string(), "--start-steps".into(), per_actor_start.to_string(), "--stream".into(), seed_stream(resumed.is_none()).to_string()],
             port_of(Process::Actor(i))?,
         ]
         .concat();
@@ -379,7 +379,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         let i = (cfg.env.actors + k) as u32;
         let a = [
             common("actor"),
-            vec!["--actor".into(), i.to_string(), "--max-steps".into(), per_actor.to_string(), "--start-steps".into(), start_of(i).to_string(), "--stream".into(), seed_stream(base.env_steps, 0).to_string()],
+            vec!["--actor".into(), i.to_string(), "--max-steps".into(), per_actor.to_string(), "--start-steps".into(), start_of(i).to_string(), "--stream".into(), seed_stream(resumed.is_none()).to_string()],
             vec!["--env".into(), format!("{}{cmd}", actor::exec::TASK_PREFIX)],
             port_of(Process::Actor(i))?,
         ]
@@ -455,7 +455,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
                             set_arg(&mut p.args, "--max-steps", &left.to_string());
                             let start_left = start_of(i).saturating_sub(*base_i);
                             set_arg(&mut p.args, "--start-steps", &start_left.to_string());
-                            set_arg(&mut p.args, "--stream", &seed_stream(status.env_steps(base.env_steps), p.restarts).to_string());
+                            set_arg(&mut p.args, "--stream", &seed_stream(false).to_string());
                         }
                     }
                 }
@@ -563,13 +563,18 @@ fn start_steps_per_native_actor(cfg: &Config, done: u64) -> u64 {
     }
 }
 
-/// The seed stream of an actor process started when the run had counted
-/// `env_steps`, after `restarts` restarts in this launch: 0 for a fresh
-/// run's first processes (reproducible), and another for every restart and
-/// resume, so that no process repeats the episodes and exploration noise of
-/// an earlier one.
-fn seed_stream(env_steps: u64, restarts: u32) -> u64 {
-    (env_steps << 8) | (restarts as u64 & 0xff)
+/// The seed stream of an actor process: 0 for a fresh run's first
+/// processes (reproducible); for a restart or a resume a random nonzero one
+/// (a crash's timing is not reproducible anyway), so that no process
+/// repeats the episodes and exploration noise of an earlier one.
+fn seed_stream(fresh: bool) -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    if fresh {
+        return 0;
+    }
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u128(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos()));
+    h.finish() | 1
 }
 
 fn set_arg(args: &mut [String], key: &str, value: &str) {

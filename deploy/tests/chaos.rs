@@ -51,10 +51,10 @@ fn a_run_killed_at_random_loses_and_doubles_nothing() {
         wait_for("the restart", Duration::from_secs(60), || pids_with(&key, who).iter().any(|p| *p != pid));
     }
     wait_for("progress", Duration::from_secs(180), || progress(&run).is_some_and(|(s, _)| s >= launcher_at));
-    let (at_kill, _) = progress(&run).unwrap();
-    assert!(at_kill < TOTAL, "the run ended before the launcher was killed: lower the schedule");
     kill(l.0.id() as i32, libc::SIGKILL);
     l.0.wait().unwrap();
+    let p = std::fs::read_to_string(run.join("progress.toml")).unwrap();
+    assert!(p.contains("finished = false"), "the run ended before the launcher was killed: lower the schedule\n{p}");
     wait_for("every child gone", Duration::from_secs(60), || pids_with(&key, "--run-id").is_empty());
     let out = Command::new(TCL).args(["launch", "--resume"]).arg(&run).arg("--quiet").output().unwrap();
     assert!(out.status.success(), "resume failed: {}", String::from_utf8_lossy(&out.stderr));
@@ -87,7 +87,9 @@ fn a_run_killed_at_random_loses_and_doubles_nothing() {
     let distinct: std::collections::HashSet<Vec<u32>> = real.iter().map(|&s| bits(s)).collect();
     assert_eq!(distinct.len() as u64, stored, "a transition is stored twice");
     let log = std::fs::read_to_string(run.join("logs/replay.log")).unwrap();
-    assert_eq!(log.matches("the insert log restored").count(), log.matches("; 0 lost;").count(), "{log}");
+    let restores = log.matches("the insert log restored").count();
+    assert!(restores >= 1, "the resumed replay restores from its log: {log}");
+    assert_eq!(restores, log.matches("; 0 lost;").count(), "{log}");
 
     // Versions never go back: each actor adopts ever newer snapshots, across
     // restarts of itself and of the learner.

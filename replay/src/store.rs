@@ -242,6 +242,12 @@ impl SequenceStore {
         if tail_open && same_episode && t.step.checked_add(1) == Some(h.step) {
             self.next[t.slot as usize] = slot as u32;
             self.prev[slot] = t.slot;
+            let last = &mut self.flags[t.slot as usize];
+            if h.flags & flags::FINAL_OBS != 0 && *last & (flags::TERMINATED | flags::TRUNCATED) == 0 {
+                // An episode cut short (a hardware driver's failed step is
+                // no transition): its last real step ends it, truncated.
+                *last |= flags::TRUNCATED;
+            }
         } else if h.flags & flags::FIRST == 0 && t.slot != NONE {
             // A mid-episode step that does not continue the tail.
             self.breaks += 1;
