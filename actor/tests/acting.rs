@@ -252,23 +252,42 @@ fn a_hardware_actor_safe_stops_its_robot_while_no_replay_takes_its_transitions()
     std::fs::remove_file(&log).ok();
 }
 
-#[test]
-fn a_step_the_driver_cut_is_never_stored_and_its_episode_ends_at_the_last_real_step() {
-    // The reference driver reports an error on the 6th step: the actor
-    // safe-stops, and that step is cut.
-    let run = format!("t-acting-cut-{}", std::process::id());
+/// One hardware actor's rig: a receiver standing in for the replay, one
+/// published snapshot of the linear policy, and the reference driver run
+/// with `args`. (Fields drop in order: ports before their transport.)
+struct Rig {
+    rx: proto::transport::TransitionReceiver,
+    tx: proto::transport::TransitionSender,
+    params: proto::transport::ParamsSubscriber,
+    _publisher: proto::transport::ParamsPublisher,
+    _t: Transport,
+    policy: Linear,
+    exec: actor::exec::ExecEnv,
+}
+
+fn hardware_rig(tag: &str, args: &[&str]) -> Rig {
+    let run = format!("t-acting-{tag}-{}", std::process::id());
     let t = Transport::open(&run, "actor-test", sizing()).unwrap();
     let rx = t.transition_receiver((2, 1)).unwrap();
-    let mut policy = Linear { w: vec![0.0; 3], state: vec![0; 1], obs_dim: 2 };
+    let policy = Linear { w: vec![0.0; 3], state: vec![0; 1], obs_dim: 2 };
     let publisher = t.params_publisher(3, policy.layout_hash()).unwrap();
     publisher.publish(1, 10, &[0.1, 0.0, 0.0]).unwrap();
     let tx = t.transition_sender(0, 3).unwrap();
     rx.publish_acks().unwrap();
-    let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
+    let params = t.params_subscriber(3, policy.layout_hash()).unwrap();
     publisher.maintain().unwrap();
     let python = actor::python::venv_python().map(|p| p.display().to_string()).unwrap_or_else(|| "python3".into());
-    let argv = vec![python, "-B".into(), actor::python::script("robot_driver.py").display().to_string(), "--error-after".into(), "5".into()];
+    let mut argv = vec![python, "-B".into(), actor::python::script("robot_driver.py").display().to_string()];
+    argv.extend(args.iter().map(|a| a.to_string()));
     let exec = actor::exec::ExecEnv::spawn_argv(argv, Default::default()).unwrap();
+    Rig { rx, tx, params, _publisher: publisher, _t: t, policy, exec }
+}
+
+#[test]
+fn a_step_the_driver_cut_is_never_stored_and_its_episode_ends_at_the_last_real_step() {
+    // The reference driver reports an error on the 6th step: the actor
+    // safe-stops, and that step is cut.
+    let Rig { rx, mut policy, tx, mut params, exec, _publisher, _t } = hardware_rig("cut", &["--error-after", "5"]);
     let handles = [exec.handle()];
     let mut envs: Vec<Box<dyn actor::Env>> = vec![Box::new(exec)];
     let mut watchdog = actor::exec::Watchdog::new(Duration::from_secs(3600));
@@ -309,20 +328,8 @@ fn a_hardware_actor_whose_snapshots_stop_safe_stops_within_the_watchdog_bound() 
     // One snapshot, then none (the learner is gone): within the watchdog's
     // 300 ms (plus a step) the robot hears a safe-stop, acting pauses, and
     // the step that was cut is no transition.
-    let run = format!("t-acting-dog-{}", std::process::id());
-    let t = Transport::open(&run, "actor-test", sizing()).unwrap();
-    let rx = t.transition_receiver((2, 1)).unwrap();
-    let mut policy = Linear { w: vec![0.0; 3], state: vec![0; 1], obs_dim: 2 };
-    let publisher = t.params_publisher(3, policy.layout_hash()).unwrap();
-    publisher.publish(1, 10, &[0.1, 0.0, 0.0]).unwrap();
-    let tx = t.transition_sender(0, 3).unwrap();
-    rx.publish_acks().unwrap();
-    let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
-    publisher.maintain().unwrap();
-    let python = actor::python::venv_python().map(|p| p.display().to_string()).unwrap_or_else(|| "python3".into());
     // A 20 ms control period, as a real robot has.
-    let argv = vec![python, "-B".into(), actor::python::script("robot_driver.py").display().to_string(), "--delay".into(), "0.02".into()];
-    let exec = actor::exec::ExecEnv::spawn_argv(argv, Default::default()).unwrap();
+    let Rig { rx, mut policy, tx, mut params, exec, _publisher, _t } = hardware_rig("dog", &["--delay", "0.02"]);
     let handle = exec.handle();
     let handles = [exec.handle()];
     let mut envs: Vec<Box<dyn actor::Env>> = vec![Box::new(exec)];
