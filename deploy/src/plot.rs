@@ -62,13 +62,17 @@ fn config_key(cfg: &proto::Config) -> BTreeMap<String, String> {
         .collect()
 }
 
-/// Run directories of the arguments: a sweep directory stands for its runs.
+/// Run directories of the arguments: a sweep directory stands for its
+/// finished runs (as its results do: a stopped run would cut the mean
+/// curve short), a run directory for itself.
 pub fn expand(paths: &[PathBuf]) -> Vec<PathBuf> {
+    let finished = |r: &Path| std::fs::read_to_string(r.join("progress.toml")).is_ok_and(|t| t.lines().any(|l| l.trim() == "finished = true"));
     let mut out = Vec::new();
     for p in paths {
         let runs = p.join("runs");
         if p.join("spec.toml").exists() && runs.is_dir() {
-            let mut v: Vec<PathBuf> = std::fs::read_dir(&runs).into_iter().flatten().flatten().map(|e| e.path()).filter(|r| r.join("config.toml").exists()).collect();
+            let mut v: Vec<PathBuf> =
+                std::fs::read_dir(&runs).into_iter().flatten().flatten().map(|e| e.path()).filter(|r| r.join("config.toml").exists() && finished(r)).collect();
             v.sort();
             out.extend(v);
         } else {
@@ -283,6 +287,20 @@ mod tests {
         std::fs::write(root.join("config.toml"), cfg.to_documented_toml()).unwrap();
         std::fs::write(root.join("eval.csv"), "time_s,env_steps,version,mean_return,std_return,success,episodes\n1,100,1,-900,1,0,5\n2,200,2,-500,1,0,5\n").unwrap();
         root
+    }
+
+    #[test]
+    fn a_sweep_directory_stands_for_its_finished_runs() {
+        let dir = std::env::temp_dir().join(format!("tcl-plot-sweep-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("runs")).unwrap();
+        std::fs::write(dir.join("spec.toml"), "").unwrap();
+        let done = fake_run(&dir.join("runs"), "done", &["run.seed=0"]);
+        let stopped = fake_run(&dir.join("runs"), "stopped", &["run.seed=1"]);
+        std::fs::write(done.join("progress.toml"), "env_steps = 200\nfinished = true\n").unwrap();
+        std::fs::write(stopped.join("progress.toml"), "env_steps = 100\nfinished = false\n").unwrap();
+        assert_eq!(expand(std::slice::from_ref(&dir)), vec![done]);
+        assert_eq!(expand(std::slice::from_ref(&stopped)), vec![stopped.clone()], "a run named itself is drawn");
     }
 
     #[test]
