@@ -311,7 +311,9 @@ fn killed_actor_replay_and_learner_are_restarted_and_training_goes_on() {
 #[test]
 fn a_replay_killed_twice_mid_run_loses_and_doubles_no_transition() {
     let dir = temp_dir("nolose");
-    let cfg = small_config(&dir, "nolose", 3000);
+    // Kills at 900 and 1800 counted steps, well before the end: counts
+    // trail the actors by what the replay has not yet made durable.
+    let cfg = small_config(&dir, "nolose", 5000);
     // Checkpoints (and new log generations) every 0.2 s: a kill lands
     // anywhere between log appends, fsyncs, checkpoints and rotations.
     let text = std::fs::read_to_string(&cfg).unwrap().replace("checkpoint_every_s = 0.5", "checkpoint_every_s = 0.2");
