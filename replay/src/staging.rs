@@ -14,8 +14,8 @@ use std::collections::VecDeque;
 #[derive(Default)]
 struct Queue {
     headers: VecDeque<TransitionHeader>,
-    /// Each transition's sender mark once it is stored.
-    marks: VecDeque<Mark>,
+    /// Per transition: its sender mark, and whether it ends its frame.
+    marks: VecDeque<(Mark, bool)>,
     data: VecDeque<f32>,
 }
 
@@ -57,7 +57,7 @@ impl Staging {
         }
         let q = &mut self.queues[a];
         q.headers.push_back(*f.header);
-        q.marks.push_back(f.mark);
+        q.marks.push_back((f.mark, f.frame_end));
         q.data.extend(f.obs);
         q.data.extend(f.action);
         q.data.extend(f.state);
@@ -71,13 +71,19 @@ impl Staging {
         let mut n = 0;
         let k = self.queues.len();
         let mut idle = 0;
-        while n < budget && self.total > 0 && idle < k {
-            let a = self.next % k;
-            self.next = (self.next + 1) % k;
+        // The actor whose frame is half taken: its rest goes first, budget
+        // or not (a frame holds at most 2 x envs_per_actor transitions).
+        let mut rest_of: Option<usize> = None;
+        while (n < budget || rest_of.is_some()) && self.total > 0 && idle < k {
+            let a = rest_of.unwrap_or_else(|| {
+                let a = self.next % k;
+                self.next = (self.next + 1) % k;
+                a
+            });
             let q = &mut self.queues[a];
             match q.headers.pop_front() {
                 Some(h) => {
-                    let mark = q.marks.pop_front().expect("one mark per header");
+                    let (mark, end) = q.marks.pop_front().expect("one mark per header");
                     self.scratch.clear();
                     self.scratch.extend(q.data.drain(..h.payload_len()));
                     let (obs, rest) = self.scratch.split_at(h.obs_dim as usize);
@@ -86,8 +92,12 @@ impl Staging {
                     self.total -= 1;
                     n += 1;
                     idle = 0;
+                    rest_of = if end { None } else { Some(a) };
                 }
-                None => idle += 1,
+                None => {
+                    rest_of = None;
+                    idle += 1;
+                }
             }
         }
         n
@@ -106,7 +116,7 @@ mod tests {
         // Actor 0 floods, actor 1 sends two.
         for (actor, step) in [(0, 0), (0, 1), (0, 2), (0, 3), (1, 0), (1, 1)] {
             let h = TransitionHeader { actor, step, obs_dim: 2, act_dim: 1, ..Default::default() };
-            s.push(&Frame { header: &h, obs: &obs, action: &act, state: &[], mark: Mark { sender: 1, next: step + 1 } });
+            s.push(&Frame { header: &h, obs: &obs, action: &act, state: &[], mark: Mark { sender: 1, next: step + 1 }, frame_end: true });
         }
         let mut got = Vec::new();
         assert_eq!(s.pop_fair(4, |h, _, _, _, m| got.push((h.actor, h.step, m.next))), 4);
@@ -118,10 +128,25 @@ mod tests {
     }
 
     #[test]
+    fn a_frame_is_taken_whole_whatever_the_budget() {
+        // Actor 0's frame 7 holds two transitions (a step and its final
+        // observation): a budget of 1 still takes both, never half.
+        let mut s = Staging::new(100);
+        for (actor, step, next, end) in [(0, 5, 7, false), (0, 6, 8, true), (1, 0, 1, true)] {
+            let h = TransitionHeader { actor, step, obs_dim: 1, ..Default::default() };
+            s.push(&Frame { header: &h, obs: &[0.0], action: &[], state: &[], mark: Mark { sender: 1, next }, frame_end: end });
+        }
+        let mut got = Vec::new();
+        assert_eq!(s.pop_fair(1, |h, _, _, _, m| got.push((h.actor, h.step, m.next))), 2);
+        assert_eq!(got, vec![(0, 5, 7), (0, 6, 8)]);
+        assert_eq!(s.len(), 1);
+    }
+
+    #[test]
     fn room_is_bounded() {
         let mut s = Staging::new(2);
         let h = TransitionHeader { obs_dim: 1, ..Default::default() };
-        let f = Frame { header: &h, obs: &[1.0], action: &[], state: &[], mark: Mark::default() };
+        let f = Frame { header: &h, obs: &[1.0], action: &[], state: &[], mark: Mark::default(), frame_end: true };
         s.push(&f);
         assert!(s.has_room());
         s.push(&f);

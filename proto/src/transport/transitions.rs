@@ -531,6 +531,9 @@ pub struct Frame<'a> {
     /// Where its sender's acknowledgement may move once this transition
     /// is stored: frames below `mark.next` are then complete.
     pub mark: Mark,
+    /// The last transition of its frame: a store takes a frame whole, so
+    /// that no checkpoint holds part of one (its resend would double it).
+    pub frame_end: bool,
 }
 
 /// The replay's end of `transitions`.
@@ -604,7 +607,7 @@ impl TransitionReceiver {
                     None => {
                         let (h, obs, action, state) = wire::split_record(f, rec);
                         let mark = Mark { sender: f.sender, next: if i == last { f.seq.saturating_add(1) } else { f.seq } };
-                        accept(Frame { header: &h, obs, action, state, mark });
+                        accept(Frame { header: &h, obs, action, state, mark, frame_end: i == last });
                     }
                 }
             }
