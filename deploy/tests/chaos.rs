@@ -15,25 +15,16 @@ use std::time::Duration;
 
 const TOTAL: u64 = 8000;
 
-/// SplitMix64: the schedule's random numbers.
-fn next(s: &mut u64) -> u64 {
-    *s = s.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    let mut z = *s;
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
 #[test]
 fn a_run_killed_at_random_loses_and_doubles_nothing() {
     let seed: u64 = std::env::var("TCL_CHAOS_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
     println!("chaos seed {seed} (TCL_CHAOS_SEED)");
-    let mut rng = seed;
+    let mut rng = proto::rng::Rng::seed_from(seed);
     let victims = [" --actor 0", " --actor 1", " replay ", " learner "];
     // Five kills, one in each 900-step stretch from 500 on (a restart takes
     // a few hundred steps of the others), then the launcher's near 6000.
-    let schedule: Vec<(u64, &str)> = (0..5).map(|k| (500 + 900 * k + next(&mut rng) % 600, victims[(next(&mut rng) % 4) as usize])).collect();
-    let launcher_at = 5600 + next(&mut rng) % 400;
+    let schedule: Vec<(u64, &str)> = (0..5).map(|k| (500 + 900 * k + rng.next_u64() % 600, victims[(rng.next_u64() % 4) as usize])).collect();
+    let launcher_at = 5600 + rng.next_u64() % 400;
     println!("schedule: {schedule:?}, then the launcher at {launcher_at}");
 
     let dir = temp_dir("chaos");
@@ -83,9 +74,7 @@ fn a_run_killed_at_random_loses_and_doubles_nothing() {
     // doubled frame breaks its stream, and no transition (continuous
     // observations and actions) is stored twice.
     assert_eq!(r.store.breaks(), 0, "a lost or doubled step breaks its stream");
-    let bits = |s: usize| r.store.obs_at(s).iter().chain(r.store.action_at(s)).map(|x| x.to_bits()).collect::<Vec<u32>>();
-    let distinct: std::collections::HashSet<Vec<u32>> = real.iter().map(|&s| bits(s)).collect();
-    assert_eq!(distinct.len() as u64, stored, "a transition is stored twice");
+    assert_stored_once(&r.store, &real);
     let log = std::fs::read_to_string(run.join("logs/replay.log")).unwrap();
     let restores = log.matches("the insert log restored").count();
     assert!(restores >= 1, "the resumed replay restores from its log: {log}");

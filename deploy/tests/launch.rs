@@ -332,16 +332,13 @@ fn a_replay_killed_twice_mid_run_loses_and_doubles_no_transition() {
     let progress = std::fs::read_to_string(run.join("progress.toml")).unwrap();
     let steps: u64 = progress.lines().find_map(|l| l.strip_prefix("env_steps = ")).unwrap().parse().unwrap();
     let r = replay::checkpoint::load(&run.join("checkpoints/replay.ckpt"), None, None).unwrap();
-    let finals = (0..r.store.len()).filter(|&s| r.store.step_at(s).1 & proto::wire::flags::FINAL_OBS != 0).count() as u64;
     // Every counted env step stored, each episode's final observation too
     // (an actor may store a step more than it counted), and nothing twice:
     // no stream break, no transition stored twice.
     let real: Vec<usize> = (0..r.store.len()).filter(|&s| r.store.step_at(s).1 & proto::wire::flags::FINAL_OBS == 0).collect();
     assert!(real.len() as u64 >= steps && real.len() as u64 <= steps + 2, "{} transitions stored for {steps} env steps", real.len());
     assert_eq!(r.store.breaks(), 0, "a lost or doubled step breaks its stream");
-    let bits = |s: usize| r.store.obs_at(s).iter().chain(r.store.action_at(s)).map(|x| x.to_bits()).collect::<Vec<u32>>();
-    let distinct: std::collections::HashSet<Vec<u32>> = real.iter().map(|&s| bits(s)).collect();
-    assert_eq!(distinct.len(), real.len(), "a transition is stored twice ({finals} finals)");
+    assert_stored_once(&r.store, &real);
     let log = std::fs::read_to_string(run.join("logs/replay.log")).unwrap();
     // (A replay killed before its first fsync restored nothing and says nothing.)
     let restores = log.matches("the insert log restored").count();

@@ -86,3 +86,13 @@ pub fn run_dirs(dir: &Path, prefix: &str) -> Vec<PathBuf> {
     v.sort();
     v
 }
+
+/// No two of the stored transitions at `slots` are the same (observation
+/// and action bit for bit: continuous values repeat only when a transition
+/// was stored twice).
+pub fn assert_stored_once(store: &replay::SequenceStore, slots: &[usize]) {
+    let bits = |s: usize| store.obs_at(s).iter().chain(store.action_at(s)).map(|x| x.to_bits()).collect::<Vec<u32>>();
+    let distinct: std::collections::HashSet<Vec<u32>> = slots.iter().map(|&s| bits(s)).collect();
+    assert_eq!(distinct.len(), slots.len(), "a transition is stored twice");
+}
+
