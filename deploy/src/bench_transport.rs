@@ -91,6 +91,7 @@ fn sizing(max_actors: usize, subscribers: usize) -> Sizing {
         transition_buffer: 4096,
         stall_timeout: Duration::from_secs(5),
         resend_bytes: 64 << 20,
+        resend_after: Duration::from_secs(1),
     }
 }
 

@@ -9,6 +9,7 @@ use crate::progress::StatusBar;
 use crate::rundir::{Progress, RunDir};
 use crate::tensorboard::EventWriter;
 use crate::serve;
+use crate::supervise::{actor_args, backoff, seed_stream, set_arg, spawn, stop_child, Supervised};
 use anyhow::{bail, Context, Result};
 use proto::transport::{Sizing, Transport};
 use proto::metrics::{LaunchMetrics, RoleLabel};
@@ -16,9 +17,8 @@ use proto::plan::Process;
 use proto::report::{ReplayReport, Report, ReportError, UpdateReport};
 use proto::Config;
 use std::collections::{HashMap, VecDeque};
-use std::io::{BufRead, BufReader, IsTerminal, Write};
+use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
-use std::process::{Child, Stdio};
 use std::sync::atomic::Ordering;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -40,15 +40,6 @@ pub struct LaunchCmd {
     /// No progress bar (one status line every 10 s instead).
     #[arg(long)]
     quiet: bool,
-}
-
-struct Supervised {
-    role: Process,
-    args: Vec<String>,
-    child: Option<Child>,
-    restarts: u32,
-    next_start: Instant,
-    finished: bool,
 }
 
 /// What the launcher knows of the run, from the children's report lines.
@@ -209,53 +200,6 @@ fn write_row(csv: &mut std::fs::File, t: f64, steps: u64, s: &Status, base: &Pro
     Ok(())
 }
 
-/// Starts a child; its stdout lines go to `lines` from a reader thread,
-/// whose handle is returned with it.
-fn spawn(role: Process, args: &[String], run: &RunDir, lines: &mpsc::Sender<(Process, String)>) -> Result<(Child, std::thread::JoinHandle<()>)> {
-    let log = std::fs::OpenOptions::new().create(true).append(true).open(run.logs().join(format!("{}.log", role.name())))?;
-    let mut cmd = serve::child_tcl()?;
-    cmd.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(log);
-    let mut child = cmd.spawn().with_context(|| format!("start {}", role.name()))?;
-    let out = child.stdout.take().unwrap();
-    let tx = lines.clone();
-    let mut log_out = std::fs::OpenOptions::new().create(true).append(true).open(run.logs().join(format!("{}.out", role.name())))?;
-    let reader = std::thread::spawn(move || {
-        for line in BufReader::new(out).lines().map_while(Result::ok) {
-            let _ = writeln!(log_out, "{line}");
-            if tx.send((role, line)).is_err() {
-                break;
-            }
-        }
-    });
-    Ok((child, reader))
-}
-
-fn signal(child: &Child, sig: i32) {
-    // SAFETY: plain kill(2) on our own child's pid.
-    unsafe { libc::kill(child.id() as i32, sig) };
-}
-
-/// Sends SIGTERM and waits up to `grace` (2 s once a second Ctrl-C forced
-/// the stop), then SIGKILL.
-fn stop_child(s: &mut Supervised, grace: Duration) {
-    if let Some(mut c) = s.child.take() {
-        signal(&c, libc::SIGTERM);
-        let start = Instant::now();
-        loop {
-            if let Ok(Some(_)) = c.try_wait() {
-                return;
-            }
-            let limit = if serve::forced() { grace.min(FORCED_GRACE) } else { grace };
-            if start.elapsed() >= limit {
-                let _ = c.kill();
-                let _ = c.wait();
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
 /// The free /metrics ports of a run's processes (`metrics.base_port = 0`).
 #[derive(Default)]
 struct PortPlan {
@@ -300,13 +244,6 @@ impl PortPlan {
 /// Seconds between two TensorBoard scalar records.
 const TB_EVERY: Duration = Duration::from_secs(2);
 
-/// The most a child is waited for once the stop was forced.
-const FORCED_GRACE: Duration = Duration::from_secs(2);
-
-fn backoff(restarts: u32) -> Duration {
-    Duration::from_millis((500u64 << restarts.min(6)).min(30_000))
-}
-
 /// Runs a whole training; returns the run directory.
 pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) -> Result<PathBuf> {
     let stop = serve::stop_flag();
@@ -340,11 +277,13 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     let config = run.config().to_string_lossy().into_owned();
     let ckpt = run.checkpoints().to_string_lossy().into_owned();
     let remaining = if cfg.actor.total_env_steps == 0 { 0 } else { cfg.actor.total_env_steps.saturating_sub(base.env_steps).max(1) };
-    let all_actors = (cfg.env.actors + cfg.env.exec_actors.len()).max(1) as u64;
+    let all_actors = cfg.all_actors().max(1) as u64;
     let per_actor = remaining.div_ceil(all_actors);
     let per_actor_start = start_steps_per_native_actor(&cfg, base.env_steps);
     // The random phase of an actor id (hardware actors have none).
     let start_of = |i: u32| if (i as usize) < cfg.env.actors { per_actor_start } else { 0 };
+    // Joined hosts (remote.hosts): their actors, the control board, the tunnel.
+    let mut hosts = crate::hosts::Hosts::open(&cfg, &run_id, Sizing::from_config(&cfg), per_actor, per_actor_start)?;
     // metrics.base_port = 0: a free port per process, passed to it and
     // recorded for Prometheus' file-based discovery.
     let free_ports = cfg.metrics.enabled && cfg.metrics.base_port == 0;
@@ -359,32 +298,29 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     };
     let common = |sub: &str| vec![sub.to_string(), "--config".into(), config.clone(), "--run-id".into(), run_id.clone()];
     let mut procs = vec![
-        Supervised { role: Process::Replay, args: [common("replay"), vec!["--checkpoint".into(), run.replay_checkpoint().to_string_lossy().into()], port_of(Process::Replay)?].concat(), child: None, restarts: 0, next_start: Instant::now(), finished: false },
-        Supervised { role: Process::Learner, args: [common("learner"), vec!["--checkpoint-dir".into(), ckpt.clone()], port_of(Process::Learner)?].concat(), child: None, restarts: 0, next_start: Instant::now(), finished: false },
+        Supervised::new(Process::Replay, [common("replay"), vec!["--checkpoint".into(), run.replay_checkpoint().to_string_lossy().into()], port_of(Process::Replay)?].concat()),
+        Supervised::new(Process::Learner, [common("learner"), vec!["--checkpoint-dir".into(), ckpt.clone()], port_of(Process::Learner)?].concat()),
     ];
     for i in 0..cfg.env.actors as u32 {
-        let mut a = [
-            common("actor"),
-            vec!["--actor".into(), i.to_string(), "--max-steps".into(), per_actor.to_string(), "--start-steps".into(), per_actor_start.to_string(), "--stream".into(), seed_stream(resumed.is_none()).to_string()],
-            port_of(Process::Actor(i))?,
-        ]
-        .concat();
+        let mut a = [actor_args(&common("actor"), i, per_actor, per_actor_start, seed_stream(resumed.is_none())), port_of(Process::Actor(i))?].concat();
         if i == 0 {
             a.push("--eval".into());
         }
-        procs.push(Supervised { role: Process::Actor(i), args: a, child: None, restarts: 0, next_start: Instant::now(), finished: false });
+        procs.push(Supervised::new(Process::Actor(i), a));
     }
     // Hardware actors (PLUGIN.md) take the ids after the native ones.
     for (k, cmd) in cfg.env.exec_actors.iter().enumerate() {
         let i = (cfg.env.actors + k) as u32;
-        let a = [
-            common("actor"),
-            vec!["--actor".into(), i.to_string(), "--max-steps".into(), per_actor.to_string(), "--start-steps".into(), start_of(i).to_string(), "--stream".into(), seed_stream(resumed.is_none()).to_string()],
-            vec!["--env".into(), format!("{}{cmd}", actor::exec::TASK_PREFIX)],
-            port_of(Process::Actor(i))?,
-        ]
-        .concat();
-        procs.push(Supervised { role: Process::Actor(i), args: a, child: None, restarts: 0, next_start: Instant::now(), finished: false });
+        let a = [actor_args(&common("actor"), i, per_actor, start_of(i), seed_stream(resumed.is_none())), vec!["--env".into(), format!("{}{cmd}", actor::exec::TASK_PREFIX)], port_of(Process::Actor(i))?].concat();
+        procs.push(Supervised::new(Process::Actor(i), a));
+    }
+    if hosts.is_some() {
+        procs.push(Supervised::new(Process::Tunnel, [common("tunnel"), vec!["--listen".into(), cfg.remote.listen.clone()], port_of(Process::Tunnel)?].concat()));
+        let joins = crate::hosts::Hosts::join_commands(&cfg, &run_id, &config);
+        std::fs::write(run.root.join("join.txt"), joins.join("\n") + "\n")?;
+        for j in &joins {
+            eprintln!("tcl launch: on the other host: {j}");
+        }
     }
     let (tx, rx) = mpsc::channel::<(Process, String)>();
     let mut status = Status { base_steps: base.env_steps, ..Status::default() };
@@ -416,7 +352,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     let start = Instant::now();
     let mut last_row = Instant::now();
     let tty = std::io::stderr().is_terminal() && !quiet;
-    eprintln!("tcl launch: run {} (id {run_id}), {} actors + {} hardware, task {}", run.root.display(), cfg.env.actors, cfg.env.exec_actors.len(), cfg.env.task);
+    eprintln!("tcl launch: run {} (id {run_id}), {} actors + {} hardware + {} on other hosts, task {}", run.root.display(), cfg.env.actors, cfg.env.exec_actors.len(), cfg.remote.actors(), cfg.env.task);
     let mut bar = StatusBar::new(cfg.actor.total_env_steps, base.env_steps, tty);
     let mut done_at: Option<Instant> = None;
     let mut readers = Vec::new();
@@ -426,7 +362,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         // Start or restart what is not running.
         for p in procs.iter_mut() {
             if p.child.is_none() && !p.finished && Instant::now() >= p.next_start {
-                let (child, reader) = spawn(p.role, &p.args, &run, &tx)?;
+                let (child, reader) = spawn(p.role, &p.args, &run.logs(), &tx)?;
                 p.child = Some(child);
                 readers.push(reader);
             }
@@ -461,8 +397,19 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
                 }
             }
         }
-        // Reports.
-        while let Ok((role, line)) = rx.try_recv() {
+        // Reports: the children's, then the joined hosts'.
+        let mut remote_lines = Vec::new();
+        if let Some(h) = hosts.as_mut() {
+            h.poll(|i, line| remote_lines.push((Process::Actor(i), line.to_string())))?;
+            for p in h.progress.values() {
+                status.saw_steps(p.actor, p.steps);
+                if p.version > 0 {
+                    status.actor_version.insert(p.actor, p.version);
+                }
+            }
+        }
+        let local_lines: Vec<_> = rx.try_iter().collect();
+        for (role, line) in local_lines.into_iter().chain(remote_lines) {
             status.absorb(role, &line, &mut |e| record_eval(&e, &m, &mut tb, &mut eval_csv, start.elapsed().as_secs_f64() + base.wall_s))?;
         }
         let steps = status.env_steps(base.env_steps);
@@ -495,7 +442,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             status.last_eval.map(|e| format!("{:.1}", e.1)).unwrap_or_else(|| "-".into())
         );
         bar.update(steps, &line);
-        let actors_done = cfg.env.actors + cfg.env.exec_actors.len() > 0 && procs.iter().filter(|p| matches!(p.role, Process::Actor(_))).all(|p| p.finished);
+        let actors_done = cfg.all_actors() > 0 && procs.iter().filter(|p| matches!(p.role, Process::Actor(_))).all(|p| p.finished) && hosts.as_ref().is_none_or(|h| h.all_finished());
         let learner_done = procs.iter().any(|p| p.role == Process::Learner && p.finished);
         if (actors_done && cfg.actor.total_env_steps > 0) || learner_done {
             // Give the learner a moment to publish its last stats, then stop.
@@ -508,8 +455,12 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     }
     bar.finish();
     let interrupted = stop.load(Ordering::Relaxed) || fatal.is_some();
-    // Stop in order: actors (they flush to the replay), learner, replay.
-    for role_is in [|r: Process| matches!(r, Process::Actor(_)), |r: Process| r == Process::Learner, |r: Process| r == Process::Replay] {
+    // Stop in order: the joined hosts' actors, then the local ones (they
+    // flush to the replay), learner, replay, and the tunnel last.
+    if let Some(h) = hosts.as_mut() {
+        h.stop(Duration::from_secs(30))?;
+    }
+    for role_is in [|r: Process| matches!(r, Process::Actor(_)), |r: Process| r == Process::Learner, |r: Process| r == Process::Replay, |r: Process| r == Process::Tunnel] {
         for p in procs.iter_mut().filter(|p| role_is(p.role)) {
             stop_child(p, Duration::from_secs(20));
         }
@@ -556,30 +507,11 @@ fn last_error(log: &std::path::Path) -> String {
 /// only has no random phase.
 fn start_steps_per_native_actor(cfg: &Config, done: u64) -> u64 {
     let left = cfg.actor.start_steps.saturating_sub(done);
-    if cfg.env.actors == 0 {
+    let native = cfg.env.actors + cfg.remote.actors();
+    if native == 0 {
         0
     } else {
-        left.div_ceil(cfg.env.actors as u64)
-    }
-}
-
-/// The seed stream of an actor process: 0 for a fresh run's first
-/// processes (reproducible); for a restart or a resume a random nonzero one
-/// (a crash's timing is not reproducible anyway), so that no process
-/// repeats the episodes and exploration noise of an earlier one.
-fn seed_stream(fresh: bool) -> u64 {
-    use std::hash::{BuildHasher, Hasher};
-    if fresh {
-        return 0;
-    }
-    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
-    h.write_u128(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos()));
-    h.finish() | 1
-}
-
-fn set_arg(args: &mut [String], key: &str, value: &str) {
-    if let Some(i) = args.iter().position(|a| a == key) {
-        args[i + 1] = value.to_string();
+        left.div_ceil(native as u64)
     }
 }
 

@@ -16,7 +16,10 @@
 //!   `collect`: `tcl collect`, a trained policy's rollouts as a dataset.
 //! - `cmd_config`, `cmd_env`: `tcl config`, `tcl env`.
 //! - `bench_transport`, `bench_replay`, `bench_learner`: `tcl bench transport | replay | learner`.
-//! - `serve`: the stop flag and the `/metrics` endpoint.
+//! - `serve`: the stop flag and the `/metrics` endpoint; `supervise`:
+//!   starting, restarting and stopping child processes.
+//! - `tunnel`: `tcl tunnel`, the iceoryx2 link tunnel over Zenoh; `join`:
+//!   `tcl join`, a host's actors for a run on another host.
 
 mod bench_learner;
 mod bench_replay;
@@ -29,6 +32,7 @@ mod cmd_learner;
 mod cmd_replay;
 mod eval;
 mod exit;
+mod hosts;
 mod launch;
 mod metadata;
 mod plan;
@@ -38,8 +42,11 @@ mod probe;
 mod progress;
 mod rundir;
 mod serve;
+mod supervise;
 mod sweep;
 mod tensorboard;
+mod tunnel;
+mod join;
 
 use clap::{Parser, Subcommand};
 
@@ -76,6 +83,10 @@ enum Cmd {
     Plot(plot::PlotCmd),
     /// The sequence replay server (started by `tcl launch`, or by hand).
     Replay(cmd_replay::ReplayCmd),
+    /// The link tunnel to other hosts over Zenoh (started by `tcl launch` and `tcl join`).
+    Tunnel(tunnel::TunnelCmd),
+    /// Run this host's share of a running run's actors (`remote.hosts`), linked to the learner host.
+    Join(join::JoinCmd),
     /// Benchmarks (not tests): measured side by side with a baseline.
     #[command(subcommand)]
     Bench(BenchCmd),
@@ -106,6 +117,8 @@ fn main() {
         Cmd::Config(c) => c.run(),
         Cmd::Env(c) => c.run(),
         Cmd::Replay(c) => c.run(),
+        Cmd::Tunnel(c) => c.run(),
+        Cmd::Join(c) => c.run(),
         Cmd::Launch(c) => c.run(),
         Cmd::Actor(c) => c.run(),
         Cmd::Learner(c) => c.run(),

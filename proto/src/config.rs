@@ -367,6 +367,22 @@ section! {
         stall_timeout_ms: u64 = 2000u64, Rule::Range(1.0, 3.6e6);
         /// MiB of sent frames each actor keeps until the replay has made them durable, to resend after a replay restart; a full buffer applies backpressure (never drops).
         resend_buffer_mb: usize = 64usize, Rule::Range(1.0, 65536.0);
+        /// Milliseconds a sent frame may stay untaken, the replay taking nothing more of its actor meanwhile, before the actor takes it as lost on the way (a link tunnel) and sends again from it.
+        resend_after_ms: u64 = 1000u64, Rule::Range(10.0, 3.6e6);
+    }
+}
+
+section! {
+    /// Actors on other hosts (`tcl join`), linked to this one by the iceoryx2 link tunnel over Zenoh.
+    Remote = "remote" {
+        /// Zenoh endpoint the learner host's tunnel listens on, e.g. "tcp/0.0.0.0:7447"; empty = no tunnel (every actor local).
+        listen: String = "", Rule::Any;
+        /// Other hosts as "name:actors", e.g. ["cpu-a:4"]; host k runs the actor ids after the local and hardware ones and those of the hosts before it.
+        hosts: Vec<String> = Vec::<String>::new(), Rule::Any;
+        /// Milliseconds between the tunnel's looks for new local data (remote data and local events wake it at once).
+        poll_ms: u64 = 2u64, Rule::Range(1.0, 10000.0);
+        /// Seconds `tcl join` waits for the link and the run before it gives up with an error.
+        join_timeout_s: f64 = 30.0, Rule::Range(0.1, 1e6);
     }
 }
 
@@ -390,6 +406,7 @@ pub struct Config {
     pub replay: Replay,
     pub learner: Learner,
     pub transport: Transport,
+    pub remote: Remote,
     pub metrics: Metrics,
 }
 
@@ -404,7 +421,76 @@ impl Learner {
     }
 }
 
+/// One other host of `remote.hosts`: its name and how many actors it runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RemoteHost {
+    pub name: String,
+    pub actors: usize,
+}
+
+impl Remote {
+    /// The hosts of `remote.hosts`, in order.
+    pub fn host_list(&self) -> Vec<RemoteHost> {
+        self.hosts.iter().filter_map(|h| parse_host(h).ok()).collect()
+    }
+
+    /// Actors on other hosts, all together.
+    pub fn actors(&self) -> usize {
+        self.host_list().iter().map(|h| h.actors).sum()
+    }
+
+    fn check_hosts(&self) -> Result<(), ConfigError> {
+        let invalid = |value: String, allowed: String| Err(ConfigError::Invalid { key: "remote.hosts".into(), value, allowed });
+        let mut seen = std::collections::HashSet::new();
+        for h in &self.hosts {
+            let host = match parse_host(h) {
+                Ok(host) => host,
+                Err(why) => return invalid(format!("{h:?}"), why),
+            };
+            if !seen.insert(host.name.clone()) {
+                return invalid(format!("{h:?}"), format!("each host once (\"{}\" is named twice)", host.name));
+            }
+        }
+        if !self.hosts.is_empty() && self.listen.trim().is_empty() {
+            return Err(ConfigError::Invalid { key: "remote.listen".into(), value: "\"\"".into(), allowed: "a Zenoh endpoint such as \"tcp/0.0.0.0:7447\" when remote.hosts names hosts".into() });
+        }
+        Ok(())
+    }
+}
+
+fn parse_host(h: &str) -> Result<RemoteHost, String> {
+    let why = || "\"name:actors\" with a name of 1-64 chars of [A-Za-z0-9_.-] and 1-256 actors".to_string();
+    let (name, n) = h.rsplit_once(':').ok_or_else(why)?;
+    let actors: usize = n.trim().parse().map_err(|_| why())?;
+    if !is_name(name) || !(1..=256).contains(&actors) {
+        return Err(why());
+    }
+    Ok(RemoteHost { name: name.to_string(), actors })
+}
+
 impl Config {
+    /// A hash of every value: the hosts of one run must agree on it.
+    pub fn fingerprint(&self) -> u64 {
+        crate::wire::text_hash(&toml::to_string(self).unwrap_or_default())
+    }
+
+    /// Actor ids of every host together: local, hardware, then remote.
+    pub fn all_actors(&self) -> usize {
+        self.env.actors + self.env.exec_actors.len() + self.remote.actors()
+    }
+
+    /// The first actor id of remote host `name` and its actor count.
+    pub fn remote_actor_ids(&self, name: &str) -> Option<std::ops::Range<usize>> {
+        let mut first = self.env.actors + self.env.exec_actors.len();
+        for h in self.remote.host_list() {
+            if h.name == name {
+                return Some(first..first + h.actors);
+            }
+            first += h.actors;
+        }
+        None
+    }
+
     /// Reads, parses and validates a TOML file.
     pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
         let text = std::fs::read_to_string(path)
@@ -430,6 +516,8 @@ impl Config {
         self.replay.validate()?;
         self.learner.validate()?;
         self.transport.validate()?;
+        self.remote.validate()?;
+        self.remote.check_hosts()?;
         self.metrics.validate()?;
         let window = self.learner.l1 + self.learner.l2 + self.replay.burn_in;
         if self.replay.min_size < window {
@@ -441,7 +529,7 @@ impl Config {
                 ),
             });
         }
-        if self.env.actors == 0 && self.env.exec_actors.is_empty() && (self.replay.dataset.is_empty() || self.learner.max_updates == 0) {
+        if self.all_actors() == 0 && (self.replay.dataset.is_empty() || self.learner.max_updates == 0) {
             return Err(ConfigError::Invalid {
                 key: "env.actors".into(),
                 value: "0".into(),
@@ -460,7 +548,7 @@ impl Config {
             if algo.on_policy() {
                 return refuse(format!("zero for the on-policy learner.algo = {algo} (its windows start at an episode's first step)"));
             }
-            if self.env.actors == 0 && self.env.exec_actors.is_empty() {
+            if self.all_actors() == 0 {
                 return refuse("zero for an offline run (a dataset carries no acting state)".into());
             }
         }
@@ -581,6 +669,7 @@ impl Config {
             (Replay::KEY, self.replay.fields()),
             (Learner::KEY, self.learner.fields()),
             (Transport::KEY, self.transport.fields()),
+            (Remote::KEY, self.remote.fields()),
             (Metrics::KEY, self.metrics.fields()),
         ]
     }
@@ -613,6 +702,39 @@ mod tests {
         c.validate().unwrap();
         let shown = c.to_documented_toml();
         assert_eq!(parse(&shown).unwrap(), c);
+        // Every section is shown: one whose values differ from the defaults too.
+        let mut c = Config::default();
+        c.remote.listen = "tcp/0.0.0.0:7447".into();
+        c.remote.hosts = vec!["cpu-a:2".into()];
+        c.transport.resend_after_ms = 50;
+        assert_eq!(parse(&c.to_documented_toml()).unwrap(), c);
+    }
+
+    #[test]
+    fn remote_hosts_take_the_actor_ids_after_the_local_ones_and_bad_ones_are_named() {
+        let mut c = Config::default();
+        c.env.actors = 2;
+        c.env.exec_actors = vec!["python3 d.py".into()];
+        c.remote.listen = "tcp/0.0.0.0:7447".into();
+        c.remote.hosts = vec!["a:2".into(), "b:3".into()];
+        c.validate().unwrap();
+        assert_eq!(c.all_actors(), 8);
+        assert_eq!(c.remote_actor_ids("a"), Some(3..5));
+        assert_eq!(c.remote_actor_ids("b"), Some(5..8));
+        assert_eq!(c.remote_actor_ids("c"), None);
+        c.env.actors = 0;
+        c.env.exec_actors.clear();
+        c.validate().expect("remote actors only: an online run");
+        for bad in ["a", "a:0", "a:x", "a/b:1", "a:300"] {
+            c.remote.hosts = vec![bad.into()];
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("remote.hosts") && e.contains(bad), "{e}");
+        }
+        c.remote.hosts = vec!["a:1".into(), "a:2".into()];
+        assert!(c.validate().unwrap_err().to_string().contains("named twice"));
+        c.remote.hosts = vec!["a:1".into()];
+        c.remote.listen.clear();
+        assert!(c.validate().unwrap_err().to_string().contains("remote.listen"));
     }
 
     #[test]

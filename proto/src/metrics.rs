@@ -94,8 +94,7 @@ process_metrics! {
         sampled_batches: Counter = "Batches sent to the learner",
         sampled_transitions: Counter = "Window steps sent to the learner",
         stream_breaks: Gauge = "Steps that did not continue their stream",
-        transport_gaps: Gauge = "Frames missing between consecutive frames of a sender",
-        frames_dropped: Family<ReasonLabel, Counter> = "Frames dropped on arrival, by reason (duplicate: a resend of a frame already taken; stale: addressed to an earlier replay instance, so its sender resends it)",
+        frames_dropped: Family<ReasonLabel, Counter> = "Frames dropped on arrival, by reason (duplicate: a resend of a frame already taken; stale: addressed to an earlier replay instance, so its sender resends it; gap: frames before it never arrived, as over a lossy link, so its sender resends from the first missing one)",
         log_bytes: Gauge = "Bytes in the insert log's current generation (since the last checkpoint)",
         log_sync_seconds: GaugeF = "Duration of the last fsync of the insert log",
         log_errors: Counter = "Insert-log writes, fsyncs or new generations that failed (nothing after is acknowledged until a checkpoint starts a new log)",
@@ -161,6 +160,26 @@ impl ActorMetrics {
             }
             _ => {}
         }
+    }
+}
+
+/// Label of per-service series.
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ServiceLabel {
+    pub service: String,
+}
+
+process_metrics! {
+    /// The link tunnel to other hosts (`tcl tunnel`).
+    pub struct TunnelMetrics ("tcl_tunnel") {
+        frames_out: Family<ServiceLabel, Counter> = "Frames (samples and notifications) sent to the other hosts, by service",
+        frames_in: Family<ServiceLabel, Counter> = "Frames received from the other hosts, by service",
+        sent_bytes: Family<ServiceLabel, Counter> = "Bytes sent to the other hosts, by service",
+        received_bytes: Family<ServiceLabel, Counter> = "Bytes received from the other hosts, by service",
+        link_up: Gauge = "1 while a Zenoh session to another host is connected",
+        peers: Gauge = "Zenoh sessions of other hosts connected",
+        link_downs: Counter = "Times every other host's session was lost",
+        propagation_errors: Counter = "Propagation rounds in which a bridge failed",
     }
 }
 

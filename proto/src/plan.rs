@@ -16,7 +16,12 @@ pub enum Process {
     Replay,
     Learner,
     Actor(u32),
+    /// The link tunnel to other hosts (`tcl tunnel`).
+    Tunnel,
 }
+
+/// The tunnel's /metrics port above `metrics.base_port` (after any actor's).
+pub const TUNNEL_PORT_OFFSET: u16 = 1000;
 
 impl Process {
     /// Its name in logs and metrics labels (`replay`, `actor-3`, ...).
@@ -26,6 +31,7 @@ impl Process {
             Process::Replay => "replay".into(),
             Process::Learner => "learner".into(),
             Process::Actor(i) => format!("actor-{i}"),
+            Process::Tunnel => "tunnel".into(),
         }
     }
 
@@ -36,6 +42,7 @@ impl Process {
             Process::Replay => 1,
             Process::Learner => 2,
             Process::Actor(i) => 3 + i as u16,
+            Process::Tunnel => TUNNEL_PORT_OFFSET,
         }
     }
 }

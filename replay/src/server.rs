@@ -347,9 +347,9 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
         metrics.size.set(replay.store.len() as i64);
         metrics.inserted.inner().store(replay.store.inserted(), Ordering::Relaxed);
         metrics.stream_breaks.set(replay.store.breaks() as i64);
-        metrics.transport_gaps.set(rx.gaps() as i64);
         metrics.frames_dropped.get_or_create(&ReasonLabel { reason: "duplicate" }).inner().store(rx.duplicates(), Ordering::Relaxed);
         metrics.frames_dropped.get_or_create(&ReasonLabel { reason: "stale" }).inner().store(rx.stale(), Ordering::Relaxed);
+        metrics.frames_dropped.get_or_create(&ReasonLabel { reason: "gap" }).inner().store(rx.gaps(), Ordering::Relaxed);
         if last_report.elapsed() >= REPORT_EVERY {
             last_report = Instant::now();
             if let Some(q) = &replay.episodes {

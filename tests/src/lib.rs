@@ -18,6 +18,7 @@ pub fn test_sizing() -> Sizing {
         transition_buffer: 256,
         stall_timeout: Duration::from_millis(500),
         resend_bytes: 16 << 20,
+        resend_after: Duration::from_secs(1),
     }
 }
 

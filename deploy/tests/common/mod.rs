@@ -1,6 +1,7 @@
 //! Helpers shared by the `tcl` process tests.
 #![allow(dead_code)]
 
+pub mod netns;
 pub mod run;
 
 use std::process::Child;

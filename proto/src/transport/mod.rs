@@ -36,10 +36,12 @@
 //! that uses it.
 
 mod batches;
+pub mod domain;
 mod error;
 pub mod outbox;
 mod params;
 pub mod receipts;
+pub mod remote;
 mod role_lock;
 mod transitions;
 
@@ -72,14 +74,17 @@ pub struct Sizing {
     pub stall_timeout: Duration,
     /// Bytes of sent frames each sender keeps until acknowledged.
     pub resend_bytes: usize,
+    /// How long sent frames may stay untaken before they count as lost.
+    pub resend_after: Duration,
 }
 
 impl Sizing {
     pub fn from_config(cfg: &Config) -> Sizing {
         let t = &cfg.transport;
-        let actors = cfg.env.actors + cfg.env.exec_actors.len();
+        let actors = cfg.all_actors();
         let max_publishers = (actors + t.spare_publishers).max(1);
-        let max_param_subscribers = (actors + t.spare_subscribers).max(1);
+        // + 1: a link tunnel's port on each service it mirrors.
+        let max_param_subscribers = (actors + t.spare_subscribers).max(1) + 1;
         Sizing {
             max_publishers,
             max_param_subscribers,
@@ -88,6 +93,7 @@ impl Sizing {
             transition_buffer: t.transition_buffer,
             stall_timeout: Duration::from_millis(t.stall_timeout_ms),
             resend_bytes: t.resend_buffer_mb << 20,
+            resend_after: Duration::from_millis(t.resend_after_ms),
         }
     }
 }
@@ -154,6 +160,7 @@ impl Transport {
             .try_into()
             .map_err(|e| TransportError::Node { name: name.clone(), msg: err_string(e) })?;
         let node = NodeBuilder::new()
+            .config(domain::iceoryx_config())
             .name(&node_name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
@@ -182,7 +189,7 @@ impl Transport {
         iceoryx2::prelude::set_log_level(LogLevel::Error);
         let prefix = format!("tcl/{run_id}/");
         let mut n = 0;
-        let _ = Node::<ipc::Service>::list(iceoryx2::config::Config::global_config(), |state| {
+        let _ = Node::<ipc::Service>::list(domain::iceoryx_config(), |state| {
             let name = match &state {
                 NodeState::Alive(v) => v.details().as_ref().map(|d| d.name().as_str().to_string()),
                 NodeState::Dead(v) => v.details().as_ref().map(|d| d.name().as_str().to_string()),

@@ -78,6 +78,11 @@ impl Outbox {
         self.resend = 0;
     }
 
+    /// Sends again from the first kept frame numbered `seq` or later.
+    pub fn rewind_to(&mut self, seq: u64) {
+        self.resend = self.frames.iter().position(|k| k.header.seq >= seq).unwrap_or(self.frames.len());
+    }
+
     /// The next frame to send again, if any.
     pub fn next_resend(&self) -> Option<&Kept> {
         self.frames.get(self.resend)
@@ -138,6 +143,13 @@ mod tests {
         o.resent();
         o.release(2);
         assert_eq!(o.next_resend().map(|k| k.header.seq), Some(2));
+        o.resent();
+        let (h, d) = frame(3);
+        o.push(h, d);
+        o.rewind_to(3);
+        assert_eq!(o.next_resend().map(|k| k.header.seq), Some(3), "frames the replay took are not sent again");
+        o.rewind_to(9);
+        assert!(o.next_resend().is_none());
         o.release(u64::MAX);
         assert!(o.is_empty() && o.bytes() == 0);
     }

@@ -19,11 +19,11 @@ pub enum ParamsError {
 }
 
 impl Transport {
-    fn params_ready(&self) -> Result<(String, EventService), TransportError> {
+    pub(super) fn params_ready(&self) -> Result<(String, EventService), TransportError> {
         self.event("params.ready", 2, self.sizing.max_param_subscribers)
     }
 
-    fn params_service(&self) -> Result<(String, PubSub<ParamsHeader>), TransportError> {
+    pub(super) fn params_service(&self) -> Result<(String, PubSub<ParamsHeader>), TransportError> {
         let (s, n) = self.service_name("params")?;
         let svc = self
             .node

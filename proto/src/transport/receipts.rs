@@ -7,7 +7,10 @@
 //!   sends it again once it reads this instance's board.
 //! - A frame below the sender's next expected sequence number is a
 //!   duplicate (a resend of something already taken) and is dropped.
-//! - A frame above it counts the frames skipped as a gap (lost for good).
+//! - A frame above it follows a gap (frames lost on the way: a link tunnel
+//!   over a network can drop some) and is dropped too, counted: the replay
+//!   takes each sender's frames in order only, and the sender, whose
+//!   acknowledgement then stops moving, sends again from it.
 //! - The board says, per actor id, how far each sender is acknowledged:
 //!   as soon as taken, or (for a replay that persists) as far as the owner
 //!   says it has made durable ([`Receipts::acknowledge`]).
@@ -31,6 +34,8 @@ pub enum Admit {
     Take,
     Duplicate,
     Stale,
+    /// After frames that never arrived: dropped until they are resent.
+    Gap,
 }
 
 /// Per actor id: taken and acknowledged marks, and the drop counters.
@@ -91,13 +96,18 @@ impl Receipts {
                 self.duplicates += 1;
                 return Admit::Duplicate;
             }
-            self.gaps = self.gaps.saturating_add(h.seq - t.next);
+            if h.seq > t.next {
+                self.gaps += 1;
+                return Admit::Gap;
+            }
         }
         *t = Mark { sender: h.sender, next: h.seq.saturating_add(1) };
         if !self.explicit {
             self.acked[a] = *t;
-            self.dirty = true;
         }
+        // The board shows what is taken too: a sender resends only what
+        // the replay never took.
+        self.dirty = true;
         Admit::Take
     }
 
@@ -145,6 +155,12 @@ impl Receipts {
     /// The marks to publish, per actor id.
     pub fn board(&self) -> &[Mark] {
         &self.acked
+    }
+
+    /// Per actor id: how far frames are taken (at or beyond the board's
+    /// acknowledged mark); what lies beyond it never arrived or is on its way.
+    pub fn taken(&self) -> &[Mark] {
+        &self.taken
     }
 }
 

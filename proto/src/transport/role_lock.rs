@@ -23,7 +23,13 @@ fn role_path(run_id: &str, role: &str) -> PathBuf {
     let uid = unsafe { libc::getuid() };
     // A run id is a name of [A-Za-z0-9_.-]; `.` and `..` stay names here.
     let run = if run_id.chars().all(|c| c == '.') { format!("_{run_id}") } else { run_id.to_string() };
-    std::env::temp_dir().join(format!("tcl-roles-{uid}")).join(run).join(format!("{role}.lock"))
+    // Roles are per iceoryx2 domain (two domains on one machine are two hosts).
+    let dir = std::env::temp_dir().join(format!("tcl-roles-{uid}"));
+    let dir = match super::domain::domain() {
+        Some(d) => dir.join(format!("domain-{d}")),
+        None => dir,
+    };
+    dir.join(run).join(format!("{role}.lock"))
 }
 
 /// Takes the lock on `path`; `Err(Ok(holder))` when another process holds it.

@@ -13,7 +13,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 impl Transport {
-    fn transitions_service(&self) -> Result<(String, PubSub<FrameHeader>), TransportError> {
+    pub(super) fn transitions_service(&self) -> Result<(String, PubSub<FrameHeader>), TransportError> {
         let (s, n) = self.service_name("transitions")?;
         let svc = self
             .node
@@ -38,7 +38,7 @@ impl Transport {
         self.event("transitions.ready", self.sizing.max_publishers + 2, 2)
     }
 
-    fn acks_service(&self) -> Result<(String, AckService), TransportError> {
+    pub(super) fn acks_service(&self) -> Result<(String, AckService), TransportError> {
         self.board_service("transitions.acks", self.sizing.max_publishers + 2)
     }
 
@@ -91,6 +91,10 @@ impl Transport {
             sender: random_u64(),
             sent: std::cell::Cell::new(0),
             acked: std::cell::Cell::new(0),
+            taken: std::cell::Cell::new(0),
+            progress_at: std::cell::Cell::new(std::time::Instant::now()),
+            resend_after: self.sizing.resend_after,
+            lost: std::cell::Cell::new(0),
             replay: std::cell::Cell::new(0),
             outbox: std::cell::RefCell::new(Outbox::new(self.sizing.resend_bytes)),
             resent: std::cell::Cell::new(0),
@@ -134,7 +138,7 @@ impl Transport {
         let (service, svc) = self.transitions_service()?;
         // The board first: a sender sends only once it knows this instance.
         let (ack_name, ack_svc) = self.acks_service()?;
-        let acks = Self::board_publisher(&ack_name, &ack_svc, 2 * self.sizing.max_publishers)?;
+        let acks = Self::board_publisher(&ack_name, &ack_svc, BOARD_WORDS * self.sizing.max_publishers)?;
         let rx_acks = TransitionReceiver::publish_board(&acks, &receipts, &service)?;
         let subscriber = svc
             .subscriber_builder()
@@ -190,6 +194,15 @@ pub struct TransitionSender {
     sent: std::cell::Cell<u64>,
     /// The current replay's mark for this sender.
     acked: std::cell::Cell<u64>,
+    /// How far the current replay has taken this sender's frames.
+    taken: std::cell::Cell<u64>,
+    /// When the board last showed the replay taking or acknowledging more.
+    progress_at: std::cell::Cell<std::time::Instant>,
+    /// Frames sent and not taken for this long are taken as lost on the
+    /// way (a link tunnel over a network) and sent again.
+    resend_after: Duration,
+    /// Times frames were sent again because they were lost on the way.
+    lost: std::cell::Cell<u64>,
     /// The replay instance frames are addressed to (0: none seen yet).
     replay: std::cell::Cell<u32>,
     outbox: std::cell::RefCell<Outbox>,
@@ -311,6 +324,7 @@ impl TransitionSender {
     fn deliver(&self, mut new: Option<(FrameHeader, Vec<f32>)>) -> Result<(), DeliverError> {
         let start = std::time::Instant::now();
         let mut waited = false;
+        let mut last_notify = None;
         loop {
             // The board is read every few frames, and whenever waiting: a
             // replay restart noticed a few frames late only means those
@@ -357,8 +371,12 @@ impl TransitionSender {
                 let e = TransportError::Stalled { service: self.service.clone(), waited_ms: start.elapsed().as_millis() as u64 };
                 return Err((e, take_data(&mut new)));
             }
-            // The replay may be waiting for a wake-up to drain.
-            let _ = self.notifier.notify();
+            // The replay may be waiting for a wake-up to drain (not at
+            // every retry: over a link tunnel each wake-up is a message).
+            if last_notify.is_none_or(|t: std::time::Instant| t.elapsed() >= NOTIFY_EVERY) {
+                let _ = self.notifier.notify();
+                last_notify = Some(std::time::Instant::now());
+            }
             std::thread::sleep(Duration::from_micros(200));
         }
     }
@@ -402,11 +420,22 @@ impl TransitionSender {
                 }
                 self.replay.set(instance);
             }
-            let p = s.payload();
-            let i = 2 * self.actor as usize;
-            let mark = if p.len() > i + 1 && p[i] == self.sender { p[i + 1] } else { 0 };
+            let (mark, taken) = board_marks(s.payload(), self.actor as usize, self.sender);
+            if mark > self.acked.get() || taken > self.taken.get() {
+                self.progress_at.set(std::time::Instant::now());
+            }
             self.acked.set(mark);
+            self.taken.set(taken);
             outbox.release(mark);
+        }
+        // Sent, not taken, and the replay took nothing more for a while:
+        // lost on the way (the replay drops what follows a gap), so send
+        // again from the first frame it lacks.
+        let mut outbox = self.outbox.borrow_mut();
+        if self.replay.get() != 0 && outbox.next_resend().is_none() && self.sent.get() > self.taken.get() && self.progress_at.get().elapsed() >= self.resend_after {
+            outbox.rewind_to(self.taken.get());
+            self.lost.set(self.lost.get() + 1);
+            self.progress_at.set(std::time::Instant::now());
         }
         Ok(())
     }
@@ -453,9 +482,14 @@ impl TransitionSender {
         self.sent.get()
     }
 
-    /// Frames sent again to a restarted replay.
+    /// Frames sent again (to a restarted replay, or after a loss).
     pub fn resent(&self) -> u64 {
         self.resent.get()
+    }
+
+    /// Times frames were found lost on the way and sent again.
+    pub fn losses(&self) -> u64 {
+        self.lost.get()
     }
 
     /// Frames kept for a resend, and their bytes.
@@ -510,8 +544,31 @@ impl TransitionSender {
     }
 }
 
+/// The least time between two wake-ups of the replay while a send waits.
+const NOTIFY_EVERY: Duration = Duration::from_millis(5);
+
+/// The board is published again this often unchanged: a subscriber behind a
+/// link tunnel gets only what is sent after it attached.
+const REPUBLISH_EVERY: Duration = Duration::from_millis(100);
+
 /// Frames a sender sends between two reads of the acks board.
 const POLL_EVERY: u32 = 16;
+
+/// Words per actor id on the acks board: the acknowledged mark's sender and
+/// next frame, then the taken mark's.
+const BOARD_WORDS: usize = 4;
+
+/// This sender's `(acknowledged, taken)` marks on the board `p`: frames
+/// below the first are durable, below the second taken.
+fn board_marks(p: &[u64], actor: usize, sender: u64) -> (u64, u64) {
+    let w = &p[(BOARD_WORDS * actor).min(p.len())..];
+    if w.len() < BOARD_WORDS {
+        return (0, 0);
+    }
+    let acked = if w[0] == sender { w[1] } else { 0 };
+    let taken = if w[2] == sender { w[3].max(acked) } else { acked };
+    (acked, taken)
+}
 
 /// A failed delivery, with the new frame's data handed back.
 type DeliverError = (TransportError, Option<Vec<f32>>);
@@ -624,11 +681,11 @@ impl TransitionReceiver {
         self.receipts.borrow_mut().acknowledge(marks);
     }
 
-    /// Publishes the receipts if they changed, else hands the board to
-    /// senders that attached since (drain does this when the queue runs dry
-    /// and at least every 5 ms).
+    /// Publishes the receipts if they changed or were last published 100 ms
+    /// ago, else hands the board to senders that attached since (drain does
+    /// this when the queue runs dry and at least every 5 ms).
     pub fn publish_acks(&self) -> Result<(), TransportError> {
-        if !self.receipts.borrow().dirty {
+        if !self.receipts.borrow().dirty && self.published.get().elapsed() < REPUBLISH_EVERY {
             return self
                 .acks
                 .update_connections()
@@ -642,15 +699,19 @@ impl TransitionReceiver {
 
     fn publish_board(acks: &BoardPublisher, r: &Receipts, service: &str) -> Result<std::time::Instant, TransportError> {
         let send_err = |msg: String| TransportError::Send { service: format!("{service}.acks"), msg };
-        let board = r.board();
-        let mut sample = acks.loan_slice_uninit(2 * board.len()).map_err(|e| send_err(err_string(e)))?;
+        let (board, taken) = (r.board(), r.taken());
+        let mut sample = acks.loan_slice_uninit(BOARD_WORDS * board.len()).map_err(|e| send_err(err_string(e)))?;
         *sample.user_header_mut() = r.instance() as u64;
-        let sample = sample.write_from_fn(|i| if i % 2 == 0 { board[i / 2].sender } else { board[i / 2].next });
+        let sample = sample.write_from_fn(|i| {
+            let m = if i % BOARD_WORDS < 2 { board[i / BOARD_WORDS] } else { taken[i / BOARD_WORDS] };
+            if i % 2 == 0 { m.sender } else { m.next }
+        });
         sample.send().map_err(|e| send_err(err_string(e)))?;
         Ok(std::time::Instant::now())
     }
 
-    /// Frames that never arrived from senders still attached (sequence gaps).
+    /// Frames dropped because frames of their sender before them never
+    /// arrived (the sender resends from the first missing one).
     pub fn gaps(&self) -> u64 {
         self.receipts.borrow().gaps
     }

@@ -220,7 +220,12 @@ const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 
 /// Hash of a run id, carried in every transition header.
 pub fn run_hash(run_id: &str) -> u64 {
-    fnv1a(FNV_OFFSET, run_id.as_bytes())
+    text_hash(run_id)
+}
+
+/// FNV-1a of a text (stable across builds and hosts).
+pub fn text_hash(text: &str) -> u64 {
+    fnv1a(FNV_OFFSET, text.as_bytes())
 }
 
 /// Hash of a network layout: the ordered (name, shape) of its tensors.

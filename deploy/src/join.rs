@@ -1,0 +1,224 @@
+//! `tcl join`: this host's share of a run launched on another host. It
+//! starts a tunnel to the learner host (`--connect`), waits for the run's
+//! `control` board and checks that both sides run the same link protocol,
+//! tcl version and config (the run directory's `config.toml`, copied by
+//! hand), then runs the actor ids `remote.hosts` gives this host, with the
+//! budgets the launcher announces. It supervises them and the tunnel
+//! (restart with backoff), publishes their progress on its `host.<name>`
+//! board, forwards their report lines, and stops them (each flushes to the
+//! replay) when the launcher says the run is stopping or on Ctrl-C.
+
+use crate::plan;
+use crate::serve;
+use crate::supervise::{actor_args, backoff, seed_stream, set_arg, spawn, stop_child, Supervised};
+use anyhow::{anyhow, bail, Result};
+use proto::plan::Process;
+use proto::report::Report;
+use proto::transport::remote::{self, ActorProgress, Phase, RunControl};
+use proto::transport::{domain, Transport};
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args)]
+pub struct JoinCmd {
+    /// The run's config: the run directory's config.toml, copied to this host.
+    #[arg(long)]
+    config: PathBuf,
+    /// The run id the launcher printed (`tcl/<run-id>/`).
+    #[arg(long)]
+    run_id: String,
+    /// This host's name in `remote.hosts`.
+    #[arg(long)]
+    host: String,
+    /// The learner host's tunnel endpoint, e.g. tcp/10.0.0.1:7447.
+    #[arg(long)]
+    connect: String,
+    /// Directory of this host's process logs (default: join-<run-id>-<host>).
+    #[arg(long)]
+    logs: Option<PathBuf>,
+}
+
+/// How often this host's progress board is published.
+const BOARD_EVERY: Duration = Duration::from_millis(200);
+
+/// The most a stopping actor is waited for (it flushes to the replay).
+const ACTOR_GRACE: Duration = Duration::from_secs(20);
+
+impl JoinCmd {
+    pub fn run(self) -> Result<()> {
+        domain::check_domain().map_err(|e| anyhow!(e))?;
+        let plan = plan::load(&self.config)?;
+        let cfg = plan.config.clone();
+        let host = &self.host;
+        let ids = cfg.remote_actor_ids(host).ok_or_else(|| anyhow!("host {host:?} is not in remote.hosts = {:?} of {}", cfg.remote.hosts, self.config.display()))?;
+        let stop = serve::stop_flag();
+        let logs = self.logs.clone().unwrap_or_else(|| PathBuf::from(format!("join-{}-{host}", self.run_id)));
+        std::fs::create_dir_all(&logs).map_err(|e| anyhow!("create {}: {e}", logs.display()))?;
+        let config = self.config.to_string_lossy().into_owned();
+        let common = |sub: &str| vec![sub.to_string(), "--config".into(), config.clone(), "--run-id".into(), self.run_id.clone()];
+        let (tx, rx) = mpsc::channel::<(Process, String)>();
+        let mut tunnel = Supervised::new(Process::Tunnel, [common("tunnel"), vec!["--connect".into(), self.connect.clone()]].concat());
+        let t = Transport::open(&self.run_id, &format!("join-{host}"), plan.sizing())?;
+        let mut control = t.control_reader()?;
+        let board = t.progress_writer(host, ids.len())?;
+        let reports = t.report_sender()?;
+        let mut readers = Vec::new();
+        eprintln!("tcl join: host {host}, run {}, actors {ids:?}, linking to {}", self.run_id, self.connect);
+
+        // The link and the run's identity first.
+        let timeout = Duration::from_secs_f64(cfg.remote.join_timeout_s);
+        let start = Instant::now();
+        let mut linked = false;
+        let run = loop {
+            if stop.load(Ordering::Relaxed) {
+                stop_child(&mut tunnel, Duration::from_secs(5));
+                return Ok(());
+            }
+            keep_running(&mut tunnel, &logs, &tx, &mut readers)?;
+            while let Ok((_, line)) = rx.try_recv() {
+                linked |= line.starts_with("link up");
+            }
+            if let Some(c) = control.control()? {
+                if let Some(why) = c.mismatch(remote::LINK_VERSION, remote::tcl_version(), cfg.fingerprint()) {
+                    stop_child(&mut tunnel, Duration::from_secs(5));
+                    bail!("host {host}: cannot join run {} at {}: {why}", self.run_id, self.connect);
+                }
+                break c;
+            }
+            if start.elapsed() >= timeout {
+                stop_child(&mut tunnel, Duration::from_secs(5));
+                if linked {
+                    bail!("host {host}: linked to {}, but no run {} announced itself there within {timeout:?}: check --run-id (the launcher prints the join command) and that both hosts run tcl {}", self.connect, self.run_id, env!("CARGO_PKG_VERSION"));
+                }
+                bail!("host {host}: no link to {} within {timeout:?}: is `tcl launch` running there with remote.listen on that address, and can this host reach it? (tunnel log: {})", self.connect, logs.join("tunnel.log").display());
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        eprintln!("tcl join: run {} found; {} steps per actor", self.run_id, run.per_actor_steps);
+
+        let mut actors: Vec<Supervised> = ids
+            .clone()
+            .map(|i| Supervised::new(Process::Actor(i as u32), actor_args(&common("actor"), i as u32, run.per_actor_steps, run.per_actor_start, seed_stream(true))))
+            .collect();
+        let mut progress: HashMap<u32, ActorProgress> = ids.clone().map(|i| (i as u32, ActorProgress { actor: i as u32, ..Default::default() })).collect();
+        // Steps of each actor's earlier (crashed) processes.
+        let mut base: HashMap<u32, u64> = HashMap::new();
+        let mut last_board = Instant::now() - BOARD_EVERY;
+        let mut dropped_reports = 0u64;
+        while !stop.load(Ordering::Relaxed) {
+            keep_running(&mut tunnel, &logs, &tx, &mut readers)?;
+            for a in actors.iter_mut() {
+                supervise_actor(a, &logs, &tx, &mut readers, &mut progress, &mut base, run)?;
+            }
+            while let Ok((role, line)) = rx.try_recv() {
+                let Process::Actor(i) = role else { continue };
+                if let (Ok(r), Some(p)) = (line.parse::<Report>(), progress.get_mut(&i)) {
+                    let b = base.get(&i).copied().unwrap_or(0);
+                    match r {
+                        Report::Episode { steps, .. } | Report::Done { steps } => p.steps = p.steps.max(b + steps),
+                        Report::Adopted { version, .. } => p.version = version,
+                        _ => {}
+                    }
+                }
+                if reports.send(i, &line).is_err() {
+                    dropped_reports += 1;
+                }
+            }
+            if last_board.elapsed() >= BOARD_EVERY {
+                last_board = Instant::now();
+                let mut all: Vec<ActorProgress> = progress.values().copied().collect();
+                all.sort_by_key(|p| p.actor);
+                board.publish_progress(&all)?;
+            }
+            if control.control()?.is_some_and(|c| c.phase == Phase::Stopping) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        for a in actors.iter_mut() {
+            stop_child(a, ACTOR_GRACE);
+        }
+        // The final counts: the actors' last lines, then one more board.
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while readers.iter().any(|r: &std::thread::JoinHandle<()>| !r.is_finished()) && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        while let Ok((Process::Actor(i), line)) = rx.try_recv() {
+            if let (Ok(Report::Done { steps }), Some(p)) = (line.parse::<Report>(), progress.get_mut(&i)) {
+                p.steps = p.steps.max(base.get(&i).copied().unwrap_or(0) + steps);
+            }
+            let _ = reports.send(i, &line);
+        }
+        let mut all: Vec<ActorProgress> = progress.values().copied().collect();
+        all.sort_by_key(|p| p.actor);
+        board.publish_progress(&all)?;
+        // Give the tunnel a moment to carry it, then close the link.
+        std::thread::sleep(Duration::from_millis(500));
+        stop_child(&mut tunnel, Duration::from_secs(5));
+        if dropped_reports > 0 {
+            eprintln!("tcl join: {dropped_reports} report lines could not be sent");
+        }
+        Ok(())
+    }
+}
+
+/// Starts `p` when it is due, and restarts it with backoff when it exits.
+fn keep_running(p: &mut Supervised, logs: &std::path::Path, tx: &mpsc::Sender<(Process, String)>, readers: &mut Vec<std::thread::JoinHandle<()>>) -> Result<()> {
+    if p.child.is_none() && !p.finished && Instant::now() >= p.next_start {
+        let (child, reader) = spawn(p.role, &p.args, logs, tx)?;
+        p.child = Some(child);
+        readers.push(reader);
+    }
+    if let Some(c) = p.child.as_mut() {
+        if let Some(st) = c.try_wait()? {
+            p.child = None;
+            p.restarts += 1;
+            p.next_start = Instant::now() + backoff(p.restarts);
+            eprintln!("tcl join: {} exited ({st}); restart {} in {:?}", p.role.name(), p.restarts, backoff(p.restarts));
+        }
+    }
+    Ok(())
+}
+
+/// [`keep_running`] for an actor: one that exits cleanly has finished; a
+/// restarted one does only the steps it has left, on a new seed stream.
+fn supervise_actor(
+    a: &mut Supervised,
+    logs: &std::path::Path,
+    tx: &mpsc::Sender<(Process, String)>,
+    readers: &mut Vec<std::thread::JoinHandle<()>>,
+    progress: &mut HashMap<u32, ActorProgress>,
+    base: &mut HashMap<u32, u64>,
+    run: RunControl,
+) -> Result<()> {
+    let Process::Actor(i) = a.role else { return Ok(()) };
+    if let Some(c) = a.child.as_mut() {
+        if let Some(st) = c.try_wait()? {
+            a.child = None;
+            if st.success() {
+                a.finished = true;
+                if let Some(p) = progress.get_mut(&i) {
+                    p.finished = true;
+                }
+                return Ok(());
+            }
+            let done = progress.get(&i).map_or(0, |p| p.steps);
+            base.insert(i, done);
+            a.restarts += 1;
+            a.next_start = Instant::now() + backoff(a.restarts);
+            set_arg(&mut a.args, "--max-steps", &run.per_actor_steps.saturating_sub(done).max(1).to_string());
+            set_arg(&mut a.args, "--start-steps", &run.per_actor_start.saturating_sub(done).to_string());
+            set_arg(&mut a.args, "--stream", &seed_stream(false).to_string());
+            eprintln!("tcl join: {} exited ({st}); restart {} in {:?}", a.role.name(), a.restarts, backoff(a.restarts));
+        }
+    }
+    if a.child.is_none() && !a.finished && Instant::now() >= a.next_start {
+        let (child, reader) = spawn(a.role, &a.args, logs, tx)?;
+        a.child = Some(child);
+        readers.push(reader);
+    }
+    Ok(())
+}

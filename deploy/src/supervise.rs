@@ -1,0 +1,113 @@
+//! Supervising child processes, shared by `tcl launch` (a whole run) and
+//! `tcl join` (a host's actors and tunnel): start with logs, restart with
+//! backoff, stop with SIGTERM then SIGKILL.
+
+use crate::serve;
+use anyhow::{Context, Result};
+use proto::plan::Process;
+use std::io::{BufRead, BufReader, Write};
+use std::path::Path;
+use std::process::{Child, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// A child the supervisor keeps running.
+pub struct Supervised {
+    pub role: Process,
+    pub args: Vec<String>,
+    pub child: Option<Child>,
+    pub restarts: u32,
+    pub next_start: Instant,
+    pub finished: bool,
+}
+
+impl Supervised {
+    pub fn new(role: Process, args: Vec<String>) -> Supervised {
+        Supervised { role, args, child: None, restarts: 0, next_start: Instant::now(), finished: false }
+    }
+}
+
+/// The most a child is waited for once the stop was forced.
+const FORCED_GRACE: Duration = Duration::from_secs(2);
+
+/// Starts a child with stderr to `<logs>/<role>.log` and stdout to
+/// `<logs>/<role>.out`; its stdout lines also go to `lines` from a reader
+/// thread, whose handle is returned with it.
+pub fn spawn(role: Process, args: &[String], logs: &Path, lines: &mpsc::Sender<(Process, String)>) -> Result<(Child, std::thread::JoinHandle<()>)> {
+    let log = std::fs::OpenOptions::new().create(true).append(true).open(logs.join(format!("{}.log", role.name())))?;
+    let mut cmd = serve::child_tcl()?;
+    cmd.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(log);
+    let mut child = cmd.spawn().with_context(|| format!("start {}", role.name()))?;
+    let out = child.stdout.take().unwrap();
+    let tx = lines.clone();
+    let mut log_out = std::fs::OpenOptions::new().create(true).append(true).open(logs.join(format!("{}.out", role.name())))?;
+    let reader = std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            let _ = writeln!(log_out, "{line}");
+            if tx.send((role, line)).is_err() {
+                break;
+            }
+        }
+    });
+    Ok((child, reader))
+}
+
+fn signal(child: &Child, sig: i32) {
+    // SAFETY: plain kill(2) on our own child's pid.
+    unsafe { libc::kill(child.id() as i32, sig) };
+}
+
+/// Sends SIGTERM and waits up to `grace` (2 s once a second Ctrl-C forced
+/// the stop), then SIGKILL.
+pub fn stop_child(s: &mut Supervised, grace: Duration) {
+    if let Some(mut c) = s.child.take() {
+        signal(&c, libc::SIGTERM);
+        let start = Instant::now();
+        loop {
+            if let Ok(Some(_)) = c.try_wait() {
+                return;
+            }
+            let limit = if serve::forced() { grace.min(FORCED_GRACE) } else { grace };
+            if start.elapsed() >= limit {
+                let _ = c.kill();
+                let _ = c.wait();
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+/// The wait before restart number `restarts`: 0.5 s doubling, at most 30 s.
+pub fn backoff(restarts: u32) -> Duration {
+    Duration::from_millis((500u64 << restarts.min(6)).min(30_000))
+}
+
+/// The seed stream of an actor process: 0 for a fresh run's first
+/// processes (reproducible); for a restart or a resume a random nonzero one
+/// (a crash's timing is not reproducible anyway), so that no process
+/// repeats the episodes and exploration noise of an earlier one.
+pub fn seed_stream(fresh: bool) -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    if fresh {
+        return 0;
+    }
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u128(std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos()));
+    h.finish() | 1
+}
+
+/// Sets the value after `key` in a child's arguments.
+pub fn set_arg(args: &mut [String], key: &str, value: &str) {
+    if let Some(i) = args.iter().position(|a| a == key) {
+        args[i + 1] = value.to_string();
+    }
+}
+
+/// The arguments of actor `actor`'s process: its budget, random phase and
+/// seed stream (`common` names the config and the run).
+pub fn actor_args(common: &[String], actor: u32, max_steps: u64, start_steps: u64, stream: u64) -> Vec<String> {
+    let mut a = common.to_vec();
+    a.extend(["--actor".into(), actor.to_string(), "--max-steps".into(), max_steps.to_string(), "--start-steps".into(), start_steps.to_string(), "--stream".into(), stream.to_string()]);
+    a
+}
