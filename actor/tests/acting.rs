@@ -40,7 +40,7 @@ impl Policy for Linear {
 }
 
 fn sizing() -> Sizing {
-    Sizing { max_publishers: 4, max_param_subscribers: 4, max_nodes: 16, transition_buffer: 8192, stall_timeout: Duration::from_millis(200), resend_bytes: 16 << 20, resend_after: Duration::from_secs(1) }
+    Sizing { max_publishers: 4, max_param_subscribers: 4, max_nodes: 16, transition_buffer: 8192, stall_timeout: Duration::from_millis(200), resend_bytes: 16 << 20, resend_after: Duration::from_secs(1), first_remote: 4, link_window: u64::MAX }
 }
 
 #[test]

@@ -92,6 +92,8 @@ fn sizing(max_actors: usize, subscribers: usize) -> Sizing {
         stall_timeout: Duration::from_secs(5),
         resend_bytes: 64 << 20,
         resend_after: Duration::from_secs(1),
+        first_remote: max_actors + 1,
+        link_window: u64::MAX,
     }
 }
 

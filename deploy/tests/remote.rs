@@ -106,15 +106,17 @@ fn actors_on_another_host_run_the_whole_run_over_the_link_and_lose_nothing() {
 
 #[test]
 fn a_link_cut_for_5_s_stalls_the_far_actors_and_the_run_resumes_losing_nothing() {
-    let Some(r) = start("cut", 3000) else { return };
-    wait_for("far actors stepping", Duration::from_secs(60), || progress(&r.run).is_some_and(|(s, _)| s >= 800));
+    let Some(r) = start("cut", 12000) else { return };
+    wait_for("far actors stepping", Duration::from_secs(60), || progress(&r.run).is_some_and(|(s, _)| s >= 2000));
     r.hosts.set_link(false);
     std::thread::sleep(Duration::from_secs(5));
     let (stalled, _) = progress(&r.run).unwrap();
     r.hosts.set_link(true);
     let r = r.finish();
     assert_nothing_lost_or_doubled(&r.run);
-    assert!(stalled < 3000, "the run ended during the cut");
+    assert!(stalled < 12000, "the run ended during the cut");
+    let log = std::fs::read_to_string(r.run.join("logs/tunnel.log")).unwrap();
+    assert!(!log.contains("the link went down 0 times"), "the cut went unnoticed:\n{log}");
 }
 
 #[test]

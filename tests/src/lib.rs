@@ -19,6 +19,8 @@ pub fn test_sizing() -> Sizing {
         stall_timeout: Duration::from_millis(500),
         resend_bytes: 16 << 20,
         resend_after: Duration::from_secs(1),
+        first_remote: 8,
+        link_window: u64::MAX,
     }
 }
 

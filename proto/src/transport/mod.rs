@@ -76,6 +76,12 @@ pub struct Sizing {
     pub resend_bytes: usize,
     /// How long sent frames may stay untaken before they count as lost.
     pub resend_after: Duration,
+    /// Actor ids from this one on run on other hosts (`remote.hosts`).
+    pub first_remote: usize,
+    /// Frames a remote actor may have sent and the replay not yet taken:
+    /// the link tunnel's inbox holds 64 frames per service for all the
+    /// actors of a host, and drops what comes beyond.
+    pub link_window: u64,
 }
 
 impl Sizing {
@@ -94,8 +100,17 @@ impl Sizing {
             stall_timeout: Duration::from_millis(t.stall_timeout_ms),
             resend_bytes: t.resend_buffer_mb << 20,
             resend_after: Duration::from_millis(t.resend_after_ms),
+            first_remote: cfg.env.actors + cfg.env.exec_actors.len(),
+            link_window: link_window(cfg.remote.host_list().iter().map(|h| h.actors).max().unwrap_or(1)),
         }
     }
+}
+
+/// Frames in flight per remote actor when a host runs `actors` of them:
+/// together at most 48 of the tunnel inbox's 64 (the rest for resends and
+/// boards), and at least 2 each.
+pub fn link_window(actors: usize) -> u64 {
+    (48 / actors.max(1)).max(2) as u64
 }
 
 /// `tcl/<run-id>/<what>`.

@@ -94,6 +94,7 @@ impl Transport {
             taken: std::cell::Cell::new(0),
             progress_at: std::cell::Cell::new(std::time::Instant::now()),
             resend_after: self.sizing.resend_after,
+            window: if actor as usize >= self.sizing.first_remote { self.sizing.link_window } else { u64::MAX },
             lost: std::cell::Cell::new(0),
             replay: std::cell::Cell::new(0),
             outbox: std::cell::RefCell::new(Outbox::new(self.sizing.resend_bytes)),
@@ -203,6 +204,9 @@ pub struct TransitionSender {
     resend_after: Duration,
     /// Times frames were sent again because they were lost on the way.
     lost: std::cell::Cell<u64>,
+    /// Frames sent and not yet taken at most (a remote actor's link window;
+    /// unbounded for a local one, which the replay's buffer bounds).
+    window: u64,
     /// The replay instance frames are addressed to (0: none seen yet).
     replay: std::cell::Cell<u32>,
     outbox: std::cell::RefCell<Outbox>,
@@ -329,14 +333,15 @@ impl TransitionSender {
             // The board is read every few frames, and whenever waiting: a
             // replay restart noticed a few frames late only means those
             // are dropped as stale there and sent again.
-            let room = new.as_ref().is_none_or(|(_, d)| self.outbox.borrow().has_room(d.len()));
+            let room = new.as_ref().is_none_or(|(_, d)| self.outbox.borrow().has_room(d.len())) && self.sent.get() < self.taken.get().saturating_add(self.window);
             if waited || new.is_none() || !room || self.replay.get() == 0 || self.since_poll.get() >= POLL_EVERY {
                 self.poll_acks().map_err(|e| (e, take_data(&mut new)))?;
                 self.since_poll.set(0);
             }
             let resent = {
                 let o = self.outbox.borrow();
-                o.next_resend().map(|k| self.try_publish(k.header, &k.data))
+                let in_window = |k: &&super::outbox::Kept| k.header.seq < self.taken.get().saturating_add(self.window);
+                o.next_resend().filter(in_window).map(|k| self.try_publish(k.header, &k.data))
             };
             if let Some(r) = resent {
                 if r.map_err(|e| (e, take_data(&mut new)))? {
@@ -344,8 +349,10 @@ impl TransitionSender {
                     self.resent.set(self.resent.get() + 1);
                     continue;
                 }
+            } else if self.outbox.borrow().next_resend().is_some() {
+                // Resends wait for the window.
             } else if let Some((header, data)) = new.as_mut() {
-                let ready = self.replay.get() != 0 && self.outbox.borrow().has_room(data.len());
+                let ready = self.replay.get() != 0 && self.outbox.borrow().has_room(data.len()) && self.sent.get() < self.taken.get().saturating_add(self.window);
                 header.seq = self.sent.get();
                 if ready {
                     match self.try_publish(*header, data) {
