@@ -110,6 +110,11 @@ impl JoinCmd {
         let mut dropped_reports = 0u64;
         while !stop.load(Ordering::Relaxed) {
             keep_running(&mut tunnel, &logs, &tx, &mut readers)?;
+            if tunnel.child.is_none() || actors.iter().any(|a| a.child.is_none() && !a.finished) {
+                // What a killed process left in this host's shared memory
+                // (its ports would stall the others) goes before its restart.
+                t.cleanup_dead_nodes();
+            }
             for a in actors.iter_mut() {
                 supervise_actor(a, &logs, &tx, &mut readers, &mut progress, &mut base, run)?;
             }

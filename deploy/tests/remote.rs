@@ -95,7 +95,19 @@ impl Remote {
 
 #[test]
 fn actors_on_another_host_run_the_whole_run_over_the_link_and_lose_nothing() {
-    let Some(r) = start("remote", 1500) else { return };
+    let Some(r) = start("remote", 3000) else { return };
+    // A host with another config (a changed seed) is refused, naming why.
+    let bad = r.dir.join("bad.toml");
+    let text = std::fs::read_to_string(r.run.join("config.toml")).unwrap().replace("seed = 0", "seed = 1");
+    std::fs::write(&bad, text).unwrap();
+    let listen = format!("tcp/{}:{PORT}", r.hosts.addr[0]);
+    let out = std::process::Command::new("ip")
+        .args(["netns", "exec", &r.hosts.ns[1], "env", &format!("TCL_DOMAIN={}-other", r.hosts.domain[1]), common::TCL, "join", "--config", bad.to_str().unwrap()])
+        .args(["--run-id", &run_id_of(&r.run), "--host", "far", "--connect", &listen, "--logs", r.dir.join("bad").to_str().unwrap()])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && e.contains("the run's config differs"), "{e}");
     let r = r.finish();
     assert_nothing_lost_or_doubled(&r.run);
     // The joined actors adopted the learner's snapshots over the link.
@@ -105,14 +117,21 @@ fn actors_on_another_host_run_the_whole_run_over_the_link_and_lose_nothing() {
 }
 
 #[test]
-fn a_link_cut_for_5_s_stalls_the_far_actors_and_the_run_resumes_losing_nothing() {
+fn a_link_cut_for_5_s_and_a_killed_far_tunnel_stall_the_far_actors_and_the_run_resumes_losing_nothing() {
     let Some(r) = start("cut", 12000) else { return };
     wait_for("far actors stepping", Duration::from_secs(60), || progress(&r.run).is_some_and(|(s, _)| s >= 2000));
     r.hosts.set_link(false);
     std::thread::sleep(Duration::from_secs(5));
     let (stalled, _) = progress(&r.run).unwrap();
     r.hosts.set_link(true);
+    // Then the far host's tunnel is killed -9: its supervisor restarts it.
+    wait_for("the run going on", Duration::from_secs(60), || progress(&r.run).is_some_and(|(s, _)| s >= stalled + 1000));
+    let far_tunnel = pids_with(" tunnel ", "--connect");
+    assert_eq!(far_tunnel.len(), 1, "{far_tunnel:?}");
+    common::kill(far_tunnel[0], libc::SIGKILL);
     let r = r.finish();
+    let join_log = std::fs::read_to_string(r.dir.join("join.err")).unwrap();
+    assert!(join_log.contains("tunnel exited"), "{join_log}");
     assert_nothing_lost_or_doubled(&r.run);
     assert!(stalled < 12000, "the run ended during the cut");
     let log = std::fs::read_to_string(r.run.join("logs/tunnel.log")).unwrap();
