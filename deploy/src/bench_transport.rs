@@ -1,7 +1,11 @@
 //! `tcl bench transport`: iceoryx2 transitions/s and latency for 1, 2 and 4
 //! actor processes, side by side with a Unix-domain-socket + bincode
 //! baseline in the same run; and a params snapshot fanned out to many
-//! subscriber processes. Workers are this binary, re-executed.
+//! subscriber processes. Workers are this binary, re-executed. With
+//! `--link` the same rounds run once locally and once with the actors (and
+//! params subscribers) in a second iceoryx2 domain joined by two `tcl
+//! tunnel`s over Zenoh on loopback: on one machine that measures what the
+//! tunnel costs, not a network.
 
 use anyhow::{bail, Context, Result};
 use proto::test_pattern;
@@ -44,6 +48,9 @@ pub struct TransportBench {
     /// Transitions per iceoryx2 frame to measure (an actor with E envs packs up to 2 E).
     #[arg(long, value_delimiter = ',', default_value = "1,32")]
     packs: Vec<usize>,
+    /// Local vs through the link tunnel (two domains, Zenoh on loopback).
+    #[arg(long)]
+    link: bool,
 }
 
 #[derive(clap::Args)]
@@ -79,9 +86,67 @@ pub struct Worker {
     /// Transitions per iceoryx2 frame.
     #[arg(long, default_value_t = 1)]
     pack: usize,
+    /// Service sizes from this run config (a linked round) instead.
+    #[arg(long)]
+    link_config: Option<PathBuf>,
 }
 
 const LAYOUT: u64 = 0x7c1_7c1;
+
+/// A linked round's far side: its config (the tunnels' and every
+/// process's service sizes), its domain and its two tunnels.
+struct Linked {
+    config: PathBuf,
+    domain: String,
+    sizing: Sizing,
+    tunnels: Vec<Child>,
+}
+
+impl Linked {
+    /// Two tunnels of run `run` joined on a free loopback port, linked.
+    fn start(run: &str, max_actors: usize, subscribers: usize) -> Result<Linked> {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+        let config = std::env::temp_dir().join(format!("{run}.toml"));
+        let text = format!(
+            "[env]\nactors = 0\n[transport]\ntransition_buffer = 4096\nstall_timeout_ms = 5000\nspare_publishers = 1\nspare_subscribers = {}\n\
+             [remote]\npoll_ms = {}\nlisten = \"tcp/127.0.0.1:{port}\"\nhosts = [\"bench:{max_actors}\"]\n[metrics]\nenabled = false\n",
+            subscribers.saturating_sub(max_actors),
+            std::env::var("TCL_BENCH_POLL_MS").unwrap_or_else(|_| "2".into())
+        );
+        std::fs::write(&config, text)?;
+        let cfg = proto::Config::from_file(&config)?;
+        let domain = format!("b{}", monotonic_ns() % 1_000_000_000_000);
+        let ep = format!("tcp/127.0.0.1:{port}");
+        let mut tunnels = Vec::new();
+        for (side, dom) in [("--listen", None), ("--connect", Some(&domain))] {
+            let mut c = crate::serve::child_tcl()?;
+            c.args(["tunnel", "--config", &config.to_string_lossy(), "--run-id", run, side, &ep]).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::null());
+            if let Some(d) = dom {
+                c.env(proto::transport::domain::DOMAIN_VAR, d);
+            }
+            tunnels.push(c.spawn().context("start a tunnel")?);
+        }
+        // Linked once the connecting side says so.
+        let out = tunnels[1].stdout.take().expect("piped");
+        let mut line = String::new();
+        BufReader::new(out).read_line(&mut line)?;
+        if !line.starts_with("link up") {
+            bail!("the benchmark's tunnels did not link: `{}`", line.trim());
+        }
+        Ok(Linked { config, domain, sizing: Sizing::from_config(&cfg), tunnels })
+    }
+}
+
+impl Drop for Linked {
+    fn drop(&mut self) {
+        for t in &mut self.tunnels {
+            // SAFETY: kill(2) on our own child.
+            unsafe { libc::kill(t.id() as i32, libc::SIGTERM) };
+            let _ = t.wait();
+        }
+        let _ = std::fs::remove_file(&self.config);
+    }
+}
 
 fn sizing(max_actors: usize, subscribers: usize) -> Sizing {
     Sizing {
@@ -130,6 +195,13 @@ fn wait_for_go() -> Result<()> {
 }
 
 impl Worker {
+    fn sizing(&self) -> Result<Sizing> {
+        Ok(match &self.link_config {
+            Some(c) => Sizing::from_config(&proto::Config::from_file(c)?),
+            None => sizing(self.max_actors, self.subscribers),
+        })
+    }
+
     pub fn run(self) -> Result<()> {
         match self.role.as_str() {
             "iox-send" => self.iox_send(),
@@ -140,8 +212,17 @@ impl Worker {
     }
 
     fn iox_send(&self) -> Result<()> {
-        let t = Transport::open(&self.run, &format!("bench-actor-{}", self.actor), sizing(self.max_actors, self.subscribers))?;
+        let t = Transport::open(&self.run, &format!("bench-actor-{}", self.actor), self.sizing()?)?;
         let tx = t.transition_sender_packed(self.actor, self.obs + self.act, self.pack)?;
+        // Ready once the receiver is seen (across a link that takes a moment).
+        let seen = Instant::now();
+        while tx.replay_instance() == 0 {
+            tx.acknowledged()?;
+            if seen.elapsed() > Duration::from_secs(30) {
+                bail!("actor {}: no receiver seen in 30 s", self.actor);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
         wait_for_go()?;
         let every = if self.paced_us > 0 { 1 } else { 64 };
         let paced = self.paced_us;
@@ -185,7 +266,7 @@ impl Worker {
     }
 
     fn params_recv(&self) -> Result<()> {
-        let t = Transport::open(&self.run, &format!("bench-sub-{}", self.actor), sizing(self.max_actors, self.subscribers))?;
+        let t = Transport::open(&self.run, &format!("bench-sub-{}", self.actor), self.sizing()?)?;
         let mut sub = t.params_subscriber(self.len, LAYOUT)?;
         let mut buf = vec![0.0f32; self.len];
         wait_for_go()?;
@@ -214,19 +295,24 @@ struct Workers {
 }
 
 impl Workers {
-    fn spawn(args: impl Fn(usize) -> Vec<String>, n: usize) -> Result<Workers> {
+    fn spawn(args: impl Fn(usize) -> Vec<String>, n: usize, linked: Option<&Linked>) -> Result<Workers> {
+        Self::spawn_while(args, n, linked, || Ok(()))
+    }
+
+    /// [`Self::spawn`], calling `idle` every 50 ms until all are ready (a
+    /// receiver republishes its board: senders behind a link see it only then).
+    fn spawn_while(args: impl Fn(usize) -> Vec<String>, n: usize, linked: Option<&Linked>, mut idle: impl FnMut() -> Result<()>) -> Result<Workers> {
         let exe = std::env::current_exe()?;
         let (tx, lines) = mpsc::channel();
         let mut children = Vec::new();
         let mut stdins = Vec::new();
         for i in 0..n {
-            let mut child = Command::new(&exe)
-                .args(["bench", "transport-worker"])
-                .args(args(i))
-                .stdin(Stdio::piped())
-                .stdout(Stdio::piped())
-                .spawn()
-                .context("spawn benchmark worker")?;
+            let mut cmd = Command::new(&exe);
+            cmd.args(["bench", "transport-worker"]).args(args(i)).stdin(Stdio::piped()).stdout(Stdio::piped());
+            if let Some(l) = linked {
+                cmd.env(proto::transport::domain::DOMAIN_VAR, &l.domain).arg(format!("--link-config={}", l.config.display()));
+            }
+            let mut child = cmd.spawn().context("spawn benchmark worker")?;
             stdins.push(child.stdin.take().unwrap());
             let out = child.stdout.take().unwrap();
             let tx = tx.clone();
@@ -240,10 +326,13 @@ impl Workers {
             children.push(child);
         }
         let w = Workers { children, stdins, lines };
-        for _ in 0..n {
-            let (i, l) = w.lines.recv_timeout(Duration::from_secs(60)).context("worker did not get ready")?;
-            if l != "ready" {
-                bail!("worker {i} said `{l}` instead of ready");
+        let (mut ready, start) = (0, Instant::now());
+        while ready < n {
+            match w.lines.recv_timeout(Duration::from_millis(50)) {
+                Ok((_, l)) if l == "ready" => ready += 1,
+                Ok((i, l)) => bail!("worker {i} said `{l}` instead of ready"),
+                Err(_) if start.elapsed() < Duration::from_secs(60) => idle()?,
+                Err(_) => bail!("{} of {n} workers did not get ready in 60 s", n - ready),
             }
         }
         Ok(w)
@@ -311,17 +400,25 @@ impl TransportBench {
     }
 
     fn iox_round(&self, actors: usize, count: u64, paced_us: u64, pack: usize) -> Result<Round> {
+        self.iox_round_over(actors, count, paced_us, pack, false)
+    }
+
+    /// A round with the senders local, or in a second domain behind the link.
+    fn iox_round_over(&self, actors: usize, count: u64, paced_us: u64, pack: usize, link: bool) -> Result<Round> {
         let run = format!("bench-{}-{}", std::process::id(), monotonic_ns() % 1_000_000_000);
         let max_actors = self.actors.iter().copied().max().unwrap_or(1);
-        let t = Transport::open(&run, "bench-replay", sizing(max_actors, self.subscribers))?;
+        let linked = if link { Some(Linked::start(&run, max_actors, self.subscribers)?) } else { None };
+        let t = Transport::open(&run, "bench-replay", linked.as_ref().map_or_else(|| sizing(max_actors, self.subscribers), |l| l.sizing))?;
         let rx = t.transition_receiver((self.obs as u32, self.act as u32))?;
-        let mut w = Workers::spawn(
+        let mut w = Workers::spawn_while(
             |i| {
                 let mut a = self.worker_args("iox-send", &run, i, count, paced_us);
                 a.push(format!("--pack={pack}"));
                 a
             },
             actors,
+            linked.as_ref(),
+            || Ok(rx.publish_acks()?),
         )?;
         let total = count * actors as u64;
         let mut got = 0u64;
@@ -384,6 +481,7 @@ impl TransportBench {
                 a
             },
             actors,
+            None,
         )?;
         let mut readers = Vec::new();
         for _ in 0..actors {
@@ -422,10 +520,16 @@ impl TransportBench {
     /// Per snapshot: ms from publish start until the last subscriber (a)
     /// holds it in shared memory, (b) has copied it out.
     fn params_round(&self, copy: bool) -> Result<(Vec<f64>, Vec<f64>)> {
+        self.params_round_over(copy, false)
+    }
+
+    /// A fan-out round with the subscribers local, or behind the link.
+    fn params_round_over(&self, copy: bool, link: bool) -> Result<(Vec<f64>, Vec<f64>)> {
         let run = format!("bench-p-{}-{}", std::process::id(), monotonic_ns() % 1_000_000_000);
         let len = (self.params_mib * 1024.0 * 1024.0 / 4.0) as usize;
         let max_actors = self.actors.iter().copied().max().unwrap_or(1);
-        let t = Transport::open(&run, "bench-learner", sizing(max_actors, self.subscribers))?;
+        let linked = if link { Some(Linked::start(&run, max_actors, self.subscribers)?) } else { None };
+        let t = Transport::open(&run, "bench-learner", linked.as_ref().map_or_else(|| sizing(max_actors, self.subscribers), |l| l.sizing))?;
         let publisher = t.params_publisher(len, LAYOUT)?;
         let mut w = Workers::spawn(
             |i| {
@@ -437,6 +541,7 @@ impl TransportBench {
                 a
             },
             self.subscribers,
+            linked.as_ref(),
         )?;
         w.go()?;
         let params: Vec<f32> = (0..len).map(|i| (i % 1000) as f32).collect();
@@ -466,7 +571,36 @@ impl TransportBench {
         Ok((delivered, copied))
     }
 
+    /// `--link`: each round local, then through the tunnel.
+    fn run_link(&self) -> Result<()> {
+        println!("# tcl bench transport --link: obs {} + action {} f32 per transition", self.obs, self.act);
+        println!();
+        println!("Each actor process sends {} transitions as fast as it can, to a receiver in this process: local (one iceoryx2 domain) and linked (the actors in a second domain, two `tcl tunnel`s over Zenoh TCP on 127.0.0.1). One machine: this is the tunnel's cost, not a network's.", self.transitions);
+        println!();
+        println!("| actors | transitions per frame | local /s | linked /s | linked / local | linked p50 / p99 us |");
+        println!("|---|---|---|---|---|---|");
+        for &a in &self.actors {
+            for &pack in &self.packs {
+                let local = self.iox_round_over(a, self.transitions, 0, pack, false)?;
+                let linked = self.iox_round_over(a, self.transitions, 0, pack, true)?;
+                println!("| {a} | {pack} | {:.0} | {:.0} | {:.3} | {:.0} / {:.0} |", local.rate, linked.rate, linked.rate / local.rate, linked.p50_us, linked.p99_us);
+            }
+        }
+        println!();
+        println!("Params: {:.1} MiB snapshots to {} subscriber processes, {} snapshots, ms from publish until the last subscriber has copied it out:", self.params_mib, self.subscribers, self.snapshots);
+        for (what, link) in [("local", false), ("linked", true)] {
+            let (_, mut t) = self.params_round_over(true, link)?;
+            t.sort_by(|a, b| a.total_cmp(b));
+            let q = |p: f64| t[((t.len() - 1) as f64 * p).round() as usize];
+            println!("- {what}: median {:.2}, p90 {:.2}, max {:.2}", q(0.5), q(0.9), q(1.0));
+        }
+        Ok(())
+    }
+
     pub fn run(self) -> Result<()> {
+        if self.link {
+            return self.run_link();
+        }
         println!("# tcl bench transport: obs {} + action {} f32 per transition", self.obs, self.act);
         println!();
         println!("Saturated rounds: each actor process sends {} transitions as fast as it can.", self.transitions);

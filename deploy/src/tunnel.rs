@@ -63,6 +63,12 @@ pub fn zenoh_config(ep: Endpoint<'_>) -> Result<zenoh::Config> {
     let set = |c: &mut zenoh::Config, key: &str, value: String| c.insert_json5(key, &value).map_err(|e| anyhow!("zenoh config {key} = {value}: {e}"));
     set(&mut c, "mode", "\"peer\"".into())?;
     set(&mut c, "scouting/multicast/enabled", "false".into())?;
+    if let Ok(extra) = std::env::var("TCL_ZENOH_SET") {
+        for kv in extra.split(';').filter(|s| !s.is_empty()) {
+            let (k, v) = kv.split_once('=').ok_or_else(|| anyhow!("TCL_ZENOH_SET: `{kv}` is not key=value"))?;
+            set(&mut c, k, v.into())?;
+        }
+    }
     match ep {
         Endpoint::Listen(e) => set(&mut c, "listen/endpoints", format!("[{}]", json_string(e)))?,
         Endpoint::Connect(e) => {
@@ -99,6 +105,7 @@ impl TunnelCmd {
         let monitor = std::env::var("IOX2_LOG_LEVEL").is_ok_and(|l| l.eq_ignore_ascii_case("trace"));
         let hosts: Vec<String> = cfg.remote.host_list().into_iter().map(|h| h.name).collect();
         let _held = t.hold_linked_services(&hosts)?;
+        let replay_wake = t.transitions_ready_notifier()?;
         let session = zenoh::open(zenoh_config(ep)?).wait().map_err(|e| anyhow!("zenoh session {what}: {e}"))?;
         let carrier = ZenohCarrier::open(session.clone()).map_err(|e| anyhow!("zenoh carrier: {e}"))?;
         let prefix = format!("tcl/{}/", self.run_id);
@@ -127,8 +134,13 @@ impl TunnelCmd {
                     eprintln!("tcl tunnel: discovery: {e}");
                 }
             }
+            let before = totals.get()[2];
             if link.propagate().is_err() {
                 m.propagation_errors.inc();
+            }
+            if totals.get()[2] > before {
+                // What came in is published now: wake the replay for it.
+                let _ = replay_wake.notify();
             }
             if last_link.elapsed() >= LINK_EVERY {
                 last_link = Instant::now();

@@ -102,7 +102,7 @@ fn actors_on_another_host_run_the_whole_run_over_the_link_and_lose_nothing() {
     std::fs::write(&bad, text).unwrap();
     let listen = format!("tcp/{}:{PORT}", r.hosts.addr[0]);
     let out = std::process::Command::new("ip")
-        .args(["netns", "exec", &r.hosts.ns[1], "env", &format!("TCL_DOMAIN={}-other", r.hosts.domain[1]), common::TCL, "join", "--config", bad.to_str().unwrap()])
+        .args(["netns", "exec", &r.hosts.ns[1], "env", &format!("TCL_DOMAIN=o{}", std::process::id() % 100_000), common::TCL, "join", "--config", bad.to_str().unwrap()])
         .args(["--run-id", &run_id_of(&r.run), "--host", "far", "--connect", &listen, "--logs", r.dir.join("bad").to_str().unwrap()])
         .output()
         .unwrap();

@@ -1,7 +1,8 @@
 //! The iceoryx2 domain of this process: which shared-memory world its nodes
 //! and services live in. By default iceoryx2's own (its config files, else
-//! its defaults). `TCL_DOMAIN=<name>` (1-64 of `[A-Za-z0-9_.-]`) gives the
-//! process a domain of its own: files under `<iceoryx2 root>/tcl-<name>/`
+//! its defaults). `TCL_DOMAIN=<name>` (1-16 of `[A-Za-z0-9_.-]`: iceoryx2's
+//! event sockets live under the root path, and a Unix socket's path has at
+//! most 108 bytes) gives the process a domain of its own: files under `<iceoryx2 root>/tcl-<name>/`
 //! and shared memory prefixed `tcl_<name>_`, so that processes of two
 //! domains on one machine see nothing of each other, as on two hosts. Only
 //! the link tunnel (`tcl tunnel`) joins domains. Every process of one host
@@ -13,6 +14,9 @@ use std::sync::OnceLock;
 
 /// The environment variable naming this process's domain.
 pub const DOMAIN_VAR: &str = "TCL_DOMAIN";
+
+/// The longest domain name (its event sockets' paths must fit 108 bytes).
+pub const MAX_DOMAIN: usize = 16;
 
 /// This process's domain name, if `TCL_DOMAIN` gives one.
 pub fn domain() -> Option<&'static str> {
@@ -53,8 +57,8 @@ fn resolved() -> &'static Option<(String, Config)> {
 /// The iceoryx2 config of domain `name`: the global one with its own root
 /// directory and shared-memory prefix.
 pub fn domain_config(name: &str) -> Result<Config, String> {
-    if !crate::config::is_name(name) {
-        return Err(format!("{DOMAIN_VAR}={name:?}: a domain is 1-64 characters of [A-Za-z0-9_.-]"));
+    if !crate::config::is_name(name) || name.len() > MAX_DOMAIN {
+        return Err(format!("{DOMAIN_VAR}={name:?}: a domain is 1-{MAX_DOMAIN} characters of [A-Za-z0-9_.-]"));
     }
     // iceoryx2 warns on stderr when it finds no config file: not an error here.
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
@@ -81,7 +85,9 @@ mod tests {
         assert_ne!(root(&a), root(&b));
         assert_ne!(a.global.prefix, b.global.prefix);
         assert_ne!(a.global.prefix, Config::global_config().global.prefix);
-        let e = domain_config("no/slash").unwrap_err();
-        assert!(e.contains("TCL_DOMAIN") && e.contains("no/slash"), "{e}");
+        for bad in ["no/slash", "seventeen-chars-x"] {
+            let e = domain_config(bad).unwrap_err();
+            assert!(e.contains("TCL_DOMAIN") && e.contains(bad), "{e}");
+        }
     }
 }

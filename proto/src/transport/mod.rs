@@ -50,7 +50,7 @@ pub use error::TransportError;
 pub use params::{check_snapshot, ParamsError, ParamsPublisher, ParamsSubscriber};
 pub use receipts::Mark;
 pub use role_lock::RoleLock;
-pub use transitions::{Frame, TransitionReceiver, TransitionSender};
+pub use transitions::{Frame, ReadyNotifier, TransitionReceiver, TransitionSender};
 
 use crate::config::Config;
 use crate::wire;

@@ -169,6 +169,29 @@ impl Transport {
     }
 }
 
+/// A wake-up of the replay alone: a link tunnel notifies it after it
+/// published frames it received from another host (the senders' own
+/// notifications cross the link apart from their frames, often first).
+pub struct ReadyNotifier {
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    name: String,
+    _svc: EventService,
+}
+
+impl ReadyNotifier {
+    pub fn notify(&self) -> Result<(), TransportError> {
+        self.notifier.notify().map(|_| ()).map_err(|e| TransportError::Send { service: self.name.clone(), msg: err_string(e) })
+    }
+}
+
+impl Transport {
+    /// A [`ReadyNotifier`] on `transitions.ready`.
+    pub fn transitions_ready_notifier(&self) -> Result<ReadyNotifier, TransportError> {
+        let (name, svc) = self.transitions_ready()?;
+        Ok(ReadyNotifier { notifier: notifier(&name, &svc)?, name, _svc: svc })
+    }
+}
+
 /// A random non-zero id of one replay instance (0 means "none seen").
 fn replay_instance() -> u32 {
     loop {
@@ -361,6 +384,11 @@ impl TransitionSender {
                             self.sent.set(self.sent.get() + 1);
                             self.since_poll.set(self.since_poll.get() + 1);
                             self.outbox.borrow_mut().push(header, data);
+                            if self.sent.get() == self.taken.get().saturating_add(self.window) {
+                                // The window is full: the replay must take some
+                                // before more can go, so wake it now.
+                                let _ = self.notifier.notify();
+                            }
                             return Ok(());
                         }
                         Ok(false) => {}
