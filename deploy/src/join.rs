@@ -101,7 +101,14 @@ impl JoinCmd {
 
         let mut actors: Vec<Supervised> = ids
             .clone()
-            .map(|i| Supervised::new(Process::Actor(i as u32), actor_args(&common("actor"), i as u32, run.per_actor_steps, run.per_actor_start, seed_stream(true))))
+            .map(|i| {
+                let mut a = actor_args(&common("actor"), i as u32, run.per_actor_steps, run.per_actor_start, seed_stream(true));
+                // Actor 0 evaluates, on whichever host it runs.
+                if i == 0 {
+                    a.push("--eval".into());
+                }
+                Supervised::new(Process::Actor(i as u32), a)
+            })
             .collect();
         let mut progress: HashMap<u32, ActorProgress> = ids.clone().map(|i| (i as u32, ActorProgress { actor: i as u32, ..Default::default() })).collect();
         // Steps of each actor's earlier (crashed) processes.
