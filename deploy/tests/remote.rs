@@ -40,6 +40,11 @@ fn assert_nothing_lost_or_doubled(run: &Path) {
     let r = replay::checkpoint::load(&run.join("checkpoints/replay.ckpt"), None, None).unwrap();
     let real: Vec<usize> = (0..r.store.len()).filter(|&s| r.store.step_at(s).1 & flags::FINAL_OBS == 0).collect();
     assert!(steps > 0 && real.len() as u64 >= steps && real.len() as u64 <= steps + 2, "{} transitions stored for {steps} env steps", real.len());
+    // The replay's rate limiter held the far actors to the learner's pace
+    // (updates_per_step = 0.25 after min_size = 100): a run it took for
+    // offline would race ahead with a handful of updates.
+    let updates: u64 = progress.lines().find_map(|l| l.strip_prefix("updates = ")).unwrap().parse().unwrap();
+    assert!(updates as f64 >= 0.5 * 0.25 * (steps - 100) as f64, "{updates} updates for {steps} env steps");
     assert_eq!(r.store.breaks(), 0, "a lost or doubled step breaks its stream");
     assert_stored_once(&r.store, &real);
 }
@@ -126,7 +131,8 @@ fn a_link_cut_for_5_s_and_a_killed_far_tunnel_stall_the_far_actors_and_the_run_r
     r.hosts.set_link(true);
     // Then the far host's tunnel is killed -9: its supervisor restarts it.
     wait_for("the run going on", Duration::from_secs(60), || progress(&r.run).is_some_and(|(s, _)| s >= stalled + 1000));
-    let far_tunnel = pids_with(" tunnel ", "--connect");
+    let connecting = |pid: &i32| std::fs::read(format!("/proc/{pid}/cmdline")).is_ok_and(|c| String::from_utf8_lossy(&c).contains("--connect"));
+    let far_tunnel: Vec<i32> = pids_with(" tunnel ", &run_id_of(&r.run)).into_iter().filter(connecting).collect();
     assert_eq!(far_tunnel.len(), 1, "{far_tunnel:?}");
     common::kill(far_tunnel[0], libc::SIGKILL);
     let r = r.finish();

@@ -111,9 +111,10 @@ impl Plan {
         Sizing::from_config(&self.config)
     }
 
-    /// Actors that step environments: native ones and hardware ones.
+    /// Actors that step environments: native ones, hardware ones and those
+    /// on other hosts.
     pub fn actors(&self) -> usize {
-        self.config.env.actors + self.config.env.exec_actors.len()
+        self.config.all_actors()
     }
 
     /// No actors at all: the learner trains from `replay.dataset` only.
@@ -173,6 +174,14 @@ mod tests {
         assert_eq!(p.transition_floats(), 3);
         assert_eq!(p.actors(), 2);
         assert!(!p.offline());
+        // Actors on other hosts only: an online run all the same.
+        let mut r = p.config.clone();
+        r.env.actors = 0;
+        r.remote.listen = "tcp/0.0.0.0:7447".into();
+        r.remote.hosts = vec!["far:2".into()];
+        let r = Plan::new(r, spec("pendulum-p", 2, 1)).unwrap();
+        assert_eq!(r.actors(), 2);
+        assert!(!r.offline(), "remote actors make a run online (its rate limiter on)");
         let base = p.config.metrics.base_port;
         assert_eq!([p.metrics_port(Process::Launcher), p.metrics_port(Process::Replay), p.metrics_port(Process::Learner), p.metrics_port(Process::Actor(2))], [base, base + 1, base + 2, base + 5]);
         let mut q = p.clone();
