@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
 # One-time, idempotent set-up: a project-local Python venv with the pinned
 # wheels that provide libtorch and MuJoCo (plus asset packages), the Debian
-# packages for headless rendering and HDF5 (Minari datasets), and links the
-# build reads.
+# packages for headless rendering, HDF5 (Minari datasets) and iproute2 (the
+# tests' network hosts), and links the build reads.
 # Fast when already done: it checks a stamp of this file's pins first.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 venv="$root/.venv"
 # The stamp holds the set-up version; bump it when the lists below change.
-version=6
+version=7
 stamp="$venv/.tcl-setup-done"
 pins=(torch==2.15.0 mujoco==3.17.0)
 assets=(gymnasium-robotics==1.4.2 dm-control==1.0.50)
@@ -16,7 +16,7 @@ extras=(numpy==2.4.6 gymnasium==1.4.0 box2d==2.3.10 pygame==2.6.1 safetensors==0
         imageio==2.38.2 packaging==26.4 pettingzoo==1.28.0 dm-env==2.0 dm-tree==0.1.10
         lxml==6.2.1 scipy==1.17.1 pyparsing==3.3.3 protobuf==7.37.0 minari==0.5.4 h5py==3.16.0
         tensorboard==2.21.0 tensorboard-data-server==0.7.2 grpcio==1.86.0 Markdown==3.11.4 Werkzeug==3.1.9)
-debs=(libegl1 libegl-mesa0 libgl1-mesa-dri cmake libhdf5-dev pkg-config)
+debs=(libegl1 libegl-mesa0 libgl1-mesa-dri cmake libhdf5-dev pkg-config iproute2)
 
 if [ "$(cat "$stamp" 2>/dev/null)" = "$version" ] && [ -e "$venv/mujoco-link/libmujoco.so" ] && [ -e "$venv/libtorch/lib/libtorch_cpu.so" ]; then
   exit 0

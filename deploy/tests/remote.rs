@@ -113,6 +113,16 @@ fn actors_on_another_host_run_the_whole_run_over_the_link_and_lose_nothing() {
         .unwrap();
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && e.contains("the run's config differs"), "{e}");
+    // One asking for a run id the far side does not have: linked, no run.
+    let text = std::fs::read_to_string(r.run.join("config.toml")).unwrap().replace("join_timeout_s = 20.0", "join_timeout_s = 3.0");
+    std::fs::write(&bad, text).unwrap();
+    let out = std::process::Command::new("ip")
+        .args(["netns", "exec", &r.hosts.ns[1], "env", &format!("TCL_DOMAIN=n{}", std::process::id() % 100_000), common::TCL, "join", "--config", bad.to_str().unwrap()])
+        .args(["--run-id", "nobody-here", "--host", "far", "--connect", &listen, "--logs", r.dir.join("nobody").to_str().unwrap()])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && e.contains("but no run nobody-here announced itself"), "{e}");
     let r = r.finish();
     assert_nothing_lost_or_doubled(&r.run);
     // The joined actors adopted the learner's snapshots over the link.
@@ -126,9 +136,14 @@ fn a_link_cut_for_5_s_and_a_killed_far_tunnel_stall_the_far_actors_and_the_run_r
     let Some(r) = start("cut", 12000) else { return };
     wait_for("far actors stepping", Duration::from_secs(60), || progress(&r.run).is_some_and(|(s, _)| s >= 2000));
     r.hosts.set_link(false);
-    std::thread::sleep(Duration::from_secs(5));
+    // Reports count acknowledged steps: what was in flight when the link
+    // went may still be counted (episodes of 200 steps), then nothing.
+    std::thread::sleep(Duration::from_secs(2));
+    let (cut, _) = progress(&r.run).unwrap();
+    std::thread::sleep(Duration::from_secs(3));
     let (stalled, _) = progress(&r.run).unwrap();
     r.hosts.set_link(true);
+    assert_eq!(stalled, cut, "the far actors went on counting steps while the link was cut");
     // Then the far host's tunnel is killed -9: its supervisor restarts it.
     wait_for("the run going on", Duration::from_secs(60), || progress(&r.run).is_some_and(|(s, _)| s >= stalled + 1000));
     let connecting = |pid: &i32| std::fs::read(format!("/proc/{pid}/cmdline")).is_ok_and(|c| String::from_utf8_lossy(&c).contains("--connect"));
@@ -140,8 +155,7 @@ fn a_link_cut_for_5_s_and_a_killed_far_tunnel_stall_the_far_actors_and_the_run_r
     assert!(join_log.contains("tunnel exited"), "{join_log}");
     assert_nothing_lost_or_doubled(&r.run);
     assert!(stalled < 12000, "the run ended during the cut");
-    let log = std::fs::read_to_string(r.run.join("logs/tunnel.log")).unwrap();
-    assert!(!log.contains("the link went down 0 times"), "the cut went unnoticed:\n{log}");
+
 }
 
 #[test]

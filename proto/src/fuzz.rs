@@ -4,7 +4,7 @@
 //! allocation beyond its bounds.
 
 use crate::transport::receipts::{Admit, Mark, Receipts};
-use crate::wire::{self, FrameError, FrameHeader, FrameShape};
+use crate::wire::{self, FrameHeader, FrameShape};
 
 /// Floats of a frame payload the target reads at most (iceoryx2 bounds
 /// a real payload by its slice length).
@@ -22,7 +22,7 @@ pub fn frame(data: &[u8]) {
     let run = if h.count & 1 == 0 { h.run } else { 0x5eed };
     let shape = FrameShape { run, obs_dim: 3, act_dim: 1, state_dim: (h.state_dim & 2), max_actors: 4 };
     let checked = wire::check_frame(&h, &payload, &shape);
-    if let Err(FrameError::WrongRun { .. } | FrameError::Actor { .. }) = checked {
+    if crate::transport::transitions_unindexed(&checked, h.actor, shape.max_actors) {
         return;
     }
     let mut r = Receipts::durable(h.replay, 4, &[Mark { sender: h.sender, next: h.seq / 2 }]);

@@ -94,6 +94,7 @@ process_metrics! {
         sampled_batches: Counter = "Batches sent to the learner",
         sampled_transitions: Counter = "Window steps sent to the learner",
         stream_breaks: Gauge = "Steps that did not continue their stream",
+        frames_lost: Gauge = "Frames that never arrived and that their senders no longer keep (a replay restored less than it had acknowledged)",
         frames_dropped: Family<ReasonLabel, Counter> = "Frames dropped on arrival, by reason (duplicate: a resend of a frame already taken; stale: addressed to an earlier replay instance, so its sender resends it; gap: frames before it never arrived, as over a lossy link, so its sender resends from the first missing one)",
         log_bytes: Gauge = "Bytes in the insert log's current generation (since the last checkpoint)",
         log_sync_seconds: GaugeF = "Duration of the last fsync of the insert log",

@@ -350,6 +350,7 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
         metrics.frames_dropped.get_or_create(&ReasonLabel { reason: "duplicate" }).inner().store(rx.duplicates(), Ordering::Relaxed);
         metrics.frames_dropped.get_or_create(&ReasonLabel { reason: "stale" }).inner().store(rx.stale(), Ordering::Relaxed);
         metrics.frames_dropped.get_or_create(&ReasonLabel { reason: "gap" }).inner().store(rx.gaps(), Ordering::Relaxed);
+        metrics.frames_lost.set(rx.lost() as i64);
         if last_report.elapsed() >= REPORT_EVERY {
             last_report = Instant::now();
             if let Some(q) = &replay.episodes {

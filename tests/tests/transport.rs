@@ -296,13 +296,14 @@ fn a_restarted_replay_gets_exactly_what_it_lacks_resent_in_order() {
     assert_eq!(tx.unacknowledged(), (0, 0));
     drop(rx);
     // Replay 3 lost more than the sender kept (restored only 0..2): the
-    // frames nobody holds are counted as a gap, not silently skipped.
+    // frames nobody holds are counted lost, not silently skipped, and the
+    // stream goes on from the oldest frame the sender keeps.
     let rx3 = t.transition_receiver_durable(shape, &[proto::transport::Mark { sender, next: 2 }]).unwrap();
     send_steps(&tx, 12..14);
     tx.send_queued().unwrap();
     let (got, _) = take(&rx3, 2);
     assert_eq!(got, [12, 13]);
-    assert_eq!(rx3.gaps(), 10);
+    assert_eq!((rx3.lost(), rx3.gaps()), (10, 0));
 }
 
 #[test]

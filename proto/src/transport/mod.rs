@@ -51,6 +51,7 @@ pub use params::{check_snapshot, ParamsError, ParamsPublisher, ParamsSubscriber}
 pub use receipts::Mark;
 pub use role_lock::RoleLock;
 pub use transitions::{Frame, ReadyNotifier, TransitionReceiver, TransitionSender};
+pub(crate) use transitions::unindexed as transitions_unindexed;
 
 use crate::config::Config;
 use crate::wire;

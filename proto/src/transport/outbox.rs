@@ -93,6 +93,11 @@ impl Outbox {
         self.resend = (self.resend + 1).min(self.frames.len());
     }
 
+    /// The sequence number of the oldest frame kept.
+    pub fn oldest(&self) -> Option<u64> {
+        self.frames.front().map(|k| k.header.seq)
+    }
+
     pub fn len(&self) -> usize {
         self.frames.len()
     }

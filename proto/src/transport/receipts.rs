@@ -50,6 +50,8 @@ pub struct Receipts {
     /// Acknowledged only as far as [`Self::acknowledge`] says.
     explicit: bool,
     pub gaps: u64,
+    /// Frames that never arrived and that their sender no longer keeps.
+    pub lost: u64,
     pub duplicates: u64,
     pub stale: u64,
     /// The board changed since it was last published.
@@ -74,7 +76,7 @@ impl Receipts {
         for (t, r) in taken.iter_mut().zip(restored) {
             *t = *r;
         }
-        Receipts { instance, acked: taken.clone(), taken, settled: vec![Default::default(); actors], explicit, gaps: 0, duplicates: 0, stale: 0, dirty: true }
+        Receipts { instance, acked: taken.clone(), taken, settled: vec![Default::default(); actors], explicit, gaps: 0, lost: 0, duplicates: 0, stale: 0, dirty: true }
     }
 
     pub fn instance(&self) -> u32 {
@@ -95,6 +97,12 @@ impl Receipts {
             if h.seq < t.next {
                 self.duplicates += 1;
                 return Admit::Duplicate;
+            }
+            // What the sender no longer keeps will never come: count it
+            // lost once and go on from the oldest frame it does keep.
+            if h.kept_from > t.next && h.kept_from <= h.seq {
+                self.lost += h.kept_from - t.next;
+                t.next = h.kept_from;
             }
             if h.seq > t.next {
                 self.gaps += 1;
@@ -179,14 +187,28 @@ mod tests {
         assert_eq!(r.admit(&h(0, 9, 1, 7)), Admit::Take);
         assert_eq!(r.admit(&h(0, 9, 1, 7)), Admit::Duplicate);
         assert_eq!(r.admit(&h(0, 9, 5, 3)), Admit::Stale, "addressed to another replay");
-        assert_eq!(r.admit(&h(0, 9, 4, 7)), Admit::Take);
+        assert_eq!(r.admit(&h(0, 9, 4, 7)), Admit::Gap, "2 and 3 never came: 4 waits for them");
+        assert_eq!(r.admit(&h(0, 9, 5, 7)), Admit::Gap);
         assert_eq!(r.gaps, 2);
+        assert_eq!(r.board()[0], Mark { sender: 9, next: 2 }, "a gap moves nothing");
+        for seq in 2..5 {
+            assert_eq!(r.admit(&h(0, 9, seq, 7)), Admit::Take, "the resend fills it in order");
+        }
         assert_eq!((r.duplicates, r.stale), (1, 1));
         assert_eq!(r.board()[0], Mark { sender: 9, next: 5 });
-        // A restarted actor (new sender) starts its own count.
-        assert_eq!(r.admit(&h(0, 10, 0, 7)), Admit::Take);
-        assert_eq!(r.board()[0], Mark { sender: 10, next: 1 });
+        assert_eq!(r.taken()[0], Mark { sender: 9, next: 5 });
+        // A restarted actor (new sender) starts its own count, anywhere.
+        assert_eq!(r.admit(&h(0, 10, 3, 7)), Admit::Take);
+        assert_eq!(r.board()[0], Mark { sender: 10, next: 4 });
         assert_eq!(r.gaps, 2);
+        // Frames the sender no longer keeps are lost, counted once; the
+        // stream goes on from its oldest kept frame.
+        let lossy = |seq, kept_from| FrameHeader { kept_from, ..h(1, 4, seq, 7) };
+        assert_eq!(r.admit(&lossy(0, 0)), Admit::Take);
+        assert_eq!(r.admit(&lossy(9, 6)), Admit::Gap, "6..9 are kept: wait for them");
+        assert_eq!(r.lost, 5, "1..6 are gone");
+        assert_eq!(r.admit(&lossy(6, 6)), Admit::Take);
+        assert_eq!((r.lost, r.taken()[1].next), (5, 7));
     }
 
     #[test]
@@ -215,8 +237,11 @@ mod tests {
         assert_eq!(r.board()[0].next, 6);
         r.acknowledge(&[Mark { sender: 9, next: 7 }]);
         assert_eq!(r.board()[0].next, 9, "7 and 8 settle once 6 is stored");
-        // A sequence number at the end of the range does not overflow.
-        assert_eq!(r.admit(&h(0, 9, u64::MAX, 8)), Admit::Take);
+        // A sequence number at the end of the range does not overflow (it
+        // follows a gap); nor does the frame before it, once taken.
+        assert_eq!(r.admit(&h(0, 9, u64::MAX, 8)), Admit::Gap);
+        assert_eq!(r.admit(&h(0, 9, 9, 8)), Admit::Take);
+        assert_eq!(r.taken()[0].next, 10, "the durable owner's taken mark moves on its own");
         // A new sender's first frame rejected: acknowledged at once.
         assert_eq!(r.admit(&h(1, 11, 0, 8)), Admit::Take);
         r.settle(1, 11, 0);

@@ -425,6 +425,7 @@ impl TransitionSender {
         let mut sample = self.publisher.loan_slice_uninit(data.len()).map_err(|e| send_err(err_string(e)))?;
         header.sender = self.sender;
         header.replay = self.replay.get();
+        header.kept_from = self.outbox.borrow().oldest().unwrap_or(header.seq);
         header.stamp_ns = wire::monotonic_ns();
         *sample.user_header_mut() = header;
         let sample = sample.write_from_slice(data);
@@ -612,6 +613,16 @@ fn take_data(new: &mut Option<(FrameHeader, Vec<f32>)>) -> Option<Vec<f32>> {
     new.take().map(|(_, d)| d)
 }
 
+/// Whether a frame's check leaves it outside the receipts: one naming no
+/// actor id below `max` says nothing of a sender.
+pub(crate) fn unindexed<T>(checked: &Result<T, FrameError>, actor: u32, max: u32) -> bool {
+    match checked {
+        Err(FrameError::Actor { .. }) => true,
+        Err(FrameError::WrongRun { .. }) => actor >= max,
+        _ => false,
+    }
+}
+
 /// A frame that passed the checks.
 #[derive(Debug, Clone, Copy)]
 pub struct Frame<'a> {
@@ -669,9 +680,11 @@ impl TransitionReceiver {
             let f = sample.user_header();
             let p = sample.payload();
             let checked = wire::check_frame(f, p, &self.shape);
-            // Receipts are per run and actor id: a frame failing those says nothing of a sender.
-            if let Err(e @ (FrameError::WrongRun { .. } | FrameError::Actor { .. })) = checked {
-                reject(e);
+            // Receipts are per actor id: a frame naming none says nothing of
+            // a sender. One of another run is refused, and settled like
+            // any invalid frame (its sender would send it again forever).
+            if unindexed(&checked, f.actor, self.shape.max_actors) {
+                reject(checked.expect_err("checked"));
                 continue;
             }
             if self.receipts.borrow_mut().admit(f) != Admit::Take {
@@ -749,6 +762,12 @@ impl TransitionReceiver {
     /// arrived (the sender resends from the first missing one).
     pub fn gaps(&self) -> u64 {
         self.receipts.borrow().gaps
+    }
+
+    /// Frames that never arrived and that their senders no longer keep (a
+    /// replay restored less than it had acknowledged).
+    pub fn lost(&self) -> u64 {
+        self.receipts.borrow().lost
     }
 
     /// Frames dropped as resends of frames already taken.

@@ -78,7 +78,7 @@ impl TransitionHeader {
 /// step.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tcl::FrameHeader.v5")]
+#[type_name("tcl::FrameHeader.v6")]
 pub struct FrameHeader {
     /// Hash of the run id ([`run_hash`]), so a stray publisher is recognised.
     pub run: u64,
@@ -88,6 +88,11 @@ pub struct FrameHeader {
     pub seq: u64,
     /// CLOCK_MONOTONIC time of sending, in ns (latency metrics).
     pub stamp_ns: u64,
+    /// The oldest frame this sender still keeps to send again: frames of it
+    /// below this one that a replay lacks are lost for good (a replay that
+    /// lost what it had acknowledged), so the replay takes this frame
+    /// without waiting for them.
+    pub kept_from: u64,
     pub actor: u32,
     /// Records in the payload.
     pub count: u32,
@@ -392,7 +397,7 @@ mod tests {
 
     #[test]
     fn records_round_trip_every_field() {
-        let f = FrameHeader { run: 1, sender: 2, seq: 3, stamp_ns: 4, actor: 5, count: 1, obs_dim: 2, act_dim: 1, state_dim: 2, replay: 0 };
+        let f = FrameHeader { run: 1, sender: 2, seq: 3, stamp_ns: 4, kept_from: 3, actor: 5, count: 1, obs_dim: 2, act_dim: 1, state_dim: 2, replay: 0 };
         let h = TransitionHeader {
             episode: u64::MAX - 7,
             step: 1 << 40 | 3,
