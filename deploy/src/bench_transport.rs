@@ -109,9 +109,8 @@ impl Linked {
         let config = std::env::temp_dir().join(format!("{run}.toml"));
         let text = format!(
             "[env]\nactors = 0\n[transport]\ntransition_buffer = 4096\nstall_timeout_ms = 5000\nspare_publishers = 1\nspare_subscribers = {}\n\
-             [remote]\npoll_ms = {}\nlisten = \"tcp/127.0.0.1:{port}\"\nhosts = [\"bench:{max_actors}\"]\n[metrics]\nenabled = false\n",
-            subscribers.saturating_sub(max_actors),
-            std::env::var("TCL_BENCH_POLL_MS").unwrap_or_else(|_| "2".into())
+             [remote]\nlisten = \"tcp/127.0.0.1:{port}\"\nhosts = [\"bench:{max_actors}\"]\n[metrics]\nenabled = false\n",
+            subscribers.saturating_sub(max_actors)
         );
         std::fs::write(&config, text)?;
         let cfg = proto::Config::from_file(&config)?;

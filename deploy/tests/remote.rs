@@ -32,14 +32,16 @@ fn moved(log: &Path) -> (u64, u64) {
 }
 
 /// Every counted env step stored once and in order (the checks of the
-/// replay-kill tests).
-fn assert_nothing_lost_or_doubled(run: &Path) {
+/// replay-kill tests). `exact`: nothing stored beyond what was counted
+/// (not so after an actor's kill -9: what it had stored since its last
+/// report was never counted).
+fn assert_nothing_lost_or_doubled(run: &Path, exact: bool) {
     let progress = std::fs::read_to_string(run.join("progress.toml")).unwrap();
     assert!(progress.contains("finished = true"), "{progress}");
     let steps: u64 = progress.lines().find_map(|l| l.strip_prefix("env_steps = ")).unwrap().parse().unwrap();
     let r = replay::checkpoint::load(&run.join("checkpoints/replay.ckpt"), None, None).unwrap();
     let real: Vec<usize> = (0..r.store.len()).filter(|&s| r.store.step_at(s).1 & flags::FINAL_OBS == 0).collect();
-    assert!(steps > 0 && real.len() as u64 >= steps && real.len() as u64 <= steps + 2, "{} transitions stored for {steps} env steps", real.len());
+    assert!(steps > 0 && real.len() as u64 >= steps && (!exact || real.len() as u64 <= steps + 2), "{} transitions stored for {steps} env steps", real.len());
     // The replay's rate limiter held the far actors to the learner's pace
     // (updates_per_step = 0.25 after min_size = 100): a run it took for
     // offline would race ahead with a handful of updates.
@@ -124,7 +126,7 @@ fn actors_on_another_host_run_the_whole_run_over_the_link_and_lose_nothing() {
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && e.contains("but no run nobody-here announced itself"), "{e}");
     let r = r.finish();
-    assert_nothing_lost_or_doubled(&r.run);
+    assert_nothing_lost_or_doubled(&r.run, true);
     // The joined actors adopted the learner's snapshots over the link.
     let lines = std::fs::read_to_string(r.dir.join("far/actor-1.out")).unwrap();
     assert!(lines.lines().any(|l| matches!(l.parse(), Ok(proto::report::Report::Adopted { version, .. }) if version > 0)), "no snapshot reached the far host");
@@ -132,7 +134,7 @@ fn actors_on_another_host_run_the_whole_run_over_the_link_and_lose_nothing() {
 }
 
 #[test]
-fn a_link_cut_for_5_s_and_a_killed_far_tunnel_stall_the_far_actors_and_the_run_resumes_losing_nothing() {
+fn a_link_cut_for_5_s_a_killed_far_tunnel_and_a_killed_far_actor_are_recovered_losing_nothing() {
     let Some(r) = start("cut", 12000) else { return };
     wait_for("far actors stepping", Duration::from_secs(60), || progress(&r.run).is_some_and(|(s, _)| s >= 2000));
     r.hosts.set_link(false);
@@ -150,10 +152,16 @@ fn a_link_cut_for_5_s_and_a_killed_far_tunnel_stall_the_far_actors_and_the_run_r
     let far_tunnel: Vec<i32> = pids_with(" tunnel ", &run_id_of(&r.run)).into_iter().filter(connecting).collect();
     assert_eq!(far_tunnel.len(), 1, "{far_tunnel:?}");
     common::kill(far_tunnel[0], libc::SIGKILL);
+    // Then a far actor: its supervisor restarts it too.
+    wait_for("the tunnel back", Duration::from_secs(60), || progress(&r.run).is_some_and(|(s, _)| s >= stalled + 2500));
+    let second = |pid: &i32| std::fs::read(format!("/proc/{pid}/cmdline")).is_ok_and(|c| String::from_utf8_lossy(&c).contains("--actor\x001\x00"));
+    let actor: Vec<i32> = pids_with(" actor ", &run_id_of(&r.run)).into_iter().filter(second).collect();
+    assert_eq!(actor.len(), 1, "{actor:?}");
+    common::kill(actor[0], libc::SIGKILL);
     let r = r.finish();
     let join_log = std::fs::read_to_string(r.dir.join("join.err")).unwrap();
-    assert!(join_log.contains("tunnel exited"), "{join_log}");
-    assert_nothing_lost_or_doubled(&r.run);
+    assert!(join_log.contains("tunnel exited") && join_log.contains("actor-1 exited"), "{join_log}");
+    assert_nothing_lost_or_doubled(&r.run, false);
     assert!(stalled < 12000, "the run ended during the cut");
 
 }
