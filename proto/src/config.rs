@@ -379,7 +379,7 @@ section! {
         listen: String = "", Rule::Any;
         /// Other hosts as "name:actors", e.g. ["cpu-a:4"]; host k runs the actor ids after the local and hardware ones and those of the hosts before it.
         hosts: Vec<String> = Vec::<String>::new(), Rule::Any;
-        /// Milliseconds between the tunnel's looks for new local data (remote data and local events wake it at once).
+        /// Milliseconds between the tunnel's looks for new local data (data from other hosts wakes it at once).
         poll_ms: u64 = 2u64, Rule::Range(1.0, 10000.0);
         /// Seconds `tcl join` waits for the link and the run before it gives up with an error.
         join_timeout_s: f64 = 30.0, Rule::Range(0.1, 1e6);
