@@ -129,7 +129,7 @@ impl ActorCmd {
         let steps = acting::finish(&tx, stop, acted, |note| eprintln!("actor {}: {note}", self.actor), &mut say).context("flush transitions to the replay")?;
         // Every step durable, since the last episode's end too (the launcher reads this).
         say(&Report::Done { steps });
-        eprintln!("actor {}: {steps} env steps, {stalls} stalls on a full replay, {} frames resent to a restarted replay", self.actor, tx.resent());
+        eprintln!("actor {}: {steps} env steps, {stalls} stalls on a full replay, {} frames resent (to a restarted replay, or {} times after frames were lost on a link)", self.actor, tx.resent(), tx.losses());
         Ok(())
     }
 }

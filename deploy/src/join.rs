@@ -10,13 +10,13 @@
 
 use crate::plan;
 use crate::serve;
-use crate::supervise::{actor_args, backoff, seed_stream, set_arg, spawn, stop_child, Supervised};
+use crate::supervise::{actor_args, backoff, restart_actor_args, seed_stream, spawn, stop_child, Supervised};
 use anyhow::{anyhow, bail, Result};
 use proto::plan::Process;
 use proto::report::Report;
 use proto::transport::remote::{self, ActorProgress, Phase, RunControl};
 use proto::transport::{domain, Transport};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::sync::mpsc;
@@ -110,9 +110,7 @@ impl JoinCmd {
                 Supervised::new(Process::Actor(i as u32), a)
             })
             .collect();
-        let mut progress: HashMap<u32, ActorProgress> = ids.clone().map(|i| (i as u32, ActorProgress { actor: i as u32, ..Default::default() })).collect();
-        // Steps of each actor's earlier (crashed) processes.
-        let mut base: HashMap<u32, u64> = HashMap::new();
+        let mut progress = HostProgress { actors: ids.clone().map(|i| (i as u32, ActorProgress { actor: i as u32, ..Default::default() })).collect(), base: HashMap::new() };
         let mut last_board = Instant::now() - BOARD_EVERY;
         let mut dropped_reports = 0u64;
         while !stop.load(Ordering::Relaxed) {
@@ -123,27 +121,12 @@ impl JoinCmd {
                 t.cleanup_dead_nodes();
             }
             for a in actors.iter_mut() {
-                supervise_actor(a, &logs, &tx, &mut readers, &mut progress, &mut base, run)?;
+                supervise_actor(a, &logs, &tx, &mut readers, &mut progress, run)?;
             }
-            while let Ok((role, line)) = rx.try_recv() {
-                let Process::Actor(i) = role else { continue };
-                if let (Ok(r), Some(p)) = (line.parse::<Report>(), progress.get_mut(&i)) {
-                    let b = base.get(&i).copied().unwrap_or(0);
-                    match r {
-                        Report::Episode { steps, .. } | Report::Done { steps } => p.steps = p.steps.max(b + steps),
-                        Report::Adopted { version, .. } => p.version = version,
-                        _ => {}
-                    }
-                }
-                if reports.send(i, &line).is_err() {
-                    dropped_reports += 1;
-                }
-            }
+            dropped_reports += progress.forward(&rx, &reports);
             if last_board.elapsed() >= BOARD_EVERY {
                 last_board = Instant::now();
-                let mut all: Vec<ActorProgress> = progress.values().copied().collect();
-                all.sort_by_key(|p| p.actor);
-                board.publish_progress(&all)?;
+                board.publish_progress(&progress.board())?;
             }
             if control.control()?.is_some_and(|c| c.phase == Phase::Stopping) {
                 break;
@@ -158,15 +141,8 @@ impl JoinCmd {
         while readers.iter().any(|r: &std::thread::JoinHandle<()>| !r.is_finished()) && Instant::now() < deadline {
             std::thread::sleep(Duration::from_millis(10));
         }
-        while let Ok((Process::Actor(i), line)) = rx.try_recv() {
-            if let (Ok(Report::Done { steps }), Some(p)) = (line.parse::<Report>(), progress.get_mut(&i)) {
-                p.steps = p.steps.max(base.get(&i).copied().unwrap_or(0) + steps);
-            }
-            let _ = reports.send(i, &line);
-        }
-        let mut all: Vec<ActorProgress> = progress.values().copied().collect();
-        all.sort_by_key(|p| p.actor);
-        board.publish_progress(&all)?;
+        dropped_reports += progress.forward(&rx, &reports);
+        board.publish_progress(&progress.board())?;
         // Give the tunnel a moment to carry it, then close the link.
         std::thread::sleep(Duration::from_millis(500));
         stop_child(&mut tunnel, Duration::from_secs(5));
@@ -174,6 +150,40 @@ impl JoinCmd {
             eprintln!("tcl join: {dropped_reports} report lines could not be sent");
         }
         Ok(())
+    }
+}
+
+/// What this host's board says of its actors.
+struct HostProgress {
+    /// Each actor's newest progress, by actor id.
+    actors: BTreeMap<u32, ActorProgress>,
+    /// Steps of each actor's earlier (crashed) processes.
+    base: HashMap<u32, u64>,
+}
+
+impl HostProgress {
+    /// Takes the actors' report lines that came into the progress and sends
+    /// them on to the launcher; returns how many could not be sent.
+    fn forward(&mut self, rx: &mpsc::Receiver<(Process, String)>, reports: &remote::ReportSender) -> u64 {
+        let mut dropped = 0;
+        for (role, line) in rx.try_iter() {
+            let Process::Actor(i) = role else { continue };
+            if let (Ok(r), Some(p)) = (line.parse::<Report>(), self.actors.get_mut(&i)) {
+                let b = self.base.get(&i).copied().unwrap_or(0);
+                match r {
+                    Report::Episode { steps, .. } | Report::Done { steps } => p.steps = p.steps.max(b + steps),
+                    Report::Adopted { version, .. } => p.version = version,
+                    _ => {}
+                }
+            }
+            dropped += reports.send(i, &line).is_err() as u64;
+        }
+        dropped
+    }
+
+    /// The board's words: every actor, by id.
+    fn board(&self) -> Vec<ActorProgress> {
+        self.actors.values().copied().collect()
     }
 }
 
@@ -202,8 +212,7 @@ fn supervise_actor(
     logs: &std::path::Path,
     tx: &mpsc::Sender<(Process, String)>,
     readers: &mut Vec<std::thread::JoinHandle<()>>,
-    progress: &mut HashMap<u32, ActorProgress>,
-    base: &mut HashMap<u32, u64>,
+    progress: &mut HostProgress,
     run: RunControl,
 ) -> Result<()> {
     let Process::Actor(i) = a.role else { return Ok(()) };
@@ -212,18 +221,16 @@ fn supervise_actor(
             a.child = None;
             if st.success() {
                 a.finished = true;
-                if let Some(p) = progress.get_mut(&i) {
+                if let Some(p) = progress.actors.get_mut(&i) {
                     p.finished = true;
                 }
                 return Ok(());
             }
-            let done = progress.get(&i).map_or(0, |p| p.steps);
-            base.insert(i, done);
+            let done = progress.actors.get(&i).map_or(0, |p| p.steps);
+            progress.base.insert(i, done);
             a.restarts += 1;
             a.next_start = Instant::now() + backoff(a.restarts);
-            set_arg(&mut a.args, "--max-steps", &run.per_actor_steps.saturating_sub(done).max(1).to_string());
-            set_arg(&mut a.args, "--start-steps", &run.per_actor_start.saturating_sub(done).to_string());
-            set_arg(&mut a.args, "--stream", &seed_stream(false).to_string());
+            restart_actor_args(&mut a.args, done, run.per_actor_steps, run.per_actor_start);
             eprintln!("tcl join: {} exited ({st}); restart {} in {:?}", a.role.name(), a.restarts, backoff(a.restarts));
         }
     }

@@ -9,7 +9,7 @@ use crate::progress::StatusBar;
 use crate::rundir::{Progress, RunDir};
 use crate::tensorboard::EventWriter;
 use crate::serve;
-use crate::supervise::{actor_args, backoff, seed_stream, set_arg, spawn, stop_child, Supervised};
+use crate::supervise::{actor_args, backoff, restart_actor_args, seed_stream, spawn, stop_child, Supervised};
 use anyhow::{bail, Context, Result};
 use proto::transport::{Sizing, Transport};
 use proto::metrics::{LaunchMetrics, RoleLabel};
@@ -387,11 +387,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
                             let done = status.actor_steps.remove(&i).unwrap_or(0);
                             let base_i = status.actor_base.entry(i).or_insert(0);
                             *base_i += done;
-                            let left = per_actor.saturating_sub(*base_i).max(1);
-                            set_arg(&mut p.args, "--max-steps", &left.to_string());
-                            let start_left = start_of(i).saturating_sub(*base_i);
-                            set_arg(&mut p.args, "--start-steps", &start_left.to_string());
-                            set_arg(&mut p.args, "--stream", &seed_stream(false).to_string());
+                            restart_actor_args(&mut p.args, *base_i, per_actor, start_of(i));
                         }
                     }
                 }

@@ -98,10 +98,19 @@ pub fn seed_stream(fresh: bool) -> u64 {
 }
 
 /// Sets the value after `key` in a child's arguments.
-pub fn set_arg(args: &mut [String], key: &str, value: &str) {
+fn set_arg(args: &mut [String], key: &str, value: &str) {
     if let Some(i) = args.iter().position(|a| a == key) {
         args[i + 1] = value.to_string();
     }
+}
+
+/// A restarted actor process counts from 0 again: given the `done` steps of
+/// its earlier processes, it does only what is left of its budget and its
+/// random phase, on a new seed stream.
+pub fn restart_actor_args(args: &mut [String], done: u64, max_steps: u64, start_steps: u64) {
+    set_arg(args, "--max-steps", &max_steps.saturating_sub(done).max(1).to_string());
+    set_arg(args, "--start-steps", &start_steps.saturating_sub(done).to_string());
+    set_arg(args, "--stream", &seed_stream(false).to_string());
 }
 
 /// The arguments of actor `actor`'s process: its budget, random phase and

@@ -356,15 +356,14 @@ impl TransitionSender {
             // The board is read every few frames, and whenever waiting: a
             // replay restart noticed a few frames late only means those
             // are dropped as stale there and sent again.
-            let room = new.as_ref().is_none_or(|(_, d)| self.outbox.borrow().has_room(d.len())) && self.sent.get() < self.taken.get().saturating_add(self.window);
+            let room = new.as_ref().is_none_or(|(_, d)| self.outbox.borrow().has_room(d.len())) && self.in_window(self.sent.get());
             if waited || new.is_none() || !room || self.replay.get() == 0 || self.since_poll.get() >= POLL_EVERY {
                 self.poll_acks().map_err(|e| (e, take_data(&mut new)))?;
                 self.since_poll.set(0);
             }
             let resent = {
                 let o = self.outbox.borrow();
-                let in_window = |k: &&super::outbox::Kept| k.header.seq < self.taken.get().saturating_add(self.window);
-                o.next_resend().filter(in_window).map(|k| self.try_publish(k.header, &k.data))
+                o.next_resend().filter(|k| self.in_window(k.header.seq)).map(|k| self.try_publish(k.header, &k.data))
             };
             if let Some(r) = resent {
                 if r.map_err(|e| (e, take_data(&mut new)))? {
@@ -375,7 +374,7 @@ impl TransitionSender {
             } else if self.outbox.borrow().next_resend().is_some() {
                 // Resends wait for the window.
             } else if let Some((header, data)) = new.as_mut() {
-                let ready = self.replay.get() != 0 && self.outbox.borrow().has_room(data.len()) && self.sent.get() < self.taken.get().saturating_add(self.window);
+                let ready = self.replay.get() != 0 && self.outbox.borrow().has_room(data.len()) && self.in_window(self.sent.get());
                 header.seq = self.sent.get();
                 if ready {
                     match self.try_publish(*header, data) {
@@ -384,7 +383,7 @@ impl TransitionSender {
                             self.sent.set(self.sent.get() + 1);
                             self.since_poll.set(self.since_poll.get() + 1);
                             self.outbox.borrow_mut().push(header, data);
-                            if self.sent.get() == self.taken.get().saturating_add(self.window) {
+                            if !self.in_window(self.sent.get()) {
                                 // The window is full: the replay must take some
                                 // before more can go, so wake it now.
                                 let _ = self.notifier.notify();
@@ -414,6 +413,12 @@ impl TransitionSender {
             }
             std::thread::sleep(Duration::from_micros(200));
         }
+    }
+
+    /// Whether frame `seq` may go: fewer than `window` frames before it
+    /// are sent and not yet taken.
+    fn in_window(&self, seq: u64) -> bool {
+        seq < self.taken.get().saturating_add(self.window)
     }
 
     /// One attempt to hand a frame to the replay: false when no replay took
