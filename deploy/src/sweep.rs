@@ -21,7 +21,7 @@
 //! ```
 
 use crate::eval::FinalEval;
-use crate::rundir::{file_safe, Progress, RunDir};
+use crate::rundir::{file_safe, RunDir};
 use crate::serve;
 use anyhow::{bail, Context, Result};
 use proto::Config;
@@ -162,6 +162,67 @@ fn state(cell: &Cell, runs_dir: &Path) -> State {
     }
 }
 
+/// The overrides a cell's row names: the spec's and its variant's.
+fn overrides(spec: &Spec, cell: &Cell) -> String {
+    let mut sets: Vec<String> = spec.set.clone();
+    sets.extend(spec.variants.get(&cell.variant).cloned().unwrap_or_default());
+    sets.join(" ")
+}
+
+/// The fields of one CSV line (double-quoted fields may hold commas).
+fn csv_fields(line: &str) -> Vec<String> {
+    let mut out = vec![String::new()];
+    let mut quoted = false;
+    for ch in line.chars() {
+        match ch {
+            '"' => quoted = !quoted,
+            ',' if !quoted => out.push(String::new()),
+            c => out.last_mut().expect("one field").push(c),
+        }
+    }
+    out
+}
+
+/// The rows of an earlier `results.csv`, by cell: a sweep directory
+/// committed without its runs (they are not kept in git) still knows what
+/// finished. A row counts for a cell only if it names the same overrides;
+/// a line that does not parse is skipped (the cell then runs again).
+fn recorded(dir: &Path) -> BTreeMap<(String, String, String, u64), Recorded> {
+    let text = std::fs::read_to_string(dir.join("results.csv")).unwrap_or_default();
+    text.lines().skip(1).filter_map(|l| Recorded::parse(&csv_fields(l))).collect()
+}
+
+/// One finished cell as `results.csv` holds it.
+#[derive(Debug, Clone, PartialEq)]
+struct Recorded {
+    overrides: String,
+    figures: Figures,
+}
+
+impl Recorded {
+    fn parse(f: &[String]) -> Option<((String, String, String, u64), Recorded)> {
+        let [task, algo, variant, seed, overrides, steps, wall, mean, std, success, first] = f else { return None };
+        let first = first
+            .split(' ')
+            .filter(|s| !s.is_empty())
+            .map(|item| {
+                let (label, at) = item.rsplit_once(':')?;
+                let label = targets(task).iter().find(|t| t.0 == label)?.0;
+                if at == "-" {
+                    return Some((label, None));
+                }
+                let (steps, wall) = at.strip_suffix('s')?.split_once('@')?;
+                Some((label, Some(Reached { steps: steps.parse().ok()?, wall_s: wall.parse().ok()? })))
+            })
+            .collect::<Option<Vec<_>>>()?;
+        if first.len() != targets(task).len() {
+            return None;
+        }
+        let figures = Figures { env_steps: steps.parse().ok()?, wall_s: wall.parse().ok()?, mean: mean.parse().ok()?, std: std.parse().ok()?, success: success.parse().ok()?, first };
+        Some(((task.clone(), algo.clone(), variant.clone(), seed.parse().ok()?), Recorded { overrides: overrides.clone(), figures }))
+    }
+}
+
 /// The targets a task's results report the first env step of: (column, eval.csv column, threshold).
 fn targets(task: &str) -> &'static [(&'static str, usize, f64)] {
     // eval.csv: time_s,env_steps,version,mean_return,std_return,success,episodes
@@ -204,13 +265,22 @@ fn first_at(run: &Path, task: &str) -> Vec<(&'static str, Option<Reached>)> {
 }
 
 /// A finished cell's figures.
+#[derive(Debug, Clone, PartialEq)]
+struct Figures {
+    env_steps: u64,
+    wall_s: f64,
+    mean: f64,
+    std: f64,
+    success: f64,
+    first: Vec<(&'static str, Option<Reached>)>,
+}
+
+/// A finished cell's row.
 struct Row {
     /// The cell's place in the grid (rows are written in grid order).
     index: usize,
     cell: Cell,
-    progress: Progress,
-    eval: FinalEval,
-    first: Vec<(&'static str, Option<Reached>)>,
+    figures: Figures,
 }
 
 fn row(index: usize, cell: &Cell, run: &Path) -> Result<Row> {
@@ -218,7 +288,8 @@ fn row(index: usize, cell: &Cell, run: &Path) -> Result<Row> {
     let progress = d.load_progress()?;
     let eval: FinalEval = toml::from_str(&std::fs::read_to_string(d.final_eval()).with_context(|| format!("read {}", d.final_eval().display()))?)
         .with_context(|| format!("parse {}", d.final_eval().display()))?;
-    Ok(Row { index, cell: cell.clone(), progress, eval, first: first_at(run, &cell.task) })
+    let figures = Figures { env_steps: progress.env_steps, wall_s: progress.wall_s, mean: eval.mean, std: eval.std, success: eval.success, first: first_at(run, &cell.task) };
+    Ok(Row { index, cell: cell.clone(), figures })
 }
 
 fn write_results(dir: &Path, spec: &Spec, rows: &mut [Row]) -> Result<()> {
@@ -226,22 +297,20 @@ fn write_results(dir: &Path, spec: &Spec, rows: &mut [Row]) -> Result<()> {
     let rows: &[Row] = rows;
     let mut csv = String::from("task,algo,variant,seed,overrides,env_steps,wall_s,final_return_mean,final_return_std,final_success,first_env_step_at\n");
     for r in rows {
-        let c = &r.cell;
-        let mut sets: Vec<String> = spec.set.clone();
-        sets.extend(spec.variants.get(&c.variant).cloned().unwrap_or_default());
-        let first: Vec<String> = r.first.iter().map(|(l, s)| format!("{l}:{}", s.map(|s| format!("{}@{:.1}s", s.steps, s.wall_s)).unwrap_or_else(|| "-".into()))).collect();
+        let (c, f) = (&r.cell, &r.figures);
+        let first: Vec<String> = f.first.iter().map(|(l, s)| format!("{l}:{}", s.map(|s| format!("{}@{:.1}s", s.steps, s.wall_s)).unwrap_or_else(|| "-".into()))).collect();
         csv.push_str(&format!(
             "{},{},{},{},\"{}\",{},{:.1},{:.3},{:.3},{:.4},\"{}\"\n",
             c.task,
             c.algo,
             c.variant,
             c.seed,
-            sets.join(" "),
-            r.progress.env_steps,
-            r.progress.wall_s,
-            r.eval.mean,
-            r.eval.std,
-            r.eval.success,
+            overrides(spec, c),
+            f.env_steps,
+            f.wall_s,
+            f.mean,
+            f.std,
+            f.success,
             first.join(" ")
         ));
     }
@@ -254,15 +323,15 @@ fn write_results(dir: &Path, spec: &Spec, rows: &mut [Row]) -> Result<()> {
     md.push_str("| task | algo | variant | seeds | env steps | final return | final success | first env step (wall clock) at target, per seed |\n|---|---|---|---|---|---|---|---|\n");
     for ((task, algo, variant), rs) in &groups {
         let n = rs.len() as f64;
-        let mean = rs.iter().map(|r| r.eval.mean).sum::<f64>() / n;
-        let std = (rs.iter().map(|r| (r.eval.mean - mean).powi(2)).sum::<f64>() / n).sqrt();
-        let success = rs.iter().map(|r| r.eval.success).sum::<f64>() / n;
-        let steps = rs.iter().map(|r| r.progress.env_steps).max().unwrap_or(0);
+        let mean = rs.iter().map(|r| r.figures.mean).sum::<f64>() / n;
+        let std = (rs.iter().map(|r| (r.figures.mean - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let success = rs.iter().map(|r| r.figures.success).sum::<f64>() / n;
+        let steps = rs.iter().map(|r| r.figures.env_steps).max().unwrap_or(0);
         let firsts: Vec<String> = targets(task)
             .iter()
             .enumerate()
             .map(|(i, (label, _, _))| {
-                let per: Vec<String> = rs.iter().map(|r| show(r.first[i].1)).collect();
+                let per: Vec<String> = rs.iter().map(|r| show(r.figures.first[i].1)).collect();
                 format!("{label}: {}", per.join(", "))
             })
             .collect();
@@ -303,13 +372,20 @@ impl SweepCmd {
         let total = cells.len();
         let mut rows: Vec<Row> = Vec::new();
         let mut queue = Vec::new();
+        let earlier = recorded(&dir);
         for (i, c) in cells.iter().enumerate() {
-            match state(c, &runs_dir) {
-                State::Finished(run) => {
+            let record = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed)).filter(|r| r.overrides == overrides(&spec, c));
+            match (state(c, &runs_dir), record) {
+                (State::Finished(run), _) => {
                     println!("[{}/{total}] {}: finished, skipped ({})", i + 1, c.name, run.display());
                     rows.push(row(i, c, &run)?);
                 }
-                st => queue.push((i, st)),
+                // Its run is gone (a fresh clone keeps only the results).
+                (State::Fresh, Some(r)) => {
+                    println!("[{}/{total}] {}: finished, skipped (recorded in results.csv)", i + 1, c.name);
+                    rows.push(Row { index: i, cell: c.clone(), figures: r.figures.clone() });
+                }
+                (st, _) => queue.push((i, st)),
             }
         }
         write_results(&dir, &spec, &mut rows)?;
@@ -348,7 +424,7 @@ impl SweepCmd {
                     match state(c, &runs_dir) {
                         State::Finished(run) if status.success() => {
                             let r = row(i, c, &run)?;
-                            println!("[{}/{total}] {}: done in {:.0} s, {} env steps, final return {:.1} ± {:.1}", i + 1, c.name, t0.elapsed().as_secs_f64(), r.progress.env_steps, r.eval.mean, r.eval.std);
+                            println!("[{}/{total}] {}: done in {:.0} s, {} env steps, final return {:.1} ± {:.1}", i + 1, c.name, t0.elapsed().as_secs_f64(), r.figures.env_steps, r.figures.mean, r.figures.std);
                             rows.push(r);
                             write_results(&dir, &spec, &mut rows)?;
                         }
@@ -406,6 +482,38 @@ mod tests {
         assert_eq!(delays, [("td3".to_string(), 2), ("sac".to_string(), 1)]);
         let e = format!("{:#}", cells_err(&spec(&["td3-lstm"])));
         assert!(e.contains("td3-lstm") && e.contains("td3-lstm.toml"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn results_csv_records_finished_cells_for_a_sweep_without_its_runs() {
+        let dir = std::env::temp_dir().join(format!("tcl-sweep-record-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let spec = Spec {
+            name: "s".into(),
+            configs: [("lunar-lander-p".to_string(), PathBuf::from("unused"))].into(),
+            algos: vec!["td3-tcl".into()],
+            seeds: vec![0, 1],
+            set: vec!["actor.total_env_steps=100".into(), "learner.hidden=[1,2]".into()],
+            variants: [("v".to_string(), vec!["replay.burn_in=8".to_string()])].into(),
+        };
+        let cell = |seed| Cell { task: "lunar-lander-p".into(), algo: "td3-tcl".into(), variant: "v".into(), seed, name: format!("c{seed}"), config: Config::default() };
+        let first = vec![("return>=0", Some(Reached { steps: 4000, wall_s: 12.5 })), ("return>=100", None), ("return>=200", None)];
+        let figures = Figures { env_steps: 100, wall_s: 33.2, mean: -91.25, std: 4.5, success: 0.25, first };
+        let mut rows = vec![Row { index: 0, cell: cell(0), figures: figures.clone() }, Row { index: 1, cell: cell(1), figures: figures.clone() }];
+        write_results(&dir, &spec, &mut rows).unwrap();
+        // Seed 1's row was written with other overrides: it must not count.
+        let text = std::fs::read_to_string(dir.join("results.csv")).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        let changed = format!("{}\n{}\n{}\ngarbage,line\n", lines[0], lines[1], lines[2].replace("burn_in=8", "burn_in=16"));
+        std::fs::write(dir.join("results.csv"), changed).unwrap();
+        let got = recorded(&dir);
+        let key = |seed| ("lunar-lander-p".to_string(), "td3-tcl".to_string(), "v".to_string(), seed);
+        let r0 = &got[&key(0)];
+        assert_eq!(r0.figures, figures);
+        assert_eq!(r0.overrides, overrides(&spec, &cell(0)));
+        assert_ne!(got[&key(1)].overrides, overrides(&spec, &cell(1)), "another override set is another cell");
+        assert_eq!(got.len(), 2, "an unreadable line is skipped");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
