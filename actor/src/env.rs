@@ -131,6 +131,14 @@ pub trait Env: Send {
     fn initial_state(&self) -> Option<Vec<f64>> {
         None
     }
+
+    /// A picture of the current state for people (not an observation):
+    /// `height` rows of `width` RGB pixels from the task's own camera.
+    /// Tasks without one say so with [`EnvError::Unavailable`].
+    fn render(&self, width: usize, height: usize) -> Result<Vec<u8>, EnvError> {
+        let _ = (width, height);
+        Err(EnvError::Unavailable { task: self.spec().name.clone(), message: "this task has no camera to render".into() })
+    }
 }
 
 /// Everything that can go wrong with an environment.

@@ -132,6 +132,28 @@ const REGISTRY: &[Registered] = &[
         spec: |o| mujoco::quadruped::spec_with(mujoco::quadruped::Variant::Pixels, o),
         make: |o| boxed(mujoco::quadruped::Quadruped::new(mujoco::quadruped::Variant::Pixels, o)),
     },
+    Registered {
+        info: TaskInfo {
+            name: "pick-screwdriver-touch",
+            description: "the paper's Pick Screwdriver on the Adroit hand and arm (relocate model), 200 steps; observes fingertip forces and contact points, 21 touch sensors, 30 joint angles, the last action (111)",
+            conforms_to: "gymnasium-robotics AdroitHandRelocate-v1 (arm and hand)",
+            removed: "object pose and target (relocate's ball replaced by a screwdriver on a rack; touch and fingertip forces added)",
+        },
+        takes: mujoco::screwdriver::OPTIONS,
+        spec: mujoco::screwdriver::spec_with,
+        make: |o| boxed(mujoco::screwdriver::PickScrewdriver::new(o)),
+    },
+    Registered {
+        info: TaskInfo {
+            name: "hook-pull-tab-touch",
+            description: "the paper's Hook pull-tab: a finger with a nail hooks a can's tab by touch, 100 steps; observes its force and contact point, its 3 joints, the last action (12)",
+            conforms_to: "- (this project's model)",
+            removed: "the can's position (random within 1 cm) and the tab's angle",
+        },
+        takes: mujoco::pull_tab::OPTIONS,
+        spec: mujoco::pull_tab::spec_with,
+        make: |o| boxed(mujoco::pull_tab::PullTab::new(o)),
+    },
 ];
 
 /// The registered tasks, in a stable order.

@@ -88,8 +88,14 @@ impl Policy for Heuristic {
     }
 }
 
-/// The heuristic controller for a task, if there is one.
+/// The heuristic controller for a task, if there is one (a fresh one per
+/// rollout; the stateful ones also restart at an episode's first step).
 pub fn heuristic_for(task: &str) -> Option<Box<dyn Policy>> {
+    match task {
+        "pick-screwdriver-touch" => return Some(Box::new(crate::mujoco::screwdriver::ScrewdriverHeuristic::default())),
+        "hook-pull-tab-touch" => return Some(Box::new(crate::mujoco::pull_tab::PullTabHeuristic::default())),
+        _ => {}
+    }
     let control: fn(&[f32]) -> Vec<f32> = match task {
         "lunar-lander" | "lunar-lander-p" => |p| lander_heuristic(p).to_vec(),
         "pendulum" | "pendulum-p" => |p| vec![pendulum_heuristic(p[0] as f64, p[1] as f64)],

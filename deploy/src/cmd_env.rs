@@ -25,6 +25,32 @@ pub enum EnvCmd {
     /// observation, action, reward, terminated, truncated, next
     /// observation, info scalars, privileged state).
     Rollout(RolloutArgs),
+    /// Draw a task's state after some steps of a built-in policy to a PNG
+    /// (from the task's `side` camera; the two robot tasks have one).
+    Render(RenderArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// Task name (see `tcl env list`).
+    #[arg(long)]
+    pub task: String,
+    /// Seed of the episode.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Policy choosing the actions before the frame.
+    #[arg(long, value_enum, default_value_t = PolicyArg::Heuristic)]
+    pub policy: PolicyArg,
+    /// Steps before the frame (it stops early where the episode ends).
+    #[arg(long, default_value_t = 0)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 640)]
+    pub width: usize,
+    #[arg(long, default_value_t = 480)]
+    pub height: usize,
+    /// The PNG to write.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// Which built-in policy chooses the actions.
@@ -106,7 +132,36 @@ impl EnvCmd {
                 };
                 println!("{} steps ({end}), return {:.3}, written to {}", s.steps, s.episode_return, a.out.display());
             }
+            EnvCmd::Render(a) => render(&a)?,
         }
         Ok(())
     }
+}
+
+/// `tcl env render`: steps a built-in policy, then writes the frame.
+fn render(a: &RenderArgs) -> anyhow::Result<()> {
+    if a.width == 0 || a.height == 0 || a.width > 640 || a.height > 480 {
+        anyhow::bail!("--width {} --height {}: each from 1 to the models' offscreen buffer, 640 x 480", a.width, a.height);
+    }
+    let mut env = actor::make_env(&a.task, &actor::EnvOptions::default())?;
+    let spec = env.spec().clone();
+    let mut policy: Box<dyn actor::policy::Policy> = match a.policy {
+        PolicyArg::Heuristic => actor::policy::heuristic_for(&a.task).with_context(|| format!("{} has no heuristic controller; use --policy random", a.task))?,
+        PolicyArg::Random => Box::new(actor::policy::RandomPolicy::new(&spec, a.seed)),
+    };
+    let first = env.reset(a.seed)?;
+    let (mut obs, mut info) = (first.obs, first.info);
+    let mut taken = 0;
+    while taken < a.steps {
+        let s = env.step(&policy.act(&obs, &info))?;
+        taken += 1;
+        if s.done() {
+            break;
+        }
+        (obs, info) = (s.obs, s.info);
+    }
+    let rgb = env.render(a.width, a.height)?;
+    image::save_buffer(&a.out, &rgb, a.width as u32, a.height as u32, image::ColorType::Rgb8).with_context(|| format!("write {}", a.out.display()))?;
+    println!("{} after {taken} steps (seed {}): {} x {} written to {}", a.task, a.seed, a.width, a.height, a.out.display());
+    Ok(())
 }

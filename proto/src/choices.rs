@@ -195,6 +195,8 @@ choice! {
         PenTouch = "pen-touch",
         QuadrupedWalk = "quadruped-walk",
         QuadrupedWalkPixels = "quadruped-walk-pixels",
+        PickScrewdriverTouch = "pick-screwdriver-touch",
+        HookPullTabTouch = "hook-pull-tab-touch",
     }
 }
 

@@ -188,7 +188,19 @@ checked_choice!(Algo, Device, InitialState, Precision, SnapshotSource, Task);
 
 /// The objects of the pen tasks (`env.object`; empty = `pen`).
 pub const PEN_OBJECTS: &[&str] = &["pen", "cylinder-small", "cylinder-long", "cylinder-heavy", "hammer"];
-const OBJECT_VALUES: &[&str] = &["", "pen", "cylinder-small", "cylinder-long", "cylinder-heavy", "hammer"];
+/// The objects of `pick-screwdriver-touch` (Table I's; empty = `driver`).
+pub const DRIVER_OBJECTS: &[&str] = &["driver", "driver-small", "core-of-wrap", "rack-post", "hammer"];
+const OBJECT_VALUES: &[&str] = &["", "pen", "cylinder-small", "cylinder-long", "cylinder-heavy", "hammer", "driver", "driver-small", "core-of-wrap", "rack-post"];
+
+/// The objects `task` takes (`env.object`), the one an empty value means
+/// first; none for a task without objects.
+pub fn objects_of(task: Task) -> &'static [&'static str] {
+    match task {
+        Task::Pen | Task::PenTouch => PEN_OBJECTS,
+        Task::PickScrewdriverTouch => DRIVER_OBJECTS,
+        _ => &[],
+    }
+}
 
 section! {
     /// Identity of a run.
@@ -215,7 +227,7 @@ section! {
         envs_per_actor: usize = 1usize, Rule::Range(1.0, 1024.0);
         /// Hardware actors beside the native ones: driver command lines (PLUGIN.md); each must match the task's layout.
         exec_actors: Vec<String> = Vec::<String>::new(), Rule::NonEmpty;
-        /// Object in the hand for the pen tasks (pen, cylinder-small, cylinder-long, cylinder-heavy, hammer); empty = pen.
+        /// Object for the pen tasks (pen, cylinder-small, cylinder-long, cylinder-heavy, hammer; empty = pen) and pick-screwdriver-touch (driver, driver-small, core-of-wrap, rack-post, hammer; empty = driver).
         object: String = "", Rule::OneOf(OBJECT_VALUES);
         /// Control steps per env step for the quadruped tasks; 0 = the task's default (2).
         action_repeat: u32 = 0u32, Rule::Range(0.0, 100.0);
@@ -536,6 +548,15 @@ impl Config {
                 allowed: "0 only for offline runs, which need replay.dataset and learner.max_updates > 0".into(),
             });
         }
+        let objects = objects_of(self.env.task);
+        if !self.env.object.is_empty() && !objects.contains(&self.env.object.as_str()) {
+            let allowed = if objects.is_empty() {
+                format!("empty: env.task = {} takes no object", self.env.task)
+            } else {
+                format!("empty or one of {} for env.task = {}", objects.join(" | "), self.env.task)
+            };
+            return Err(ConfigError::Invalid { key: "env.object".into(), value: self.env.object.clone(), allowed });
+        }
         if self.learner.algo.on_policy() {
             self.validate_on_policy()?;
         }
@@ -802,9 +823,23 @@ mod tests {
     }
 
     #[test]
-    fn object_values_are_the_pen_objects_or_empty() {
+    fn object_values_are_every_tasks_objects_or_empty() {
         assert_eq!(OBJECT_VALUES[0], "");
-        assert_eq!(&OBJECT_VALUES[1..], PEN_OBJECTS);
+        for task in Task::ALL {
+            assert!(objects_of(*task).iter().all(|o| OBJECT_VALUES.contains(o)), "{task}");
+        }
+        let all: usize = OBJECT_VALUES[1..].iter().filter(|o| PEN_OBJECTS.contains(o) || DRIVER_OBJECTS.contains(o)).count();
+        assert_eq!(all, OBJECT_VALUES.len() - 1);
+    }
+
+    #[test]
+    fn an_object_must_be_one_of_its_tasks() {
+        let e = parse("[env]\ntask = \"pen-touch\"\nobject = \"driver\"\n").unwrap_err().to_string();
+        assert!(e.contains("env.object") && e.contains("driver") && e.contains("cylinder-small") && e.contains("pen-touch"), "{e}");
+        let e = parse("[env]\ntask = \"pendulum-p\"\nobject = \"pen\"\n").unwrap_err().to_string();
+        assert!(e.contains("env.object") && e.contains("takes no object"), "{e}");
+        assert!(parse("[env]\ntask = \"pick-screwdriver-touch\"\nobject = \"hammer\"\n").is_ok());
+        assert!(parse("[env]\ntask = \"pen\"\nobject = \"hammer\"\n").is_ok());
     }
 
     #[test]

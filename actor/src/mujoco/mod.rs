@@ -4,6 +4,13 @@
 //!
 //! - [`pen`]: gymnasium-robotics' `AdroitHandPen-v1` (`pen`) and its
 //!   touch-only variant (`pen-touch`), with swappable objects.
+//! - [`screwdriver`]: the paper's pick-screwdriver robot task on the
+//!   Adroit hand and arm of gymnasium-robotics' relocate model
+//!   (`pick-screwdriver-touch`), with Table I's objects.
+//! - [`pull_tab`]: the paper's hook-pull-tab robot task, one finger and a
+//!   can on this project's own model (`hook-pull-tab-touch`).
+//! - [`fingertip`]: the fingertip force and contact point both read, as a
+//!   fingertip force-torque sensor gives them.
 //! - [`quadruped`]: dm_control's quadruped walk from state
 //!   (`quadruped-walk`) and from flickering 64x64 pixels
 //!   (`quadruped-walk-pixels`), rendered headless by [`render`].
@@ -14,9 +21,12 @@
 //! process and copied per env (an env edits its own copy: the pen's goal
 //! orientation lives in the model).
 
+pub mod fingertip;
 pub mod pen;
+pub mod pull_tab;
 pub mod quadruped;
 pub mod render;
+pub mod screwdriver;
 pub mod xml;
 
 use std::path::{Path, PathBuf};

@@ -216,8 +216,9 @@ pub fn pen_model(task: &str, object: &str) -> Result<Box<MjModel>, EnvError> {
     })
 }
 
-/// v1's constructor: "change actuator sensitivity".
-fn v1_actuators(task: &str, m: &mut MjModel) -> Result<(), EnvError> {
+/// v1's constructor: "change actuator sensitivity" (the pen's and the
+/// relocate model's, whose hands are the same).
+pub(crate) fn v1_actuators(task: &str, m: &mut MjModel) -> Result<(), EnvError> {
     let id = |m: &MjModel, name: &str| super::id_of(task, m, MjtObjBase::mjOBJ_ACTUATOR, name);
     let wrist = id(m, "A_WRJ1")?..=id(m, "A_WRJ0")?;
     let fingers = id(m, "A_FFJ3")?..=id(m, "A_THJ0")?;

@@ -36,6 +36,16 @@ pub enum RenderError {
     Failed(String),
 }
 
+/// One frame of `model` at `qpos` from its camera named `side` (a
+/// picture for people: `tcl env render`), on a render thread started for it.
+pub fn side_view(task: &str, model: &MjModel, qpos: &[f64], width: usize, height: usize) -> Result<Vec<u8>, crate::EnvError> {
+    use mujoco_rs::prelude::MjtObjBase;
+    let unavailable = |message: String| crate::EnvError::Unavailable { task: task.into(), message };
+    let camera = model.name_to_id(MjtObjBase::mjOBJ_CAMERA, "side").ok_or_else(|| unavailable("the model has no camera named 'side'".into()))?;
+    let mut cam = Camera::start(MjModel::clone(model), camera, width, height).map_err(|e| unavailable(e.to_string()))?;
+    cam.frame(qpos).map_err(|e| unavailable(e.to_string()))
+}
+
 /// What the render thread is asked to draw: the model's joint positions.
 struct Job {
     qpos: Vec<f64>,
