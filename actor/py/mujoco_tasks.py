@@ -11,6 +11,14 @@ with Gymnasium's API, for the benchmark (bench_env.py via tasks.make).
 - `quadruped-walk-pixels`: the same observing a 64x64 frame of camera 2
   (rendered by dm_control after the Rust renderer's visual edits), blanked
   with probability 0.5 (then not rendered).
+- `pick-screwdriver-touch`: gym.make("AdroitHandRelocate-v1") (200 steps):
+  the same arm, hand and physics step, with v1's ball and its 39-value
+  observation instead of the screwdriver scene (no Python version of that
+  exists; the arm and hand are what the two share).
+- `hook-pull-tab-touch`: the same model file (actor/src/mujoco/pull_tab.xml)
+  stepped the same way (10 physics steps per env step, the action moving the
+  finger's position target by 3 mm per unit) behind a minimal Gymnasium env
+  with the mujoco bindings.
 """
 
 import os
@@ -20,7 +28,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import gymnasium as gym
 import numpy as np
 
-TASKS = ("pen", "pen-touch", "quadruped-walk", "quadruped-walk-pixels")
+TASKS = ("pen", "pen-touch", "quadruped-walk", "quadruped-walk-pixels", "pick-screwdriver-touch", "hook-pull-tab-touch")
 
 
 class PenTouch(gym.ObservationWrapper):
@@ -87,7 +95,51 @@ class DmcWalk(gym.Env):
         return self._obs(ts), reward, False, ts.last(), {}
 
 
+class PullTab(gym.Env):
+    """The pull-tab model stepped as the Rust env steps it."""
+
+    def __init__(self):
+        import mujoco
+
+        self._mj = mujoco
+        here = os.path.dirname(os.path.abspath(__file__))
+        self.model = mujoco.MjModel.from_xml_path(os.path.join(here, "..", "src", "mujoco", "pull_tab.xml"))
+        self.data = mujoco.MjData(self.model)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self._lo, self._hi = self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1]
+        self._can = self.model.body("can").id
+        self._home = self.model.body_pos[self._can].copy()
+        self._t = 0
+
+    def _obs(self):
+        return np.concatenate([self.data.qpos[1:4], self.data.ctrl])
+
+    def reset(self, seed=None, options=None):
+        rng = np.random.default_rng(seed)
+        self._mj.mj_resetData(self.model, self.data)
+        self.model.body_pos[self._can] = self._home + rng.uniform(-0.01, 0.01, 3)
+        self.data.qpos[0] = -0.3
+        self._mj.mj_forward(self.model, self.data)
+        self._t = 0
+        return self._obs(), {}
+
+    def step(self, action):
+        a = np.clip(action, -1.0, 1.0)
+        self.data.ctrl[:] = np.clip(self.data.ctrl + 0.003 * a, self._lo, self._hi)
+        for _ in range(10):
+            self._mj.mj_step(self.model, self.data)
+        self._t += 1
+        return self._obs(), -0.1 * float(np.linalg.norm(a)), False, self._t >= 100, {}
+
+
 def make(task):
+    if task == "pick-screwdriver-touch":
+        import gymnasium_robotics
+
+        gym.register_envs(gymnasium_robotics)
+        return gym.make("AdroitHandRelocate-v1", max_episode_steps=200)
+    if task == "hook-pull-tab-touch":
+        return PullTab()
     if task in ("pen", "pen-touch"):
         import gymnasium_robotics
 

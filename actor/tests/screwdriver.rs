@@ -228,3 +228,4 @@ fn reset_to_replays_an_episode() {
     let again: Vec<Vec<f32>> = actions.iter().map(|a| e.step(a).unwrap().obs).collect();
     assert_eq!(first, again);
 }
+

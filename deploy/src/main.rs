@@ -101,6 +101,8 @@ enum BenchCmd {
         /// Seconds measured per task and side.
         #[arg(long, default_value_t = 3.0)]
         seconds: f64,
+        /// Tasks to measure (default: every registered task).
+        tasks: Vec<String>,
     },
     /// Sequence store inserts/s and sampled batches/s.
     Replay(bench_replay::ReplayBench),
@@ -128,7 +130,7 @@ fn main() {
         Cmd::Collect(c) => c.run(),
         Cmd::Probe(c) => c.run(),
         Cmd::Bench(BenchCmd::Transport(b)) => b.run(),
-        Cmd::Bench(BenchCmd::Env { seconds }) => bench_env(seconds),
+        Cmd::Bench(BenchCmd::Env { seconds, tasks }) => bench_env(seconds, &tasks),
         Cmd::Bench(BenchCmd::Replay(b)) => b.run(),
         Cmd::Bench(BenchCmd::Learner(b)) => b.run(),
         Cmd::Bench(BenchCmd::TransportWorker(w)) => w.run(),
@@ -139,21 +141,31 @@ fn main() {
     }
 }
 
-/// `tcl bench env`: Rust and Python side by side, one task at a time.
-fn bench_env(seconds: f64) -> anyhow::Result<()> {
-    println!("| task | Rust steps/s | Gymnasium steps/s | ratio |");
-    println!("|---|---|---|---|");
-    for t in actor::tasks() {
-        let rust = actor::bench::env_steps(t.name, seconds)?;
-        match actor::bench::python_env_steps(t.name, seconds) {
-            Ok(py) => println!(
-                "| {} | {:.0} | {:.0} | {:.1}x |",
-                t.name,
-                rust.steps_per_s(),
-                py.steps_per_s(),
-                rust.steps_per_s() / py.steps_per_s()
-            ),
-            Err(e) => println!("| {} | {:.0} | ({e}) | |", t.name, rust.steps_per_s()),
+/// `tcl bench env`: Rust and Python side by side, one task at a time; per
+/// wall second and per CPU second (the fairer ratio on a busy machine).
+fn bench_env(seconds: f64, tasks: &[String]) -> anyhow::Result<()> {
+    let names: Vec<String> = if tasks.is_empty() { actor::tasks().iter().map(|t| t.name.to_string()).collect() } else { tasks.to_vec() };
+    println!("| task | Rust steps/s | Python steps/s | ratio | Rust steps/CPU-s | Python steps/CPU-s | ratio |");
+    println!("|---|---|---|---|---|---|---|");
+    let cpu = |r: &actor::bench::BenchResult| r.steps_per_cpu_s().map(|v| format!("{v:.0}")).unwrap_or_else(|| "-".into());
+    for name in &names {
+        let rust = actor::bench::env_steps(name, seconds)?;
+        match actor::bench::python_env_steps(name, seconds) {
+            Ok(py) => {
+                let cpu_ratio = match (rust.steps_per_cpu_s(), py.steps_per_cpu_s()) {
+                    (Some(a), Some(b)) => format!("{:.1}x", a / b),
+                    _ => String::new(),
+                };
+                println!(
+                    "| {name} | {:.0} | {:.0} | {:.1}x | {} | {} | {cpu_ratio} |",
+                    rust.steps_per_s(),
+                    py.steps_per_s(),
+                    rust.steps_per_s() / py.steps_per_s(),
+                    cpu(&rust),
+                    cpu(&py)
+                )
+            }
+            Err(e) => println!("| {name} | {:.0} | ({e}) | | {} | | |", rust.steps_per_s(), cpu(&rust)),
         }
     }
     Ok(())

@@ -135,6 +135,17 @@ pub(crate) fn forward_without_actuation(sim: &mut Sim) {
     sim.model_opt_mut().disableflags = flags;
 }
 
+/// How often MuJoCo has found the positions, velocities or accelerations
+/// non-finite or huge in this simulation (`mjWARN_BADQPOS`, `_BADQVEL`,
+/// `_BADQACC`). MuJoCo then resets the state to the model's defaults and
+/// goes on, so a step during which this count grew is not a transition of
+/// the task: the envs report it as cut.
+pub(crate) fn divergences(sim: &Sim) -> i32 {
+    use mujoco_rs::wrappers::mj_data::MjtWarning;
+    let w = sim.warning();
+    [MjtWarning::mjWARN_BADQPOS, MjtWarning::mjWARN_BADQVEL, MjtWarning::mjWARN_BADQACC].iter().map(|&k| w[k as usize].number).sum()
+}
+
 /// An f64 slice as f32 values appended to `out`.
 pub(crate) fn push_f32(out: &mut Vec<f32>, values: &[f64]) {
     out.extend(values.iter().map(|&v| v as f32));

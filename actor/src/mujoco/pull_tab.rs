@@ -273,15 +273,18 @@ impl Env for PullTab {
         for (i, c) in self.sim.ctrl_mut().iter_mut().enumerate() {
             *c = (*c + a[i] as f64 * ACTION_STEP).clamp(self.ctrl_low[i], self.ctrl_high[i]);
         }
+        let diverged_before = super::divergences(&self.sim);
         for _ in 0..FRAME_SKIP {
             self.sim.step();
         }
+        // MuJoCo reset a diverged simulation: not a transition; the episode ends.
+        let cut = super::divergences(&self.sim) > diverged_before;
         self.last_action = a;
         let t = self.touch();
-        let hooked = t.lift > LIFT_FORCE;
+        let hooked = t.lift > LIFT_FORCE && !cut;
         let reward = hook_reward(hooked, t.sensor.force_norm, &a);
-        let truncated = self.clock.tick(hooked);
-        Ok(Step { obs: self.observation(&t), reward: reward as f32, terminated: hooked, truncated, info: self.info(&t), cut: false })
+        let truncated = self.clock.tick(hooked || cut) || cut;
+        Ok(Step { obs: self.observation(&t), reward: reward as f32, terminated: hooked, truncated, info: self.info(&t), cut })
     }
 
     /// `[qpos (4), qvel (4), can_offset (3)]`, applied after the seed's reset.

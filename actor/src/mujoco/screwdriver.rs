@@ -96,6 +96,11 @@ pub const REST_XY: [f64; 2] = [-0.007, -0.14];
 pub const SHIFT: f64 = 0.01;
 /// The reset's turn about z: U(-this, this) rad.
 pub const TURN: f64 = 0.1;
+/// Armature of the object's free joint (kg, kg m²): added inertia that
+/// keeps a thin object struck by the hand from spinning the explicit
+/// integrator unstable (without it, 4 of 100 random-action episodes
+/// diverged); about a tenth of the driver's inertia about its axis.
+pub const OBJECT_ARMATURE: f64 = 1e-6;
 /// The objects `env.object` accepts; `driver` is trained on.
 pub const OBJECTS: &[&str] = proto::config::DRIVER_OBJECTS;
 /// The options the task takes.
@@ -173,7 +178,7 @@ pub fn scene(original: &str, object: &ObjectGeometry) -> Result<String, xml::Xml
         zc = (RACK_TOP + TABLE_TOP) / 2.0,
     );
     let body = format!(
-        "<body name=\"Object\" pos=\"{} {} {}\"><freejoint name=\"object_free\"/>{}</body>",
+        "<body name=\"Object\" pos=\"{} {} {}\"><joint name=\"object_free\" type=\"free\" armature=\"{OBJECT_ARMATURE}\"/>{}</body>",
         REST_XY[0],
         REST_XY[1],
         RACK_TOP + object.rest_radius,
@@ -439,13 +444,16 @@ impl Env for PickScrewdriver {
         for (i, c) in self.sim.ctrl_mut().iter_mut().enumerate() {
             *c = self.act_mean[i] + a[i] as f64 * self.act_half_range[i];
         }
+        let diverged_before = super::divergences(&self.sim);
         for _ in 0..FRAME_SKIP {
             self.sim.step();
         }
+        // MuJoCo reset a diverged simulation: not a transition; the episode ends.
+        let cut = super::divergences(&self.sim) > diverged_before;
         self.last_action = a;
         let reward = pick_reward(self.distance());
-        let truncated = self.clock.tick(false);
-        Ok(Step { obs: self.observation(), reward: reward as f32, terminated: false, truncated, info: self.info(), cut: false })
+        let truncated = self.clock.tick(cut) || cut;
+        Ok(Step { obs: self.observation(), reward: reward as f32, terminated: false, truncated, info: self.info(), cut })
     }
 
     /// `[qpos (37), qvel (36)]`, applied after the seed's reset.
@@ -566,12 +574,27 @@ mod tests {
           </worldbody></mujoco>"#;
         let x = scene(original, &object_geometry("rack-post").unwrap()).unwrap();
         assert!(!x.contains("sphere") && !x.contains("OBJTx") && !x.contains("name=\"target\""), "{x}");
-        assert!(x.contains("freejoint") && x.contains("rack_left") && x.contains("name=\"side\""), "{x}");
+        assert!(x.contains("type=\"free\"") && x.contains("rack_left") && x.contains("name=\"side\""), "{x}");
         assert!(x.contains(&format!("pos=\"{} {} {}\"", REST_XY[0], REST_XY[1], RACK_TOP + 0.02)), "{x}");
         for o in OBJECTS {
             assert!(object_geometry(o).is_some(), "{o}");
         }
         assert!(object_geometry("pen").is_none());
+    }
+
+    #[test]
+    fn a_diverged_simulation_is_a_cut_step_not_a_transition() {
+        let Ok(mut e) = PickScrewdriver::new(&EnvOptions::default()) else {
+            eprintln!("SKIPPED: no Adroit assets (run scripts/setup.sh)");
+            return;
+        };
+        e.reset(0).unwrap();
+        e.sim.qvel_mut()[33] = f64::NAN;
+        let s = e.step(&[0.0; ACTIONS]).unwrap();
+        assert!(s.cut && s.truncated && !s.terminated, "MuJoCo's reset of a diverged state ends the episode as a cut step");
+        assert!(matches!(e.step(&[0.0; ACTIONS]), Err(EnvError::NeedsReset { .. })));
+        e.reset(1).unwrap();
+        assert!(!e.step(&[0.0; ACTIONS]).unwrap().cut, "a fresh episode steps normally");
     }
 
     #[test]
