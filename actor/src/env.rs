@@ -46,7 +46,8 @@ pub struct Step {
     pub truncated: bool,
     pub info: Info,
     /// The step did not happen as asked: a hardware driver timed out,
-    /// failed or was safe-stopped before it. `obs` is the last real
+    /// failed or was safe-stopped before it, or a simulation diverged (and
+    /// MuJoCo reset it) during it. `obs` is the last real
     /// observation, the episode is over (`truncated`), and the action and
     /// reward are not a transition: acting stores none for this step.
     pub cut: bool,

@@ -28,6 +28,10 @@ pub enum EnvCmd {
     /// Draw a task's state after some steps of a built-in policy to a PNG
     /// (from the task's `side` camera; the two robot tasks have one).
     Render(RenderArgs),
+    /// Be a simulated robot behind the hardware plug-in boundary: speak the
+    /// exec protocol (PLUGIN.md) on stdin/stdout with TASK as the robot, e.g.
+    /// `env.exec_actors = ["tcl env driver --task hook-pull-tab-touch"]`.
+    Driver(crate::driver::DriverArgs),
 }
 
 #[derive(Debug, Args)]
@@ -133,6 +137,7 @@ impl EnvCmd {
                 println!("{} steps ({end}), return {:.3}, written to {}", s.steps, s.episode_return, a.out.display());
             }
             EnvCmd::Render(a) => render(&a)?,
+            EnvCmd::Driver(a) => a.run()?,
         }
         Ok(())
     }

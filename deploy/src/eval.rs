@@ -19,11 +19,13 @@ pub struct EvalCmd {
     /// (e.g. an unseen object), without retraining.
     #[arg(long)]
     task: Option<String>,
-    /// Put another object in the hand (pen tasks: cylinder-small, cylinder-long, cylinder-heavy, hammer).
+    /// Put another object in the hand (pen tasks: cylinder-small, cylinder-long, cylinder-heavy, hammer;
+    /// pick-screwdriver-touch: driver-small, core-of-wrap, rack-post, hammer).
     #[arg(long, conflicts_with = "objects")]
     object: Option<String>,
     /// The unseen-object table (the paper's Table I, in simulation): one row
-    /// per object, the trained one first, e.g. `--objects pen,cylinder-small,hammer`;
+    /// per object, the trained one first, e.g. `--objects pen,cylinder-small,hammer`
+    /// or `--objects driver,driver-small,core-of-wrap,rack-post,hammer`;
     /// printed, and written to objects.csv and objects.md beside the snapshot's run.
     #[arg(long, value_delimiter = ',')]
     objects: Vec<String>,
@@ -125,7 +127,10 @@ fn object_order(trained: &str, given: &[String]) -> Vec<String> {
 
 fn objects_table(target: &Path, config: Option<&Path>, objects: &[String], episodes: usize, seed: u64) -> Result<(Vec<ObjectRow>, u64, u64, PathBuf)> {
     let (cfg, snap) = locate(target, config)?;
-    let trained = if cfg.env.object.is_empty() { "pen".to_string() } else { cfg.env.object.clone() };
+    let Some(default) = proto::config::objects_of(cfg.env.task).first() else {
+        anyhow::bail!("--objects: env.task = {} takes no object (the pen tasks and pick-screwdriver-touch do)", cfg.env.task);
+    };
+    let trained = if cfg.env.object.is_empty() { default.to_string() } else { cfg.env.object.clone() };
     let mut rows = Vec::new();
     let (mut version, mut updates) = (0, 0);
     for object in object_order(&trained, objects) {

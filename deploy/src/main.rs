@@ -30,6 +30,7 @@ mod cmd_config;
 mod cmd_env;
 mod cmd_learner;
 mod cmd_replay;
+mod driver;
 mod eval;
 mod exit;
 mod hosts;

@@ -472,3 +472,47 @@ fn a_sweep_runs_its_grid_writes_results_and_skips_finished_runs() {
     let lines: Vec<&str> = text.lines().map(str::trim).collect();
     assert!(lines.contains(&"pendulum-p: evaluation return, 600 env steps") && lines.contains(&"td3") && lines.contains(&"td3-tcl"), "{}", &text[..text.len().min(2000)]);
 }
+
+#[test]
+fn a_robot_log_exports_without_its_cut_steps_and_trains_offline() {
+    // A simulated hook-pull-tab robot behind the plug-in boundary whose
+    // driver faults on every 37th step: the actor cuts each episode there
+    // (the step never happened) and safe-stops. The buffer, exported, is
+    // the robot's log with no cut step in it, and an offline learner trains
+    // from it.
+    let dir = temp_dir("robot-log");
+    let cfg = small_config_of(&dir, "robot", 1500, "hook-pull-tab-touch");
+    let driver = format!("{TCL} env driver --task hook-pull-tab-touch --error-every 37");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("actors = 2\n", &format!("actors = 0\nexec_actors = [\"{driver}\"]\n")).replace("eval_every = 400", "eval_every = 0");
+    std::fs::write(&cfg, text).unwrap();
+    let out = Command::new(TCL).args(["launch", cfg.to_str().unwrap(), "--quiet"]).output().unwrap();
+    assert!(out.status.success(), "robot run failed: {}", String::from_utf8_lossy(&out.stderr));
+    let run = run_dir(&dir, "robot").unwrap();
+    // The driver's stderr is in its actor's log.
+    let driver_log = std::fs::read_to_string(run.join("logs/actor-0.log")).unwrap();
+    let tally = driver_log.lines().rfind(|l| l.contains("tcl env driver:")).unwrap_or_else(|| panic!("{driver_log}"));
+    let n = |word: &str| -> u64 {
+        let words: Vec<&str> = tally.split([' ', ',']).filter(|w| !w.is_empty()).collect();
+        words.iter().position(|w| *w == word).map(|i| words[i - 1].parse().unwrap()).unwrap_or_else(|| panic!("{tally}"))
+    };
+    let (steps, faults, stops) = (n("steps"), n("faults"), n("safe"));
+    assert!(faults >= 30 && stops >= faults, "every fault is followed by a safe stop: {tally}");
+    let ckpt = run.join("checkpoints/replay.ckpt");
+    let dataset = dir.join("robot.tclr");
+    let o = Command::new(TCL).args(["replay", "export"]).arg(&ckpt).arg(&dataset).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = replay::checkpoint::load(&dataset, None, None).unwrap();
+    let finals = (0..r.store.len()).filter(|&s| r.store.step_at(s).1 & proto::wire::flags::FINAL_OBS != 0).count() as u64;
+    assert_eq!(r.store.len() as u64 - finals, steps, "every step the driver completed, and none it refused ({tally})");
+    assert!(finals >= faults, "each cut episode closes with its last real observation");
+    // Offline TD3+BC+TCL from the robot's log.
+    let offline = std::fs::read_to_string(&cfg).unwrap().replace(&format!("actors = 0\nexec_actors = [\"{driver}\"]\n"), "actors = 0\n").replace("name = \"robot\"", "name = \"from-log\"")
+        + &format!("\n[replay]\ndataset = \"{}\"\n", dataset.display());
+    let offline = merge_sections(&offline.replace("[learner]\n", "[learner]\nalgo = \"td3-bc-tcl\"\nmax_updates = 40\n"));
+    let path = dir.join("from-log.toml");
+    std::fs::write(&path, offline).unwrap();
+    let out = Command::new(TCL).args(["launch", path.to_str().unwrap(), "--quiet"]).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "offline run failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("40 updates"), "{stdout}");
+}

@@ -171,6 +171,8 @@ pub struct PullTab {
     ctrl_low: [f64; ACTIONS],
     ctrl_high: [f64; ACTIONS],
     last_action: [f32; ACTIONS],
+    /// The last observation returned (a cut step returns it again).
+    last_obs: Vec<f32>,
     initial: Vec<f64>,
     clock: EpisodeClock,
 }
@@ -192,7 +194,7 @@ impl PullTab {
         }
         let can_home = model.body_pos()[ids.can];
         let clock = EpisodeClock::new(spec.max_episode_steps);
-        Ok(PullTab { spec, sim: Sim::new(model), ids, can_home, can_offset: [0.0; 3], ctrl_low, ctrl_high, last_action: [0.0; ACTIONS], initial: Vec::new(), clock })
+        Ok(PullTab { spec, sim: Sim::new(model), ids, can_home, can_offset: [0.0; 3], ctrl_low, ctrl_high, last_action: [0.0; ACTIONS], last_obs: Vec::new(), initial: Vec::new(), clock })
     }
 
     pub fn model(&self) -> &MjModel {
@@ -253,7 +255,8 @@ impl PullTab {
         self.last_action = [0.0; ACTIONS];
         self.clock.start();
         let t = self.touch();
-        Reset { obs: self.observation(&t), info: self.info(&t) }
+        self.last_obs = self.observation(&t);
+        Reset { obs: self.last_obs.clone(), info: self.info(&t) }
     }
 }
 
@@ -284,7 +287,10 @@ impl Env for PullTab {
         let hooked = t.lift > LIFT_FORCE && !cut;
         let reward = hook_reward(hooked, t.sensor.force_norm, &a);
         let truncated = self.clock.tick(hooked || cut) || cut;
-        Ok(Step { obs: self.observation(&t), reward: reward as f32, terminated: hooked, truncated, info: self.info(&t), cut })
+        if !cut {
+            self.last_obs = self.observation(&t);
+        }
+        Ok(Step { obs: self.last_obs.clone(), reward: reward as f32, terminated: hooked, truncated, info: self.info(&t), cut })
     }
 
     /// `[qpos (4), qvel (4), can_offset (3)]`, applied after the seed's reset.

@@ -320,6 +320,8 @@ pub struct PickScrewdriver {
     act_mean: [f64; ACTIONS],
     act_half_range: [f64; ACTIONS],
     last_action: [f32; ACTIONS],
+    /// The last observation returned (a cut step returns it again).
+    last_obs: Vec<f32>,
     rest_z: f64,
     initial: Vec<f64>,
     clock: EpisodeClock,
@@ -345,7 +347,7 @@ impl PickScrewdriver {
         }
         let rest_z = model.qpos0()[OBJECT_QPOS + 2];
         let clock = EpisodeClock::new(spec.max_episode_steps);
-        Ok(PickScrewdriver { spec, object, sim: Sim::new(model), ids, act_mean, act_half_range, last_action: [0.0; ACTIONS], rest_z, initial: Vec::new(), clock })
+        Ok(PickScrewdriver { spec, object, sim: Sim::new(model), ids, act_mean, act_half_range, last_action: [0.0; ACTIONS], last_obs: Vec::new(), rest_z, initial: Vec::new(), clock })
     }
 
     pub fn object(&self) -> &str {
@@ -424,7 +426,8 @@ impl PickScrewdriver {
         self.initial = initial;
         self.last_action = [0.0; ACTIONS];
         self.clock.start();
-        Reset { obs: self.observation(), info: self.info() }
+        self.last_obs = self.observation();
+        Reset { obs: self.last_obs.clone(), info: self.info() }
     }
 }
 
@@ -453,7 +456,10 @@ impl Env for PickScrewdriver {
         self.last_action = a;
         let reward = pick_reward(self.distance());
         let truncated = self.clock.tick(cut) || cut;
-        Ok(Step { obs: self.observation(), reward: reward as f32, terminated: false, truncated, info: self.info(), cut })
+        if !cut {
+            self.last_obs = self.observation();
+        }
+        Ok(Step { obs: self.last_obs.clone(), reward: reward as f32, terminated: false, truncated, info: self.info(), cut })
     }
 
     /// `[qpos (37), qvel (36)]`, applied after the seed's reset.
@@ -588,10 +594,11 @@ mod tests {
             eprintln!("SKIPPED: no Adroit assets (run scripts/setup.sh)");
             return;
         };
-        e.reset(0).unwrap();
+        let first = e.reset(0).unwrap().obs;
         e.sim.qvel_mut()[33] = f64::NAN;
         let s = e.step(&[0.0; ACTIONS]).unwrap();
         assert!(s.cut && s.truncated && !s.terminated, "MuJoCo's reset of a diverged state ends the episode as a cut step");
+        assert_eq!(s.obs, first, "a cut step returns the last real observation");
         assert!(matches!(e.step(&[0.0; ACTIONS]), Err(EnvError::NeedsReset { .. })));
         e.reset(1).unwrap();
         assert!(!e.step(&[0.0; ACTIONS]).unwrap().cut, "a fresh episode steps normally");
