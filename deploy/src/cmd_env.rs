@@ -109,10 +109,12 @@ impl EnvCmd {
             }
             EnvCmd::Info { task, toml } => {
                 let env = actor::make_env(&task, &actor::EnvOptions::default())?;
-                if toml {
-                    print!("{}", toml::to_string(env.spec()).context("writing the spec as TOML")?);
-                } else {
-                    print!("{}", env.spec());
+                let text = if toml { toml::to_string(env.spec()).context("writing the spec as TOML")? } else { env.spec().to_string() };
+                // A reader that stops early (`| head`) is not an error.
+                use std::io::Write;
+                match std::io::stdout().lock().write_all(text.as_bytes()) {
+                    Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => return Err(e.into()),
+                    _ => {}
                 }
             }
             EnvCmd::Rollout(a) => {

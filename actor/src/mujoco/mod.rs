@@ -146,6 +146,44 @@ pub(crate) fn divergences(sim: &Sim) -> i32 {
     [MjtWarning::mjWARN_BADQPOS, MjtWarning::mjWARN_BADQVEL, MjtWarning::mjWARN_BADQACC].iter().map(|&k| w[k as usize].number).sum()
 }
 
+/// The Adroit tasks' action map (gymnasium-robotics v1's): an action in
+/// `[-1, 1]` per actuator sets `ctrl = mean + a * half_range` of its
+/// `ctrlrange`.
+#[derive(Debug, Clone)]
+pub(crate) struct ActuatorMap {
+    mean: Vec<f64>,
+    half_range: Vec<f64>,
+}
+
+impl ActuatorMap {
+    pub(crate) fn new(model: &MjModel) -> Self {
+        let r = model.actuator_ctrlrange();
+        // np.mean(ctrlrange, axis=1) and 0.5 * (high - low), as v1 writes them.
+        ActuatorMap { mean: r.iter().map(|r| (r[0] + r[1]) / 2.0).collect(), half_range: r.iter().map(|r| 0.5 * (r[1] - r[0])).collect() }
+    }
+
+    pub(crate) fn control(&self, i: usize, a: f32) -> f64 {
+        self.mean[i] + a as f64 * self.half_range[i]
+    }
+
+    /// Writes the controls of the (clipped) action `a` into `sim`.
+    pub(crate) fn apply(&self, sim: &mut Sim, a: &[f32]) {
+        for (i, c) in sim.ctrl_mut().iter_mut().enumerate() {
+            *c = self.control(i, a[i]);
+        }
+    }
+}
+
+/// `n` physics steps; whether MuJoCo found the state diverged meanwhile
+/// (and reset it: see [`divergences`]).
+pub(crate) fn step_physics(sim: &mut Sim, n: usize) -> bool {
+    let before = divergences(sim);
+    for _ in 0..n {
+        sim.step();
+    }
+    divergences(sim) > before
+}
+
 /// An f64 slice as f32 values appended to `out`.
 pub(crate) fn push_f32(out: &mut Vec<f32>, values: &[f64]) {
     out.extend(values.iter().map(|&v| v as f32));

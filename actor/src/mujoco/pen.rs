@@ -410,8 +410,7 @@ pub struct Pen {
     object: String,
     sim: Sim,
     ids: Ids,
-    act_mean: [f64; ACTIONS],
-    act_half_range: [f64; ACTIONS],
+    actuators: super::ActuatorMap,
     object_length: f64,
     target_length: f64,
     initial: Vec<f64>,
@@ -431,12 +430,7 @@ impl Pen {
         let object = options.object.as_deref().unwrap_or("pen");
         let model = pen_model(task, object)?;
         let ids = Ids::new(task, &model)?;
-        let mut act_mean = [0.0; ACTIONS];
-        let mut act_half_range = [0.0; ACTIONS];
-        for (i, r) in model.actuator_ctrlrange().iter().enumerate() {
-            act_mean[i] = (r[0] + r[1]) / 2.0; // np.mean(ctrlrange, axis=1)
-            act_half_range[i] = 0.5 * (r[1] - r[0]);
-        }
+        let actuators = super::ActuatorMap::new(&model);
         let clock = EpisodeClock::new(spec.max_episode_steps);
         Ok(Pen {
             spec,
@@ -444,8 +438,7 @@ impl Pen {
             object: object.into(),
             sim: Sim::new(model),
             ids,
-            act_mean,
-            act_half_range,
+            actuators,
             object_length: 1.0,
             target_length: 1.0,
             initial: Vec::new(),
@@ -570,12 +563,9 @@ impl Env for Pen {
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
         self.clock.check_running(&self.spec.name)?;
         let a = clip_action::<ACTIONS>(&self.spec, action)?;
-        for (i, c) in self.sim.ctrl_mut().iter_mut().enumerate() {
-            *c = self.act_mean[i] + a[i] as f64 * self.act_half_range[i];
-        }
-        for _ in 0..FRAME_SKIP {
-            self.sim.step();
-        }
+        self.actuators.apply(&mut self.sim, &a);
+        // (v1 runs on after a divergence; so does this conformant env.)
+        let _ = super::step_physics(&mut self.sim, FRAME_SKIP);
         let g = self.goal();
         let truncated = self.clock.tick(false);
         Ok(Step { obs: self.observation(&g), reward: g.reward() as f32, terminated: false, truncated, info: self.info(&g), cut: false })

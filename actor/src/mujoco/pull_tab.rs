@@ -276,12 +276,8 @@ impl Env for PullTab {
         for (i, c) in self.sim.ctrl_mut().iter_mut().enumerate() {
             *c = (*c + a[i] as f64 * ACTION_STEP).clamp(self.ctrl_low[i], self.ctrl_high[i]);
         }
-        let diverged_before = super::divergences(&self.sim);
-        for _ in 0..FRAME_SKIP {
-            self.sim.step();
-        }
         // MuJoCo reset a diverged simulation: not a transition; the episode ends.
-        let cut = super::divergences(&self.sim) > diverged_before;
+        let cut = super::step_physics(&mut self.sim, FRAME_SKIP);
         self.last_action = a;
         let t = self.touch();
         let hooked = t.lift > LIFT_FORCE && !cut;

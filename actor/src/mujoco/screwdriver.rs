@@ -317,8 +317,7 @@ pub struct PickScrewdriver {
     object: String,
     sim: Sim,
     ids: Ids,
-    act_mean: [f64; ACTIONS],
-    act_half_range: [f64; ACTIONS],
+    actuators: super::ActuatorMap,
     last_action: [f32; ACTIONS],
     /// The last observation returned (a cut step returns it again).
     last_obs: Vec<f32>,
@@ -339,15 +338,10 @@ impl PickScrewdriver {
         let object = options.object.as_deref().unwrap_or(OBJECTS[0]).to_string();
         let model = screwdriver_model(&object)?;
         let ids = Ids::new(&model)?;
-        let mut act_mean = [0.0; ACTIONS];
-        let mut act_half_range = [0.0; ACTIONS];
-        for (i, r) in model.actuator_ctrlrange().iter().enumerate() {
-            act_mean[i] = (r[0] + r[1]) / 2.0;
-            act_half_range[i] = 0.5 * (r[1] - r[0]);
-        }
+        let actuators = super::ActuatorMap::new(&model);
         let rest_z = model.qpos0()[OBJECT_QPOS + 2];
         let clock = EpisodeClock::new(spec.max_episode_steps);
-        Ok(PickScrewdriver { spec, object, sim: Sim::new(model), ids, act_mean, act_half_range, last_action: [0.0; ACTIONS], last_obs: Vec::new(), rest_z, initial: Vec::new(), clock })
+        Ok(PickScrewdriver { spec, object, sim: Sim::new(model), ids, actuators, last_action: [0.0; ACTIONS], last_obs: Vec::new(), rest_z, initial: Vec::new(), clock })
     }
 
     pub fn object(&self) -> &str {
@@ -367,11 +361,6 @@ impl PickScrewdriver {
     /// The fingertip sensor readings, [`FINGERTIPS`] order.
     pub fn fingertips(&self) -> [FingertipContact; 5] {
         self.ids.fingertips.map(|b| fingertip::fingertip_contact(&self.sim, b))
-    }
-
-    /// The action-to-control map (v1's `act_mean + a * act_rng`).
-    pub fn control_of(&self, a: &[f32]) -> Vec<f64> {
-        a.iter().enumerate().map(|(i, &a)| self.act_mean[i] + a as f64 * self.act_half_range[i]).collect()
     }
 
     fn distance(&self) -> f64 {
@@ -444,15 +433,9 @@ impl Env for PickScrewdriver {
     fn step(&mut self, action: &[f32]) -> Result<Step, EnvError> {
         self.clock.check_running(&self.spec.name)?;
         let a = clip_action::<ACTIONS>(&self.spec, action)?;
-        for (i, c) in self.sim.ctrl_mut().iter_mut().enumerate() {
-            *c = self.act_mean[i] + a[i] as f64 * self.act_half_range[i];
-        }
-        let diverged_before = super::divergences(&self.sim);
-        for _ in 0..FRAME_SKIP {
-            self.sim.step();
-        }
+        self.actuators.apply(&mut self.sim, &a);
         // MuJoCo reset a diverged simulation: not a transition; the episode ends.
-        let cut = super::divergences(&self.sim) > diverged_before;
+        let cut = super::step_physics(&mut self.sim, FRAME_SKIP);
         self.last_action = a;
         let reward = pick_reward(self.distance());
         let truncated = self.clock.tick(cut) || cut;
