@@ -5,8 +5,8 @@ continuous=True, both from gym.make (with its standard wrappers: TimeLimit,
 OrderEnforcing, PassiveEnvChecker). The "-p" variants add an observation
 wrapper that keeps the same components as the Rust env: cos/sin for the
 pendulum; x, y, angle and the leg contacts for the lander. The MuJoCo tasks
-(pen, pen-touch, quadruped-walk, quadruped-walk-pixels) come from
-mujoco_tasks.py.
+(pen, pen-touch, quadruped-walk, quadruped-walk-pixels,
+pick-screwdriver-touch, hook-pull-tab-touch) come from mujoco_tasks.py.
 """
 
 import gymnasium as gym

@@ -24,9 +24,21 @@ fn registry_lists_every_task_with_a_valid_spec() {
     let names: Vec<_> = tasks().iter().map(|t| t.name).collect();
     assert_eq!(
         names,
-        ["pendulum", "pendulum-p", "lunar-lander", "lunar-lander-p", "pen", "pen-touch", "quadruped-walk", "quadruped-walk-pixels"]
+        [
+            "pendulum",
+            "pendulum-p",
+            "lunar-lander",
+            "lunar-lander-p",
+            "pen",
+            "pen-touch",
+            "quadruped-walk",
+            "quadruped-walk-pixels",
+            "pick-screwdriver-touch",
+            "hook-pull-tab-touch"
+        ]
     );
-    let expected = [(3, 1, 200), (2, 1, 200), (8, 2, 1000), (5, 2, 1000), (45, 24, 100), (51, 24, 100), (78, 12, 500), (12288, 12, 500)];
+    let expected =
+        [(3, 1, 200), (2, 1, 200), (8, 2, 1000), (5, 2, 1000), (45, 24, 100), (51, 24, 100), (78, 12, 500), (12288, 12, 500), (111, 30, 200), (12, 3, 100)];
     for (t, dims) in tasks().iter().zip(expected) {
         assert!(!t.description.is_empty() && !t.description.contains('\n'));
         let Some(env) = available(t.name) else { continue };
@@ -159,7 +171,10 @@ fn same_seed_same_episode_different_seed_different_episode() {
                 break;
             }
         }
-        assert_ne!(a.reset(8).unwrap().obs, b.reset(9).unwrap().obs, "{name}: seeds matter");
+        // The robot tasks hide what the seed draws (the object's pose, the
+        // can's place) from the first observation; their privileged state shows it.
+        let (ra, rb) = (a.reset(8).unwrap(), b.reset(9).unwrap());
+        assert_ne!((ra.obs, ra.info.privileged), (rb.obs, rb.info.privileged), "{name}: seeds matter");
     }
 }
 

@@ -127,6 +127,18 @@ fn labels(groups: &[&Group]) -> Vec<String> {
         .collect()
 }
 
+/// Decimals of the y ticks for a span of `span` (about 10 ticks): none
+/// from 20 up, else enough that neighbouring ticks read differently.
+fn tick_decimals(span: f64) -> usize {
+    if span >= 20.0 {
+        0
+    } else if span >= 2.0 {
+        1
+    } else {
+        2
+    }
+}
+
 /// Mean and std across curves on a common grid (linear interpolation,
 /// within the range all curves cover).
 pub fn mean_std(curves: &[Vec<(f64, f64)>], points: usize) -> Vec<(f64, f64, f64)> {
@@ -207,6 +219,8 @@ where
         let y_min = series.iter().flat_map(|s| s.2.iter().map(|p| p.1 - p.2)).fold(f64::MAX, f64::min);
         let y_max = series.iter().flat_map(|s| s.2.iter().map(|p| p.1 + p.2)).fold(f64::MIN, f64::max);
         let pad = ((y_max - y_min).abs() * 0.05).max(1.0);
+        // Integer ticks, unless the curves span so little that they would repeat.
+        let decimals = tick_decimals(y_max - y_min + 2.0 * pad);
         let what = if train { "training episode return" } else { "evaluation return" };
         let mut chart = ChartBuilder::on(area)
             .caption(format!("{task}: {what}, {budget} env steps"), ("sans-serif", 20))
@@ -220,7 +234,7 @@ where
             .x_desc("env steps")
             .y_desc("return")
             .x_label_formatter(&|x| format!("{x:.0}"))
-            .y_label_formatter(&|y| format!("{y:.0}"))
+            .y_label_formatter(&|y| format!("{y:.*}", decimals, y = y))
             .label_style(("sans-serif", 14))
             .draw()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -261,6 +275,15 @@ impl PlotCmd {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ticks_stay_integer_unless_they_would_repeat() {
+        assert_eq!(tick_decimals(1400.0), 0);
+        assert_eq!(tick_decimals(20.0), 0);
+        // A flat curve at 200 padded by 1 either side: ticks 0.2 apart.
+        assert_eq!(tick_decimals(2.0), 1);
+        assert_eq!(tick_decimals(0.5), 2);
+    }
 
     #[test]
     fn mean_std_of_identical_curves_has_zero_spread() {

@@ -229,7 +229,7 @@ fn targets(task: &str) -> &'static [(&'static str, usize, f64)] {
     match task {
         "pendulum-p" | "pendulum" => &[("return>=-200", 3, -200.0), ("return>=-150", 3, -150.0)],
         "lunar-lander-p" | "lunar-lander" => &[("return>=0", 3, 0.0), ("return>=100", 3, 100.0), ("return>=200", 3, 200.0)],
-        "pen-touch" | "pen" => &[("success>=10%", 5, 0.1), ("success>=50%", 5, 0.5)],
+        "pen-touch" | "pen" | "pick-screwdriver-touch" | "hook-pull-tab-touch" => &[("success>=10%", 5, 0.1), ("success>=50%", 5, 0.5)],
         _ => &[],
     }
 }
