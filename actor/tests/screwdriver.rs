@@ -200,7 +200,7 @@ fn objects_have_the_documented_masses() {
 
 #[test]
 fn bad_options_and_actions_are_typed_errors() {
-    let bad = PickScrewdriver::new(&EnvOptions { object: Some("pen".into()), ..Default::default() }).err().expect("refused");
+    let bad = PickScrewdriver::new(&EnvOptions { object: Some("pen".into()), ..Default::default() }).expect_err("refused");
     let text = bad.to_string();
     assert!(matches!(bad, EnvError::BadOption { option: "object", .. }) && text.contains("core-of-wrap") && text.contains("'pen'"), "{text}");
     let e = actor::make_env(screwdriver::TASK, &EnvOptions { action_repeat: Some(2), ..Default::default() }).err().expect("refused");

@@ -112,7 +112,7 @@ pub fn serve(args: &DriverArgs, input: &mut impl Read, out: &mut impl Write) -> 
             }
             Some("step") => {
                 asked += 1;
-                if args.error_every > 0 && asked % args.error_every == 0 {
+                if args.error_every > 0 && asked.is_multiple_of(args.error_every) {
                     tally.faults += 1;
                     write_frame(out, &json!({"type": "error", "id": id, "message": format!("simulated fault on step {asked}")}))?;
                     continue;
