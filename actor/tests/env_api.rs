@@ -171,10 +171,15 @@ fn same_seed_same_episode_different_seed_different_episode() {
                 break;
             }
         }
-        // The robot tasks hide what the seed draws (the object's pose, the
-        // can's place) from the first observation; their privileged state shows it.
         let (ra, rb) = (a.reset(8).unwrap(), b.reset(9).unwrap());
-        assert_ne!((ra.obs, ra.info.privileged), (rb.obs, rb.info.privileged), "{name}: seeds matter");
+        if ["pick-screwdriver-touch", "hook-pull-tab-touch"].contains(&name.as_str()) {
+            // They hide what the seed draws (the object's pose, the can's
+            // place) from the first observation; the privileged state shows it.
+            assert_eq!(ra.obs, rb.obs, "{name}");
+            assert_ne!(ra.info.privileged, rb.info.privileged, "{name}: seeds matter");
+        } else {
+            assert_ne!(ra.obs, rb.obs, "{name}: seeds matter");
+        }
     }
 }
 

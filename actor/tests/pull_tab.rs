@@ -130,3 +130,30 @@ fn reset_to_replays_an_episode_and_bad_input_is_refused() {
     assert!(matches!(refused, EnvError::BadOption { .. }), "{refused}");
     assert!(e.reset_to(0, &[0.0; 4]).is_err());
 }
+
+#[test]
+fn the_reference_hook_holds_after_its_plan_instead_of_starting_over() {
+    // A can 5 cm aside, beyond the finger's 4 cm of travel: the hook misses,
+    // and after its 60 planned steps the heuristic holds still.
+    let mut e = PullTab::new(&EnvOptions { max_episode_steps: Some(100), ..Default::default() }).unwrap();
+    let r = e.reset(0).unwrap();
+    let mut state = e.initial_state().unwrap();
+    state[8] = 0.05;
+    let _ = r;
+    let r = e.reset_to(0, &state).unwrap();
+    let mut h = PullTabHeuristic::default();
+    let (mut obs, mut info) = (r.obs, r.info);
+    let mut late = Vec::new();
+    for t in 0..100 {
+        let a = h.act(&obs, &info);
+        if t >= 62 {
+            late.push(a.clone());
+        }
+        let s = e.step(&a).unwrap();
+        if s.done() {
+            break;
+        }
+        (obs, info) = (s.obs, s.info);
+    }
+    assert!(!late.is_empty() && late.iter().all(|a| a.iter().all(|&v| v == 0.0)), "holds: {:?}", late.first());
+}

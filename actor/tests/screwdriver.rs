@@ -18,11 +18,10 @@ fn env(object: &str) -> Option<PickScrewdriver> {
 
 /// A state with the hand at `hand` (30 joints), at rest, and the object
 /// lying on the table at (0.3, 0.3), out of the hand's reach.
-fn far_state(env: &PickScrewdriver, hand: &[f64]) -> Vec<f64> {
+fn far_state(hand: &[f64]) -> Vec<f64> {
     let mut s = vec![0.0; 37 + 36];
     s[..30].copy_from_slice(hand);
     s[30..37].copy_from_slice(&[0.3, 0.3, screwdriver::TABLE_TOP + 0.0151, 1.0, 0.0, 0.0, 0.0]);
-    let _ = env;
     s
 }
 
@@ -71,7 +70,7 @@ fn arm_and_hand_follow_adroit_hand_relocate_v1() {
     let (mut qpos_err, mut touch_err) = (0.0f64, 0.0f64);
     for (seed, hand, actions) in &episodes {
         let block = blocks.next().expect("an output block per episode");
-        e.reset_to(*seed, &far_state(&e, hand)).unwrap();
+        e.reset_to(*seed, &far_state(hand)).unwrap();
         let object_start = e.qpos()[30..33].to_vec();
         for (a, line) in actions.iter().zip(block.lines()) {
             let v = common::numbers(&line["step".len()..]);
@@ -186,7 +185,7 @@ fn objects_have_the_documented_masses() {
         ("driver-small", cyl(0.011, 0.11, 900.0) + cyl(0.003, 0.08, 7800.0)),
         ("core-of-wrap", cyl(0.012, 0.30, 400.0)),
         ("rack-post", cyl(0.020, 0.40, 600.0)),
-        ("hammer", cyl(0.013, 0.26, 700.0) + 0.024 * 0.024 * 0.08 * 7800.0),
+        ("hammer", cyl(0.013, 0.26, 700.0) + 0.024 * 0.08 * 0.024 * 7800.0),
     ];
     for (object, mass) in expected {
         let Some(e) = env(object) else { return };
@@ -229,3 +228,23 @@ fn reset_to_replays_an_episode() {
     assert_eq!(first, again);
 }
 
+
+#[test]
+fn every_object_starts_at_rest_on_the_rack() {
+    for object in screwdriver::OBJECTS {
+        let Some(mut e) = env(object) else { return };
+        let zero = screwdriver::zero_control_action(e.model());
+        for seed in 0..3 {
+            let r = e.reset(seed).unwrap();
+            let p0: Vec<f32> = r.info.privileged[..3].to_vec();
+            assert!(r.info.privileged[7..13].iter().all(|&v| v == 0.0), "{object}: at rest");
+            let mut s = e.step(&zero).unwrap();
+            for _ in 0..4 {
+                s = e.step(&zero).unwrap();
+            }
+            let moved: f32 = p0.iter().zip(&s.info.privileged[..3]).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt();
+            assert!(moved < 1e-3, "{object} seed {seed}: settled, yet moved {moved} m in 5 steps");
+            assert!(p0[2] as f64 > screwdriver::RACK_TOP, "{object}: on the rack, not fallen off: {p0:?}");
+        }
+    }
+}

@@ -7,7 +7,8 @@
 //!
 //! `--error-every N` answers every N-th step with an `error` message
 //! instead of stepping (a driver fault: the actor cuts the episode there and
-//! sends `safe_stop`). On exit it prints to stderr how many steps it
+//! sends `safe_stop`); a step the simulation could not take (it diverged)
+//! is answered the same way. On exit it prints to stderr how many steps it
 //! completed, how many it refused and how many safe stops it heard.
 
 use std::io::{Read, Write};
@@ -24,7 +25,8 @@ pub struct DriverArgs {
     /// The task the simulated robot runs (see `tcl env list`).
     #[arg(long)]
     pub task: String,
-    /// Object for the tasks that take one (`env.object`).
+    /// Object for the tasks that take one: give the run's `env.object` (the
+    /// actor checks the driver's layout, which is the same for every object).
     #[arg(long)]
     pub object: Option<String>,
     /// Answer every N-th step with an `error` (a driver fault); 0 = never.
@@ -119,6 +121,12 @@ pub fn serve(args: &DriverArgs, input: &mut impl Read, out: &mut impl Write) -> 
                 }
                 let action: Vec<f32> = numbers(&msg, "action")?.into_iter().map(|a| a as f32).collect();
                 match env.step(&action) {
+                    // A step that did not happen (a diverged simulation): the
+                    // protocol's way to say so is an error, which cuts the episode.
+                    Ok(s) if s.cut => {
+                        tally.faults += 1;
+                        write_frame(out, &json!({"type": "error", "id": id, "message": format!("step {asked} did not happen (the simulation diverged)")}))?
+                    }
                     Ok(s) => {
                         tally.steps += 1;
                         write_frame(
@@ -186,6 +194,12 @@ mod tests {
         assert_eq!((r[2]["type"].as_str(), r[2]["id"].as_u64()), (Some("step"), Some(2)));
         assert_eq!((r[3]["type"].as_str(), r[3]["id"].as_u64()), (Some("error"), Some(3)));
         assert_eq!(r.len(), 4);
+        // A reset to the state it reported replays the same first observation.
+        let state = r[1]["state"].clone();
+        let again = frames(&[json!({"type": "reset", "id": 9, "seed": 3, "state": state}), json!({"type": "close"})]);
+        let mut out = Vec::new();
+        serve(&args, &mut again.as_slice(), &mut out).unwrap();
+        assert_eq!(replies(&out)[1]["obs"], r[1]["obs"]);
     }
 
     #[test]

@@ -169,12 +169,23 @@ fn overrides(spec: &Spec, cell: &Cell) -> String {
     sets.join(" ")
 }
 
-/// The fields of one CSV line (double-quoted fields may hold commas).
+/// A CSV field in double quotes, its own quotes doubled (RFC 4180).
+fn csv_quoted(field: &str) -> String {
+    format!("\"{}\"", field.replace('"', "\"\""))
+}
+
+/// The fields of one CSV line (double-quoted fields may hold commas and
+/// doubled quotes).
 fn csv_fields(line: &str) -> Vec<String> {
     let mut out = vec![String::new()];
     let mut quoted = false;
-    for ch in line.chars() {
+    let mut chars = line.chars().peekable();
+    while let Some(ch) = chars.next() {
         match ch {
+            '"' if quoted && chars.peek() == Some(&'"') => {
+                chars.next();
+                out.last_mut().expect("one field").push('"');
+            }
             '"' => quoted = !quoted,
             ',' if !quoted => out.push(String::new()),
             c => out.last_mut().expect("one field").push(c),
@@ -300,12 +311,12 @@ fn write_results(dir: &Path, spec: &Spec, rows: &mut [Row]) -> Result<()> {
         let (c, f) = (&r.cell, &r.figures);
         let first: Vec<String> = f.first.iter().map(|(l, s)| format!("{l}:{}", s.map(|s| format!("{}@{:.1}s", s.steps, s.wall_s)).unwrap_or_else(|| "-".into()))).collect();
         csv.push_str(&format!(
-            "{},{},{},{},\"{}\",{},{:.1},{:.3},{:.3},{:.4},\"{}\"\n",
+            "{},{},{},{},{},{},{:.1},{:.3},{:.3},{:.4},\"{}\"\n",
             c.task,
             c.algo,
             c.variant,
             c.seed,
-            overrides(spec, c),
+            csv_quoted(&overrides(spec, c)),
             f.env_steps,
             f.wall_s,
             f.mean,
@@ -494,7 +505,7 @@ mod tests {
             configs: [("lunar-lander-p".to_string(), PathBuf::from("unused"))].into(),
             algos: vec!["td3-tcl".into()],
             seeds: vec![0, 1],
-            set: vec!["actor.total_env_steps=100".into(), "learner.hidden=[1,2]".into()],
+            set: vec!["actor.total_env_steps=100".into(), "learner.hidden=[1,2]".into(), "run.name=\"a,b\"".into()],
             variants: [("v".to_string(), vec!["replay.burn_in=8".to_string()])].into(),
         };
         let cell = |seed| Cell { task: "lunar-lander-p".into(), algo: "td3-tcl".into(), variant: "v".into(), seed, name: format!("c{seed}"), config: Config::default() };

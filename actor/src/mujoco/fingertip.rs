@@ -104,7 +104,7 @@ mod tests {
 
     /// A 1 kg box resting on the floor, rotated 90 degrees about x: the
     /// floor holds it up with its weight, which in the box's frame points
-    /// along its -y axis (its local y is world -z... after the rotation).
+    /// along its +y axis (its local y is world +z after the rotation).
     #[test]
     fn a_resting_box_feels_its_weight_in_its_own_frame() {
         let xml = r#"<mujoco><compiler angle="radian"/><option timestep="0.002"/>

@@ -135,12 +135,11 @@ pub(crate) fn forward_without_actuation(sim: &mut Sim) {
     sim.model_opt_mut().disableflags = flags;
 }
 
-/// How often MuJoCo has found the positions, velocities or accelerations
-/// non-finite or huge in this simulation (`mjWARN_BADQPOS`, `_BADQVEL`,
-/// `_BADQACC`). MuJoCo then resets the state to the model's defaults and
-/// goes on, so a step during which this count grew is not a transition of
-/// the task: the envs report it as cut.
-pub(crate) fn divergences(sim: &Sim) -> i32 {
+/// MuJoCo's counts of non-finite or huge positions, velocities or
+/// accelerations (`mjWARN_BADQPOS`, `_BADQVEL`, `_BADQACC`). On one, MuJoCo
+/// resets the state to the model's defaults (which also clears these
+/// counts, then counts the warning) and goes on.
+fn divergences(sim: &Sim) -> i32 {
     use mujoco_rs::wrappers::mj_data::MjtWarning;
     let w = sim.warning();
     [MjtWarning::mjWARN_BADQPOS, MjtWarning::mjWARN_BADQVEL, MjtWarning::mjWARN_BADQACC].iter().map(|&k| w[k as usize].number).sum()
@@ -174,14 +173,20 @@ impl ActuatorMap {
     }
 }
 
-/// `n` physics steps; whether MuJoCo found the state diverged meanwhile
-/// (and reset it: see [`divergences`]).
+/// `n` physics steps; whether MuJoCo found the state diverged meanwhile and
+/// reset it (see [`divergences`]): then a step is not a transition of the
+/// task. A reset shows as a warning count that changed, or as the
+/// simulation clock going back (a second divergence after a first, with no
+/// reset of the env between, leaves the count at 1).
 pub(crate) fn step_physics(sim: &mut Sim, n: usize) -> bool {
     let before = divergences(sim);
+    let mut diverged = false;
     for _ in 0..n {
+        let t = sim.time();
         sim.step();
+        diverged |= sim.time() < t;
     }
-    divergences(sim) > before
+    diverged || divergences(sim) != before
 }
 
 /// An f64 slice as f32 values appended to `out`.

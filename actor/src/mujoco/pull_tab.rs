@@ -171,8 +171,9 @@ pub struct PullTab {
     ctrl_low: [f64; ACTIONS],
     ctrl_high: [f64; ACTIONS],
     last_action: [f32; ACTIONS],
-    /// The last observation returned (a cut step returns it again).
+    /// The last observation and info returned (a cut step returns them again).
     last_obs: Vec<f32>,
+    last_info: Info,
     initial: Vec<f64>,
     clock: EpisodeClock,
 }
@@ -194,7 +195,7 @@ impl PullTab {
         }
         let can_home = model.body_pos()[ids.can];
         let clock = EpisodeClock::new(spec.max_episode_steps);
-        Ok(PullTab { spec, sim: Sim::new(model), ids, can_home, can_offset: [0.0; 3], ctrl_low, ctrl_high, last_action: [0.0; ACTIONS], last_obs: Vec::new(), initial: Vec::new(), clock })
+        Ok(PullTab { spec, sim: Sim::new(model), ids, can_home, can_offset: [0.0; 3], ctrl_low, ctrl_high, last_action: [0.0; ACTIONS], last_obs: Vec::new(), last_info: Info::default(), initial: Vec::new(), clock })
     }
 
     pub fn model(&self) -> &MjModel {
@@ -256,7 +257,8 @@ impl PullTab {
         self.clock.start();
         let t = self.touch();
         self.last_obs = self.observation(&t);
-        Reset { obs: self.last_obs.clone(), info: self.info(&t) }
+        self.last_info = self.info(&t);
+        Reset { obs: self.last_obs.clone(), info: self.last_info.clone() }
     }
 }
 
@@ -277,16 +279,19 @@ impl Env for PullTab {
             *c = (*c + a[i] as f64 * ACTION_STEP).clamp(self.ctrl_low[i], self.ctrl_high[i]);
         }
         // MuJoCo reset a diverged simulation: not a transition; the episode ends.
-        let cut = super::step_physics(&mut self.sim, FRAME_SKIP);
+        if super::step_physics(&mut self.sim, FRAME_SKIP) {
+            self.clock.tick(true);
+            // What MuJoCo reset to is not the task's state: the last real one, no reward.
+            return Ok(Step { obs: self.last_obs.clone(), reward: 0.0, terminated: false, truncated: true, info: self.last_info.clone(), cut: true });
+        }
         self.last_action = a;
         let t = self.touch();
-        let hooked = t.lift > LIFT_FORCE && !cut;
+        let hooked = t.lift > LIFT_FORCE;
         let reward = hook_reward(hooked, t.sensor.force_norm, &a);
-        let truncated = self.clock.tick(hooked || cut) || cut;
-        if !cut {
-            self.last_obs = self.observation(&t);
-        }
-        Ok(Step { obs: self.last_obs.clone(), reward: reward as f32, terminated: hooked, truncated, info: self.info(&t), cut })
+        let truncated = self.clock.tick(hooked);
+        self.last_obs = self.observation(&t);
+        self.last_info = self.info(&t);
+        Ok(Step { obs: self.last_obs.clone(), reward: reward as f32, terminated: hooked, truncated, info: self.last_info.clone(), cut: false })
     }
 
     /// `[qpos (4), qvel (4), can_offset (3)]`, applied after the seed's reset.
@@ -319,7 +324,9 @@ impl Env for PullTab {
 /// rivet, under the tab's end; then lift 3 cm while following the tab's
 /// arc toward the rivet (12.5 mm). Each phase a straight path in 10, 10
 /// and 40 steps; the action moves the finger's target along it (the
-/// heuristic integrates its own targets as the env does).
+/// heuristic integrates its own targets as the env does); then it holds
+/// (zero actions). It restarts at an observation with the finger at its
+/// start and no last action (an episode's first, after `reset`).
 #[derive(Debug, Clone, Default)]
 pub struct PullTabHeuristic {
     t: usize,
@@ -355,7 +362,10 @@ impl PullTabHeuristic {
 
 impl crate::policy::Policy for PullTabHeuristic {
     fn act(&mut self, obs: &[f32], info: &Info) -> Vec<f32> {
-        if obs[9..12].iter().all(|&v| v == 0.0) || self.path.is_empty() {
+        // An episode's first observation: the finger at its start (exactly
+        // 0 after MuJoCo's reset) and no last action. (The heuristic itself
+        // sends zero actions once its plan is done, away from the start.)
+        if obs[6..12].iter().all(|&v| v == 0.0) || self.path.is_empty() {
             let p = &info.privileged;
             self.path = Self::plan([p[0] as f64, p[1] as f64, p[2] as f64]);
             self.target = [obs[6] as f64, obs[7] as f64, obs[8] as f64];

@@ -18,9 +18,12 @@
 //! actuator's `ctrlrange`, an env step is 5 physics steps of 2 ms (10 ms).
 //! The arm's lift joint `ARTy` (0 at its bottom, 0.2 m up) starts at 0.
 //!
-//! **Reset**: `mj_resetData`; the object at its rest pose shifted by
+//! **Reset**: `mj_resetData`; the object level on the rack (its frame at
+//! the rack's top plus the radius of the part that lies there), shifted by
 //! U(-0.01, 0.01) m in x and y and turned by U(-0.1, 0.1) rad about z
-//! (drawn in that order); everything at rest; `mj_forward`.
+//! (drawn in that order); then 0.2 s of physics with the arm and hand held
+//! in place, in which the object settles as it lies (the drivers tip onto
+//! their shaft); velocities zeroed, the clock at 0, `mj_forward`.
 //! [`Env::reset_to`] takes `qpos` (37: 30 arm and hand joints, the object's
 //! free joint position and quaternion) and `qvel` (36).
 //!
@@ -55,7 +58,7 @@
 //! probe and the heuristic (`object_position` 3, `object_quat` 4,
 //! `object_velocity` 6, `palm_position` 3: the `S_grasp` site).
 //! Info scalars: `success`, `pose_distance` (D), `lift` (the object's
-//! height above its rest, m).
+//! height above where it was at the episode's start, m).
 //!
 //! **Objects** ([`OBJECTS`], `env.object`; Table I's): every one lies on the
 //! same rack, centred under the fingers, so the observation layout and
@@ -96,6 +99,8 @@ pub const REST_XY: [f64; 2] = [-0.007, -0.14];
 pub const SHIFT: f64 = 0.01;
 /// The reset's turn about z: U(-this, this) rad.
 pub const TURN: f64 = 0.1;
+/// Physics steps (2 ms) at reset in which the object settles on the rack.
+pub const SETTLE_STEPS: usize = 100;
 /// Armature of the object's free joint (kg, kg m²): added inertia that
 /// keeps a thin object struck by the hand from spinning the explicit
 /// integrator unstable (without it, 4 of 100 random-action episodes
@@ -133,7 +138,7 @@ pub struct ObjectGeometry {
 /// | `driver-small` | handle -0.02..0.09; shaft -0.10..-0.02 | 0.011; 0.003 | 900; 7800 | 1.0; 0.6 |
 /// | `core-of-wrap` (a wrap film's cardboard core) | -0.15..0.15 | 0.012 | 400 | 0.8 |
 /// | `rack-post` (longer, thicker) | -0.20..0.20 | 0.020 | 600 | 0.6 |
-/// | `hammer` | handle -0.13..0.13; steel head 0.024 x 0.024 x 0.08 (upright) at x = -0.13 | 0.013 | 700; 7800 | 0.9 |
+/// | `hammer` | handle -0.09..0.17; steel head 0.024 x 0.08 x 0.024 (across, lying on the left post) at x = -0.085 | 0.013 | 700; 7800 | 0.9 |
 pub fn object_geometry(object: &str) -> Option<ObjectGeometry> {
     let cyl = |name: &str, r: f64, x0: f64, x1: f64, density: f64, friction: f64, rgba: &str| {
         format!(
@@ -149,8 +154,8 @@ pub fn object_geometry(object: &str) -> Option<ObjectGeometry> {
         "core-of-wrap" => (cyl("object", 0.012, -0.15, 0.15, 400.0, 0.8, ".85 .75 .55 1"), 0.012),
         "rack-post" => (cyl("object", 0.020, -0.20, 0.20, 600.0, 0.6, ".6 .6 .65 1"), 0.020),
         "hammer" => (
-            cyl("object", 0.013, -0.13, 0.13, 700.0, 0.9, ".6 .4 .2 1")
-                + "<geom name=\"head\" type=\"box\" size=\"0.012 0.012 0.04\" pos=\"-0.13 0 0\" condim=\"4\" density=\"7800\" \
+            cyl("object", 0.013, -0.09, 0.17, 700.0, 0.9, ".6 .4 .2 1")
+                + "<geom name=\"head\" type=\"box\" size=\"0.012 0.04 0.012\" pos=\"-0.085 0 0\" condim=\"4\" density=\"7800\" \
                    friction=\"0.9 0.005 0.0001\" rgba=\".4 .4 .45 1\"/>",
             0.013,
         ),
@@ -319,8 +324,10 @@ pub struct PickScrewdriver {
     ids: Ids,
     actuators: super::ActuatorMap,
     last_action: [f32; ACTIONS],
-    /// The last observation returned (a cut step returns it again).
+    /// The last observation and info returned (a cut step returns them again).
     last_obs: Vec<f32>,
+    last_info: Info,
+    /// The object's height at the episode's start (its `lift` is from there).
     rest_z: f64,
     initial: Vec<f64>,
     clock: EpisodeClock,
@@ -339,9 +346,8 @@ impl PickScrewdriver {
         let model = screwdriver_model(&object)?;
         let ids = Ids::new(&model)?;
         let actuators = super::ActuatorMap::new(&model);
-        let rest_z = model.qpos0()[OBJECT_QPOS + 2];
         let clock = EpisodeClock::new(spec.max_episode_steps);
-        Ok(PickScrewdriver { spec, object, sim: Sim::new(model), ids, actuators, last_action: [0.0; ACTIONS], last_obs: Vec::new(), rest_z, initial: Vec::new(), clock })
+        Ok(PickScrewdriver { spec, object, sim: Sim::new(model), ids, actuators, last_action: [0.0; ACTIONS], last_obs: Vec::new(), last_info: Info::default(), rest_z: 0.0, initial: Vec::new(), clock })
     }
 
     pub fn object(&self) -> &str {
@@ -405,6 +411,22 @@ impl PickScrewdriver {
         q[OBJECT_QPOS] += dx;
         q[OBJECT_QPOS + 1] += dy;
         q[OBJECT_QPOS + 3..OBJECT_QPOS + 7].copy_from_slice(&[(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()]);
+        self.settle();
+    }
+
+    /// [`SETTLE_STEPS`] of physics with the arm and hand held where they
+    /// are: the object comes to rest on the rack as it lies (the drivers on
+    /// handle and shaft), so that an episode starts at rest. The clock is
+    /// set back to 0.
+    fn settle(&mut self) {
+        let hand: Vec<f64> = self.sim.qpos()[..ACTIONS].to_vec();
+        for _ in 0..SETTLE_STEPS {
+            self.sim.step();
+            self.sim.qpos_mut()[..ACTIONS].copy_from_slice(&hand);
+            self.sim.qvel_mut()[..ACTIONS].fill(0.0);
+        }
+        self.sim.qvel_mut()[ACTIONS..].fill(0.0);
+        self.sim.set_time(0.0);
         self.sim.forward();
     }
 
@@ -413,10 +435,12 @@ impl PickScrewdriver {
         initial.extend_from_slice(self.sim.qpos());
         initial.extend_from_slice(self.sim.qvel());
         self.initial = initial;
+        self.rest_z = self.sim.xpos()[self.ids.object][2];
         self.last_action = [0.0; ACTIONS];
         self.clock.start();
         self.last_obs = self.observation();
-        Reset { obs: self.last_obs.clone(), info: self.info() }
+        self.last_info = self.info();
+        Reset { obs: self.last_obs.clone(), info: self.last_info.clone() }
     }
 }
 
@@ -436,13 +460,16 @@ impl Env for PickScrewdriver {
         self.actuators.apply(&mut self.sim, &a);
         // MuJoCo reset a diverged simulation: not a transition; the episode ends.
         let cut = super::step_physics(&mut self.sim, FRAME_SKIP);
+        let truncated = self.clock.tick(cut) || cut;
+        if cut {
+            // What MuJoCo reset to is not the task's state: the last real one, no reward.
+            return Ok(Step { obs: self.last_obs.clone(), reward: 0.0, terminated: false, truncated, info: self.last_info.clone(), cut });
+        }
         self.last_action = a;
         let reward = pick_reward(self.distance());
-        let truncated = self.clock.tick(cut) || cut;
-        if !cut {
-            self.last_obs = self.observation();
-        }
-        Ok(Step { obs: self.last_obs.clone(), reward: reward as f32, terminated: false, truncated, info: self.info(), cut })
+        self.last_obs = self.observation();
+        self.last_info = self.info();
+        Ok(Step { obs: self.last_obs.clone(), reward: reward as f32, terminated: false, truncated, info: self.last_info.clone(), cut })
     }
 
     /// `[qpos (37), qvel (36)]`, applied after the seed's reset.
