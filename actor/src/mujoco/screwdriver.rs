@@ -389,8 +389,8 @@ impl PickScrewdriver {
         o
     }
 
-    fn info(&self) -> Info {
-        let d = self.distance();
+    /// The step's info, `d` its pose distance.
+    fn info(&self, d: f64) -> Info {
         let p = self.sim.xpos()[self.ids.object];
         let mut privileged = Vec::with_capacity(16);
         super::push_f32(&mut privileged, &p);
@@ -439,7 +439,7 @@ impl PickScrewdriver {
         self.last_action = [0.0; ACTIONS];
         self.clock.start();
         self.last_obs = self.observation();
-        self.last_info = self.info();
+        self.last_info = self.info(self.distance());
         Reset { obs: self.last_obs.clone(), info: self.last_info.clone() }
     }
 }
@@ -466,9 +466,10 @@ impl Env for PickScrewdriver {
             return Ok(Step { obs: self.last_obs.clone(), reward: 0.0, terminated: false, truncated, info: self.last_info.clone(), cut });
         }
         self.last_action = a;
-        let reward = pick_reward(self.distance());
+        let d = self.distance();
+        let reward = pick_reward(d);
         self.last_obs = self.observation();
-        self.last_info = self.info();
+        self.last_info = self.info(d);
         Ok(Step { obs: self.last_obs.clone(), reward: reward as f32, terminated: false, truncated, info: self.last_info.clone(), cut })
     }
 
