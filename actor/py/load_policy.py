@@ -26,7 +26,11 @@ MLPs put ReLU between layers; LSTM weights are `w_ih [in, 4H]`,
 tanh(MLP) scaled onto [action_low, action_high]. Observations are raw
 (`obs_normalisation = none`), or for the offline algorithms normalised by
 the dataset's statistics (`obs_normalisation = dataset`: (o - obs_norm.mean)
-/ obs_norm.std, both tensors in the file).
+/ obs_norm.std, both tensors in the file). With `memory_deltas = true` the
+memory LSTM (h.lstm, a_rnn) also reads d_t = clip((o_t - o_{t-1}) /
+delta_norm.scale, +-10) after [z_t, a_{t-1}], zero at an episode's first
+step and on the first step from `initial_state` (the state then carries
+the last observation as its third element).
 
 Use:
 
@@ -61,6 +65,7 @@ class TclPolicy:
         if self.meta.get("format") != FORMAT:
             raise ValueError(f"{path}: not a {FORMAT} file (metadata format {self.meta.get('format')!r})")
         self.norm = self.meta.get("obs_normalisation", "none")
+        self.deltas = self.meta.get("memory_deltas", "false") == "true"
         if self.norm not in ("none", "dataset"):
             raise ValueError(f"{path}: observation normalisation {self.norm!r} is not known to this loader")
         if self.norm == "dataset" and "obs_norm.mean" not in self.t:
@@ -136,7 +141,8 @@ class TclPolicy:
     def initial_state(self, envs):
         if self.kind == "fc":
             return (torch.zeros(envs, (self.frame_stack - 1) * self.frame_dim()), torch.zeros(envs, 0))
-        return (torch.zeros(envs, self.lstm_hidden), torch.zeros(envs, self.lstm_hidden))
+        hc = (torch.zeros(envs, self.lstm_hidden), torch.zeros(envs, self.lstm_hidden))
+        return hc + (None,) if self.deltas else hc
 
     @torch.no_grad()
     def step(self, obs, prev_action, first, state, sample=False):
@@ -149,14 +155,23 @@ class TclPolicy:
         keep = torch.tensor([0.0 if f else 1.0 for f in first], dtype=torch.float32).unsqueeze(1)
         prev_a = prev_action * keep
         h0, c0 = state[0] * keep, state[1] * keep
+        more = ()
+        if self.deltas:
+            last = state[2]
+            if last is None:
+                d = torch.zeros_like(obs)
+            else:
+                d = ((obs - last) * keep / self.t["delta_norm.scale"]).clamp(-10.0, 10.0)
+            prev_a = torch.cat([prev_a, d], 1)
+            more = (obs,)
         if self.kind == "tcl":
             z = self.encode(obs)
             h, c = self.lstm_step(torch.cat([z, prev_a], 1), h0, c0, "h.lstm")
             q = self.mlp(h, "h.head")
-            return self.pi(torch.cat([z, q], 1), sample), (h, c)
+            return self.pi(torch.cat([z, q], 1), sample), (h, c) + more
         if self.kind == "lstm":
             h, c = self.lstm_step(torch.cat([self.actor_encode(obs), prev_a], 1), h0, c0, "a_rnn")
-            return self.pi(h, sample), (h, c)
+            return self.pi(h, sample), (h, c) + more
         w = self.frame_dim()
         feat = torch.cat([h0, self.actor_encode(obs)], 1)
         hist = feat[:, w : self.frame_stack * w]

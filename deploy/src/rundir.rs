@@ -46,6 +46,23 @@ pub fn file_safe(s: &str) -> String {
     s.chars().map(|c| if c.is_ascii_alphanumeric() || "_.=-".contains(c) { c } else { '_' }).collect()
 }
 
+/// Bytes of a run directory's name before its timestamp, at most (a file
+/// name has 255; the timestamp and a collision suffix follow).
+pub const MAX_STEM: usize = 200;
+
+/// The run directory's name before its timestamp: the run's name and its
+/// tags (overrides, seed), file-safe. A longer one keeps its first bytes and
+/// ends in a hash of the whole (the overrides are in the run's config.toml).
+pub fn dir_stem(name: &str, tags: &[String]) -> String {
+    let stem = std::iter::once(name.to_string()).chain(tags.iter().map(|t| file_safe(t))).collect::<Vec<_>>().join("-");
+    if stem.len() <= MAX_STEM {
+        return stem;
+    }
+    let hash = format!("-h{:08x}", proto::wire::text_hash(&stem) as u32);
+    // file_safe leaves ASCII only, so every byte is a char boundary.
+    format!("{}{hash}", &stem[..MAX_STEM - hash.len()])
+}
+
 /// A shared-memory namespace for a launch of the run in `root`, unique even
 /// for launches in the same second on one machine: the directory name's
 /// tail and 32 random bits, 64 characters of `[A-Za-z0-9-]` at most.
@@ -67,7 +84,7 @@ impl RunDir {
     pub fn create(cfg: &Config, tags: &[String]) -> Result<RunDir> {
         let base = Path::new(&cfg.run.runs_dir);
         std::fs::create_dir_all(base).with_context(|| format!("create {}", base.display()))?;
-        let stem = std::iter::once(cfg.run.name.clone()).chain(tags.iter().map(|t| file_safe(t))).collect::<Vec<_>>().join("-");
+        let stem = dir_stem(&cfg.run.name, tags);
         let stamp = timestamp();
         let mut k = 1;
         let root = loop {
@@ -198,6 +215,25 @@ mod tests {
         std::fs::write(d.replay_checkpoint(), b"x").unwrap();
         let e = format!("{:#}", d.resume_progress().unwrap_err());
         assert!(e.contains("progress.toml is missing") && e.contains("checkpoints"), "{e}");
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    #[test]
+    fn long_override_lists_give_names_a_file_system_takes_and_tell_apart() {
+        let tags: Vec<String> = (0..12).map(|i| format!("learner.some_long_key_{i}=0.001")).collect();
+        let a = super::dir_stem("lunar-lander-p-td3-tcl", &tags);
+        assert_eq!(a.len(), super::MAX_STEM, "{a}");
+        assert!(a.starts_with("lunar-lander-p-td3-tcl-learner.some_long_key_0=0.001"), "{a}");
+        let mut other = tags.clone();
+        other[11] = "learner.some_long_key_11=0.002".into();
+        assert_ne!(a, super::dir_stem("lunar-lander-p-td3-tcl", &other), "a difference past the cut still shows");
+        let short = super::dir_stem("run", &["seed3".to_string()]);
+        assert_eq!(short, "run-seed3");
+        let root = std::env::temp_dir().join(format!("tcl-rundir-long-{}", std::process::id()));
+        let mut cfg = proto::Config::default();
+        cfg.run.runs_dir = root.display().to_string();
+        let d = super::RunDir::create(&cfg, &tags).unwrap();
+        assert!(d.root.exists());
         std::fs::remove_dir_all(&root).unwrap();
     }
 

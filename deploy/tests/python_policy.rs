@@ -52,12 +52,17 @@ fn rollout(net: &ActingNet, spec: &EnvSpec) -> serde_json::Value {
 }
 
 fn check(algo: Algo, image: bool) {
+    check_with(algo, image, false)
+}
+
+fn check_with(algo: Algo, image: bool, deltas: bool) {
     if actor::python::venv_python().is_none() {
         eprintln!("SKIPPED: no venv at {}", actor::python::venv_dir().display());
         return;
     }
     tch::manual_seed(7);
-    let cfg = config(algo);
+    let mut cfg = config(algo);
+    cfg.learner.memory_deltas = deltas;
     let spec = spec(image);
     let mut net = ActingNet::new(&cfg.learner, &spec, Device::Cpu).unwrap();
     // Every weight away from its initial value (LayerNorm gains included).
@@ -65,7 +70,7 @@ fn check(algo: Algo, image: bool) {
     let p = &p * (Tensor::rand_like(&p) + 0.5) + Tensor::randn_like(&p) * 0.05;
     net.load_flat(&Vec::<f32>::try_from(p).unwrap()).unwrap();
     let episode = rollout(&net, &spec);
-    let dir = std::env::temp_dir().join(format!("tcl-pypolicy-{}-{algo}-{image}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("tcl-pypolicy-{}-{algo}-{image}-{deltas}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (st, ep) = (dir.join("acting.safetensors"), dir.join("episode.json"));
     let meta = acting_metadata(&cfg.learner, &spec, 3, 300, net.layout_hash());
@@ -116,4 +121,10 @@ fn offline_policies_normalise_observations_alike_in_python() {
 fn baselines_with_the_cnn_encoder_act_alike_in_python() {
     check(Algo::Td3, true);
     check(Algo::SacLstm, true);
+}
+
+#[test]
+fn memories_that_read_observation_changes_act_alike_in_python() {
+    check_with(Algo::Td3Tcl, false, true);
+    check_with(Algo::Td3Lstm, false, true);
 }

@@ -18,11 +18,15 @@ use tch::{Device, Kind, Tensor};
 
 /// Per-env recurrent state: LSTM (h, c) `[E, H]` each, or for the fc
 /// baseline the two previous frames `[E, 2 frame]` (observations, or their
-/// codes for images; in `h`; `c` is empty).
+/// codes for images; in `h`; `c` is empty). With `learner.memory_deltas`
+/// also the last observation `prev [E, obs]` (as the networks saw it), for
+/// d_t; None in a fresh state, whose first step has d_t = 0 as a training
+/// window's first frame does.
 #[derive(Debug)]
 pub struct ActState {
     pub h: Tensor,
     pub c: Tensor,
+    pub prev: Option<Tensor>,
 }
 
 /// f, h and pi (or the baselines' equivalents) with their own flat buffer.
@@ -30,6 +34,7 @@ pub struct ActingNet {
     algo: Algo,
     dims: Dims,
     obs_norm: Option<nets::ObsNorm>,
+    delta_norm: Option<nets::DeltaNorm>,
     trunk: Trunk,
     pi: Policy,
     group: ParamGroup,
@@ -49,6 +54,7 @@ impl ActingNet {
         let (mid, half) = nets::action_box(spec, device);
         let mut b = GroupBuilder::new("acting", device, 0);
         let obs_norm = nets::obs_norm(&mut b, algo, &dims);
+        let delta_norm = nets::delta_norm(&mut b, &dims);
         let trunk = Trunk::new(&mut b, algo.arch(), &dims);
         let head = PolicyHead::of(algo);
         let pi = Policy::new(&mut b, "pi", dims.actor_features(algo.arch()), dims.hidden, &mid, &half, head);
@@ -57,7 +63,7 @@ impl ActingNet {
             let _ = t.set_requires_grad(false);
         }
         let hash = layout_hash(&group.layout());
-        Ok(ActingNet { algo, dims, obs_norm, trunk, pi, group, device, hash })
+        Ok(ActingNet { algo, dims, obs_norm, delta_norm, trunk, pi, group, device, hash })
     }
 
     pub fn algo(&self) -> Algo {
@@ -156,7 +162,7 @@ impl ActingNet {
     pub fn initial_state(&self, envs: i64) -> ActState {
         let opts = (Kind::Float, self.device);
         let (hw, cw) = self.state_widths();
-        ActState { h: Tensor::zeros([envs, hw], opts), c: Tensor::zeros([envs, cw], opts) }
+        ActState { h: Tensor::zeros([envs, hw], opts), c: Tensor::zeros([envs, cw], opts), prev: None }
     }
 
     /// One deterministic policy step for E envs: `obs [E, obs_dim]`,
@@ -224,6 +230,13 @@ impl ActingNet {
         let (h_width, c_width) = self.state_widths();
         check("state.h", &state.h, [e, h_width])?;
         check("state.c", &state.c, [e, c_width])?;
+        match (&self.delta_norm, &state.prev) {
+            (Some(_), Some(p)) => check("state.prev", p, [e, self.dims.obs])?,
+            (None, Some(_)) => {
+                return Err(LearnerError::Acting { what: "state.prev", reason: "is set for a net without learner.memory_deltas".into() })
+            }
+            (_, None) => {}
+        }
         if let Some(n) = std_normal {
             check("std_normal", n, [e, self.dims.act])?;
         }
@@ -242,7 +255,15 @@ impl ActingNet {
             };
             let keep: Vec<f32> = first.iter().map(|f| if *f { 0.0 } else { 1.0 }).collect();
             let keep = Tensor::f_from_slice(&keep)?.to_device(self.device).unsqueeze(1);
-            let prev_a = prev_action.to_device(self.device).to_kind(Kind::Float) * &keep;
+            let mut prev_a = prev_action.to_device(self.device).to_kind(Kind::Float) * &keep;
+            if let Some(d) = &self.delta_norm {
+                let delta = match &state.prev {
+                    Some(p) => d.step(&obs, &p.to_device(self.device), &keep),
+                    None => obs.zeros_like(),
+                };
+                prev_a = Tensor::cat(&[prev_a, delta], 1);
+            }
+            let prev = self.delta_norm.is_some().then(|| obs.shallow_clone());
             let (h0, c0) = (&state.h * &keep, &state.c * &keep);
             Ok(match &self.trunk {
                 Trunk::Tcl { f, h } => {
@@ -250,19 +271,19 @@ impl ActingNet {
                     let (hn, cn) = h.lstm.step(&Tensor::cat(&[z.shallow_clone(), prev_a], 1), &h0, &c0);
                     let q = h.head.forward(&hn);
                     let (a, lp) = head(&Tensor::cat(&[z, q], 1));
-                    (a, lp, ActState { h: hn, c: cn })
+                    (a, lp, ActState { h: hn, c: cn, prev })
                 }
                 Trunk::Lstm(m) => {
                     let (hn, cn) = m.step(&obs, &prev_a, &h0, &c0);
                     let (a, lp) = head(&hn);
-                    (a, lp, ActState { h: hn.shallow_clone(), c: cn })
+                    (a, lp, ActState { h: hn.shallow_clone(), c: cn, prev })
                 }
                 Trunk::Fc { .. } => {
                     let w = self.dims.frame();
                     let feat = Tensor::cat(&[h0, self.trunk.frames(&obs)], 1);
                     let hist = feat.narrow(1, w, (nets::FRAME_STACK - 1) * w).contiguous();
                     let (a, lp) = head(&feat);
-                    (a, lp, ActState { h: hist, c: c0 })
+                    (a, lp, ActState { h: hist, c: c0, prev })
                 }
             })
         })

@@ -85,6 +85,9 @@ pub fn acting_metadata(cfg: &proto::config::Learner, spec: &proto::spec::EnvSpec
         // (the tensors obs_norm.mean / obs_norm.std); the others act on raw
         // observations.
         ("obs_normalisation", if cfg.algo.behaviour_cloning() { "dataset" } else { "none" }.to_string()),
+        // With learner.memory_deltas the memory LSTM also reads
+        // clip((o_t - o_{t-1}) / delta_norm.scale, +-10) (zero at an episode's first step).
+        ("memory_deltas", cfg.memory_deltas.to_string()),
         ("version", version.to_string()),
         ("updates", updates.to_string()),
         ("layout_hash", format!("{layout_hash:#018x}")),

@@ -361,6 +361,7 @@ impl Learner {
         let t_len = self.window();
         batch.validate(t_len, self.dims.obs, self.dims.act, self.state_dim())?;
         let batch = self.normalised(batch.to_device(self.device));
+        self.fit_delta_scale(&batch);
         let arch = self.algo.arch();
         let delay_step = self.updates.is_multiple_of(self.cfg.policy_delay as u64);
         let actor_on = delay_step && losses.actor;
@@ -379,7 +380,7 @@ impl Learner {
         let train = |x: &Tensor| x.narrow(1, b, tq);
         let keep = 1.0 - &batch.first;
         let resets = reset_steps(&keep);
-        let prev_a = &batch.prev_action * keep.unsqueeze(-1);
+        let prev_a = self.memory_side(&batch.prev_action, &batch.obs, &keep);
 
         let fwd = match arch {
             Arch::Tcl => self.forward_tcl(&batch, &keep, &resets, &prev_a),
@@ -603,6 +604,41 @@ impl Learner {
             batch.obs = n.apply(&batch.obs);
         }
         batch
+    }
+
+    /// What the memories read beside z_t over a window: a_{t-1} (zeroed
+    /// where `keep` is 0) and, with `learner.memory_deltas`, d_t
+    /// ([`nets::DeltaNorm`]); online and target copies share its scale.
+    pub(crate) fn memory_side(&self, prev_action: &Tensor, obs: &Tensor, keep: &Tensor) -> Tensor {
+        let prev_a = prev_action * keep.unsqueeze(-1);
+        match &self.online.delta_norm {
+            Some(d) => d.side_input(&prev_a, obs, keep),
+            None => prev_a,
+        }
+    }
+
+    /// `learner.memory_deltas`: before the first update, sets the scale of
+    /// d_t (online and target) to the RMS of the observation changes in
+    /// `batch` ([`nets::DeltaNorm::scale_of`]). A restored learner keeps its
+    /// checkpoint's.
+    pub(crate) fn fit_delta_scale(&self, batch: &Batch) {
+        let (Some(o), Some(t)) = (&self.online.delta_norm, &self.target.delta_norm) else { return };
+        if self.updates != 0 {
+            return;
+        }
+        let keep = 1.0 - &batch.first;
+        if let Some(scale) = nets::DeltaNorm::scale_of(&batch.obs, &keep, &batch.mask) {
+            tch::no_grad(|| {
+                for n in [o, t] {
+                    n.scale.shallow_clone().copy_(&scale);
+                }
+            });
+        }
+    }
+
+    /// The scale of d_t per observation dimension (`learner.memory_deltas`).
+    pub fn delta_scale(&self) -> Option<Vec<f32>> {
+        self.online.delta_norm.as_ref().map(|d| Vec::<f32>::try_from(&d.scale.to_device(Device::Cpu)).expect("f32 scale"))
     }
 
     /// Sets the observation normalisation of an offline algorithm (online
@@ -868,7 +904,7 @@ impl Learner {
         };
         let keep = 1.0 - &b.first;
         let resets = reset_steps(&keep);
-        let prev_a = &b.prev_action * keep.unsqueeze(-1);
+        let prev_a = self.memory_side(&b.prev_action, &b.obs, &keep);
         Ok(tch::no_grad(|| match &nets.trunk {
             Trunk::Tcl { f, h } => {
                 let z = f.forward(&b.obs);

@@ -60,6 +60,9 @@ pub struct Dims {
     /// The observation is one 3x64x64 image ([`conv::is_image_spec`]):
     /// f and g use the CNN.
     pub image: bool,
+    /// `learner.memory_deltas`: the memory LSTMs also read d_t
+    /// ([`DeltaNorm`]).
+    pub deltas: bool,
 }
 
 impl Dims {
@@ -72,6 +75,14 @@ impl Dims {
                 reason: "the networks need at least one observation and one action component".into(),
             });
         }
+        let image = conv::is_image_spec(spec);
+        if image && cfg.memory_deltas {
+            return Err(LearnerError::Config {
+                key: "learner.memory_deltas".into(),
+                value: "true".into(),
+                reason: format!("{} observes an image; the observation changes are for vector observations", spec.name),
+            });
+        }
         Ok(Dims {
             obs: spec.obs_dim() as i64,
             act: spec.action_dim as i64,
@@ -80,8 +91,15 @@ impl Dims {
             lstm: cfg.lstm_hidden as i64,
             d_q: cfg.d_q as i64,
             d_k: cfg.d_k as i64,
-            image: conv::is_image_spec(spec),
+            image,
+            deltas: cfg.memory_deltas,
         })
+    }
+
+    /// Width of a memory LSTM's input: [z_t, a_{t-1}], and d_t with
+    /// `learner.memory_deltas`.
+    pub fn memory_input(&self) -> i64 {
+        self.z + self.act + if self.deltas { self.obs } else { 0 }
     }
 
     /// Width of the features the policy sees.
@@ -148,6 +166,82 @@ pub fn obs_norm(b: &mut GroupBuilder, algo: Algo, d: &Dims) -> Option<ObsNorm> {
     algo.behaviour_cloning().then(|| ObsNorm::new(b, d.obs))
 }
 
+/// Clip of the normalised observation change d_t.
+pub const DELTA_CLIP: f64 = 10.0;
+/// Least scale s of an observation dimension's change (one that did not
+/// move in the first batch).
+pub const DELTA_MIN_SCALE: f64 = 1e-4;
+
+/// `learner.memory_deltas`: the observation's change since the last step,
+/// d_t = clip((o_t - o_{t-1}) / s, +-DELTA_CLIP), zero at an episode's
+/// first step, fed to every memory LSTM beside [z_t, a_{t-1}]. It holds
+/// nothing the history does not (o_{t-1} is in it); it is a
+/// preconditioning: where a hidden rate moves the observation by a small
+/// fraction of its range per step (lunar-lander-p: a unit of velocity moves
+/// x by 1% a step), an LSTM fed o_t alone must learn gains of ~100 on
+/// differences of its inputs before the rate shows in its state. The scale
+/// s (`delta_norm.scale`, `[obs]`) is the RMS of each dimension's change in
+/// the learner's first batch ([`DeltaNorm::scale_of`]), set once and
+/// carried, like [`ObsNorm`], in the acting layout, snapshots and
+/// checkpoints; never trained.
+#[derive(Debug)]
+pub struct DeltaNorm {
+    pub scale: Tensor,
+}
+
+impl DeltaNorm {
+    /// Declares the entry (scale 1 until set).
+    pub fn new(b: &mut GroupBuilder, obs: i64) -> DeltaNorm {
+        DeltaNorm { scale: b.param("delta_norm.scale", &[obs], Init::Ones) }
+    }
+
+    /// What a memory reads beside z_t over a window: `[a_{t-1}, d_t]` from
+    /// `prev_a [N, T, act]` (zeroed at episode starts) and `obs [N, T, obs]`;
+    /// d_t is zero where `keep [N, T]` is 0 (an episode's first step) and at
+    /// the window's first frame, whose o_{t-1} the window lacks.
+    pub fn side_input(&self, prev_a: &Tensor, obs: &Tensor, keep: &Tensor) -> Tensor {
+        let t = obs.size()[1];
+        let prev = Tensor::cat(&[obs.narrow(1, 0, 1), obs.narrow(1, 0, t - 1)], 1);
+        let d = self.normalise(&((obs - prev) * keep.unsqueeze(-1)));
+        Tensor::cat(&[prev_a.shallow_clone(), d], 2)
+    }
+
+    /// d_t of one acting step `obs [E, obs]` after `prev [E, obs]`, zero
+    /// where `keep [E, 1]` is 0.
+    pub fn step(&self, obs: &Tensor, prev: &Tensor, keep: &Tensor) -> Tensor {
+        self.normalise(&((obs - prev) * keep))
+    }
+
+    fn normalise(&self, change: &Tensor) -> Tensor {
+        (change / self.scale.detach()).clamp(-DELTA_CLIP, DELTA_CLIP)
+    }
+
+    /// The scale of each dimension: the RMS of o_t - o_{t-1} over the steps
+    /// of `obs [N, T, obs]` that follow a step of their own episode in the
+    /// window (`keep` 1, `mask` 1, t >= 1), at least [`DELTA_MIN_SCALE`];
+    /// None when no step qualifies.
+    pub fn scale_of(obs: &Tensor, keep: &Tensor, mask: &Tensor) -> Option<Tensor> {
+        let t = obs.size()[1];
+        if t < 2 {
+            return None;
+        }
+        let change = obs.narrow(1, 1, t - 1) - obs.narrow(1, 0, t - 1);
+        let w = (keep.narrow(1, 1, t - 1) * mask.narrow(1, 1, t - 1)).unsqueeze(-1);
+        let count = w.sum(Kind::Float).double_value(&[]);
+        if count < 1.0 {
+            return None;
+        }
+        let ms = (change.square() * &w).sum_dim_intlist(&[0i64, 1][..], false, Kind::Float) / count;
+        Some(ms.sqrt().clamp_min(DELTA_MIN_SCALE))
+    }
+}
+
+/// The observation-change scale of an algorithm with a memory, declared in
+/// `b` after [`obs_norm`] when `learner.memory_deltas` is on.
+pub fn delta_norm(b: &mut GroupBuilder, d: &Dims) -> Option<DeltaNorm> {
+    d.deltas.then(|| DeltaNorm::new(b, d.obs))
+}
+
 /// The recurrent part of the query: LSTM over [z_t, a_{t-1}], then an MLP.
 #[derive(Debug)]
 pub struct QueryNet {
@@ -178,7 +272,7 @@ impl EncodedLstm {
     pub fn new(b: &mut GroupBuilder, side: &'static str, d: &Dims) -> EncodedLstm {
         EncodedLstm {
             f: ObsEncoder::new(b, &format!("{side}_f"), d.image, d.obs, d.hidden, d.z),
-            rnn: Lstm::new(b, &format!("{side}_rnn"), d.z + d.act, d.lstm),
+            rnn: Lstm::new(b, &format!("{side}_rnn"), d.memory_input(), d.lstm),
             side,
         }
     }
@@ -257,7 +351,7 @@ impl Trunk {
             Arch::Tcl => Trunk::Tcl {
                 f: ObsEncoder::new(b, "f", d.image, d.obs, d.hidden, d.z),
                 h: QueryNet {
-                    lstm: Lstm::new(b, "h.lstm", d.z + d.act, d.lstm),
+                    lstm: Lstm::new(b, "h.lstm", d.memory_input(), d.lstm),
                     head: Mlp::new(b, "h.head", &[d.lstm, d.lstm, d.d_q]),
                 },
             },
@@ -297,6 +391,8 @@ impl Trunk {
 pub struct Nets {
     /// Offline algorithms: the dataset's observation statistics.
     pub obs_norm: Option<ObsNorm>,
+    /// `learner.memory_deltas`: the scale of d_t.
+    pub delta_norm: Option<DeltaNorm>,
     pub trunk: Trunk,
     /// g of TD3+TCL.
     pub g: Option<KeyNet>,
@@ -354,11 +450,12 @@ pub fn build(algo: Algo, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
     let mut act = GroupBuilder::new("actor", device, seed);
     let feat = d.actor_features(arch);
     let mut trunk_len = 0;
-    let norm;
+    let (norm, deltas);
     let (trunk, g, w, critic_trunk, encoder) = match arch {
         Arch::Tcl => {
             let mut enc = GroupBuilder::new("encoder", device, seed);
             norm = obs_norm(&mut enc, algo, d);
+            deltas = delta_norm(&mut enc, d);
             let trunk = Trunk::new(&mut enc, arch, d);
             trunk_len = enc.len();
             let g = KeyNet::new(&mut enc, "g", d.image, d.obs, d.hidden, d.d_k);
@@ -367,6 +464,7 @@ pub fn build(algo: Algo, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
         }
         Arch::Lstm | Arch::Fc => {
             norm = obs_norm(&mut act, algo, d);
+            deltas = delta_norm(&mut act, d);
             let trunk = Trunk::new(&mut act, arch, d);
             let critic_trunk = Trunk::baseline(&mut crit, arch, "c", d);
             (trunk, None, None, Some(critic_trunk), None)
@@ -379,7 +477,7 @@ pub fn build(algo: Algo, d: &Dims, mid: &Tensor, half: &Tensor, device: Device, 
     };
     let pi = Policy::new(&mut act, "pi", feat, d.hidden, mid, half, PolicyHead::of(algo));
     let groups = Groups { encoder: encoder.map(|e| e.finish()), trunk_len, critic: crit.finish(), actor: act.finish() };
-    (Nets { obs_norm: norm, trunk, g, w, critic_trunk, critic, value, pi }, groups)
+    (Nets { obs_norm: norm, delta_norm: deltas, trunk, g, w, critic_trunk, critic, value, pi }, groups)
 }
 
 /// The fc baseline's stacked features `[N, T, 3 obs]` of a window: for step

@@ -59,6 +59,7 @@ impl Learner {
             });
         }
         let b = batch.to_device(self.device);
+        self.fit_delta_scale(&b);
         let n = b.n();
         let tq = t_len - 1;
         let step_mask = b.mask.narrow(1, 0, tq);
@@ -132,7 +133,7 @@ impl Learner {
             }
             Arch::Lstm => {
                 let resets = reset_steps(&keep);
-                let prev_a = sel(&b.prev_action) * keep.unsqueeze(-1);
+                let prev_a = self.memory_side(&sel(&b.prev_action), &obs, &keep);
                 let run = |t: &Trunk| t.memory().forward(&obs, &prev_a, &keep, &resets, None);
                 let (critic, actor) = (run(self.online.critic_trunk()), run(&self.online.trunk));
                 let leaf = |h: &Tensor| if grad { h.detach().set_requires_grad(true) } else { h.shallow_clone() };

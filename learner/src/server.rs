@@ -194,6 +194,12 @@ pub fn run(
             continue;
         };
         let stats = l.update(&batch?.to_device(device))?;
+        if l.updates() == 1 {
+            if let Some(scale) = l.delta_scale() {
+                let scale: Vec<String> = scale.iter().map(|v| format!("{v:.2e}")).collect();
+                say(&format!("memory deltas: observation changes scaled by [{}] (their RMS in the first batch)", scale.join(", ")));
+            }
+        }
         metrics.updates.inc();
         last_stats = Some(stats);
         if l.updates() % snapshot_every == 0 || snaps.last.elapsed() >= HEARTBEAT {

@@ -285,6 +285,77 @@ fn acting_net_reproduces_the_learner_policy_step_by_step() {
 }
 
 #[test]
+fn memory_deltas_are_scaled_by_the_first_batch_and_acting_reads_them_as_training_does() {
+    for algo in ["td3-tcl", "td3-lstm", "sac-lstm", "ppo-lstm", "td3-bc-tcl"] {
+        let mut cfg = config(algo);
+        cfg.learner.memory_deltas = true;
+        let mut l = learner_with(&cfg, 7);
+        let b = batch(&l, 8);
+        assert_eq!(l.delta_scale().unwrap(), vec![1.0; OBS], "{algo}: identity before the first update");
+        l.update(&b).unwrap();
+        // The scale is the RMS of o_t - o_{t-1} over steps that follow a
+        // step of their own episode, computed here from the batch itself.
+        let (obs, first, mask) = (&b.obs, &b.first, &b.mask);
+        let t = b.t();
+        let (mut sum, mut count) = (vec![0.0f64; OBS], 0.0f64);
+        for n in 0..b.n() {
+            for s in 1..t {
+                if first.double_value(&[n, s]) > 0.5 || mask.double_value(&[n, s]) < 0.5 {
+                    continue;
+                }
+                count += 1.0;
+                for (k, acc) in sum.iter_mut().enumerate() {
+                    let d = obs.double_value(&[n, s, k as i64]) - obs.double_value(&[n, s - 1, k as i64]);
+                    *acc += d * d;
+                }
+            }
+        }
+        let got = l.delta_scale().unwrap();
+        for k in 0..OBS {
+            let want = (sum[k] / count).sqrt().max(1e-4);
+            assert!((got[k] as f64 - want).abs() < 1e-4 * want.max(1.0), "{algo} dim {k}: {} vs {want}", got[k]);
+        }
+        // Set once: later updates keep it; snapshots, the target and the
+        // acting layout carry it.
+        l.update(&batch(&l, 9)).unwrap();
+        assert_eq!(l.delta_scale().unwrap(), got, "{algo}");
+        let mut net = ActingNet::new(&cfg.learner, &EnvSpec::boxed("t", OBS, ACT), Device::Cpu).unwrap();
+        assert_eq!(net.layout(), l.acting_layout(), "{algo}");
+        assert!(net.layout().iter().any(|(n, _)| n == "delta_norm.scale"), "{algo}");
+        for source in [SnapshotSource::Online, SnapshotSource::Ema] {
+            net.load_flat(&l.acting_snapshot(source)).unwrap();
+            let want = l.window_actions(&b, source).unwrap();
+            let mut st = net.initial_state(b.n());
+            for s in 0..t {
+                let first: Vec<bool> = Vec::<f32>::try_from(b.first.select(1, s)).unwrap().iter().map(|f| *f > 0.5).collect();
+                let (a, next) = net.act_step(&b.obs.select(1, s), &b.prev_action.select(1, s), &first, &st).unwrap();
+                let d = (a - want.select(1, s)).abs().max().double_value(&[]);
+                assert!(d < 1e-5, "{algo} {source:?} step {s}: {d}");
+                st = next;
+            }
+        }
+        // The deltas are read: forgetting o_{t-1} (d_t = 0) changes the actions.
+        let (mut st, mut most) = (net.initial_state(b.n()), 0.0f64);
+        let want = l.window_actions(&b, SnapshotSource::Ema).unwrap();
+        for s in 0..t {
+            let first: Vec<bool> = Vec::<f32>::try_from(b.first.select(1, s)).unwrap().iter().map(|f| *f > 0.5).collect();
+            let (a, mut next) = net.act_step(&b.obs.select(1, s), &b.prev_action.select(1, s), &first, &st).unwrap();
+            most = most.max((a - want.select(1, s)).abs().max().double_value(&[]));
+            next.prev = None;
+            st = next;
+        }
+        assert!(most > 1e-4, "{algo}: actions without d_t differ by only {most}");
+    }
+    // Refused on an image observation, naming the key.
+    let mut cfg = config("td3-tcl");
+    cfg.learner.memory_deltas = true;
+    let mut spec = EnvSpec::boxed("pix", 1, ACT);
+    spec.obs = vec![proto::spec::ObsField::new("pixels", 3 * 64 * 64, 0.0, 1.0)];
+    let e = ActingNet::new(&cfg.learner, &spec, Device::Cpu).err().expect("refused").to_string();
+    assert!(e.contains("learner.memory_deltas"), "{e}");
+}
+
+#[test]
 fn bad_snapshots_and_inputs_are_rejected() {
     let cfg = config("td3-tcl");
     let spec = EnvSpec::boxed("t", OBS, ACT);

@@ -357,6 +357,8 @@ section! {
         snapshot_every: usize = 50usize, Rule::Range(1.0, 1e9);
         /// The LSTM state a training window starts from: zero, or the acting policy's state stored with the transition (td3-tcl's h, the LSTM baselines' actor LSTM; the critics' own LSTM starts from zero). Both are refreshed by replay.burn_in steps.
         initial_state: InitialState = InitialState::Zero, Rule::OneOf(InitialState::NAMES);
+        /// Memory algorithms (td3-tcl and the LSTM baselines): their LSTMs also read the observation's change since the last step, d_t = (o_t - o_{t-1}) / s (zero at an episode's first step), s the per-dimension RMS of the changes in the learner's first batch; for hidden rates (velocities) that move the observation by a small fraction of its range per step.
+        memory_deltas: bool = false, Rule::Any;
         /// Which copy of the acting networks is published: the EMA target or the online one.
         snapshot_source: SnapshotSource = SnapshotSource::Ema, Rule::OneOf(SnapshotSource::NAMES);
         /// Checkpoint the learner every this many updates; 0 = only at shutdown.
@@ -572,6 +574,13 @@ impl Config {
             if self.all_actors() == 0 {
                 return refuse("zero for an offline run (a dataset carries no acting state)".into());
             }
+        }
+        if self.learner.memory_deltas && self.learner.algo.arch() == Arch::Fc {
+            return Err(ConfigError::Invalid {
+                key: "learner.memory_deltas".into(),
+                value: "true".into(),
+                allowed: format!("false for learner.algo = {} (a frame stack has no memory to feed)", self.learner.algo),
+            });
         }
         if self.learner.algo.behaviour_cloning() && self.replay.dataset.is_empty() {
             return Err(ConfigError::Invalid {
@@ -791,6 +800,17 @@ mod tests {
         assert!(e.contains("replay.min_size") && e.contains("16"), "{e}");
         let e = parse("[replay]\ncapacity = 100\nmin_size = 200\n").unwrap_err().to_string();
         assert!(e.contains("replay.capacity"), "{e}");
+    }
+
+    #[test]
+    fn memory_deltas_need_a_memory() {
+        for algo in ["td3-tcl", "td3-lstm", "sac-lstm"] {
+            parse(&format!("[learner]\nalgo = \"{algo}\"\nmemory_deltas = true\n")).unwrap();
+        }
+        for algo in ["td3", "sac"] {
+            let e = parse(&format!("[learner]\nalgo = \"{algo}\"\nmemory_deltas = true\n")).unwrap_err().to_string();
+            assert!(e.contains("learner.memory_deltas") && e.contains("frame stack"), "{algo}: {e}");
+        }
     }
 
     #[test]
