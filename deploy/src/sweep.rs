@@ -42,6 +42,9 @@ pub struct SweepCmd {
     /// The sweep directory (default: sweeps/<name>).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Say what each cell would do (skip, resume, start, rerun) and start nothing.
+    #[arg(long)]
+    dry_run: bool,
 }
 
 /// A sweep spec as written.
@@ -160,6 +163,38 @@ fn state(cell: &Cell, runs_dir: &Path) -> State {
     } else {
         State::Stopped(run)
     }
+}
+
+/// Keys whose value differs between a cell's config when it ran and now
+/// (`section.key`), its base config having changed since; where the
+/// sweep keeps its runs and ports are not compared. A key added to the
+/// schema since reads as its default on both sides.
+fn changed_keys(then: &Config, now: &Config) -> Vec<String> {
+    let value = |c: &Config| toml::Value::try_from(c).unwrap_or(toml::Value::Table(Default::default()));
+    let (a, b) = (value(then), value(now));
+    let (Some(a), Some(b)) = (a.as_table(), b.as_table()) else { return vec![] };
+    let mut out = Vec::new();
+    for (section, sa) in a {
+        let (Some(sa), Some(sb)) = (sa.as_table(), b.get(section).and_then(|v| v.as_table())) else { continue };
+        for (key, va) in sa {
+            let name = format!("{section}.{key}");
+            if ["run.runs_dir", "run.run_id", "metrics.base_port"].contains(&name.as_str()) {
+                continue;
+            }
+            if sb.get(key) != Some(va) {
+                out.push(name);
+            }
+        }
+    }
+    out
+}
+
+/// The cell's config as it was when its run started (`configs/<name>.toml`
+/// of the sweep directory), if that differs from its config now: the keys
+/// that differ.
+fn stale(dir: &Path, cell: &Cell) -> Option<Vec<String>> {
+    let then = Config::from_file(&dir.join("configs").join(format!("{}.toml", cell.name))).ok()?;
+    Some(changed_keys(&then, &cell.config)).filter(|k| !k.is_empty())
 }
 
 /// The overrides a cell's row names: the spec's and its variant's.
@@ -372,10 +407,12 @@ impl SweepCmd {
         let dir = self.out.clone().unwrap_or_else(|| Path::new("sweeps").join(&spec.name));
         let runs_dir = dir.join("runs");
         let cells = cells(&spec, &runs_dir)?;
-        for sub in [&dir, &runs_dir, &dir.join("configs"), &dir.join("logs")] {
-            std::fs::create_dir_all(sub).with_context(|| format!("create {}", sub.display()))?;
+        if !self.dry_run {
+            for sub in [&dir, &runs_dir, &dir.join("configs"), &dir.join("logs")] {
+                std::fs::create_dir_all(sub).with_context(|| format!("create {}", sub.display()))?;
+            }
+            std::fs::write(dir.join("spec.toml"), &text)?;
         }
-        std::fs::write(dir.join("spec.toml"), &text)?;
         let threads = cells.iter().map(|c| c.config.learner.threads).max().unwrap_or(1).max(1);
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
         let jobs = self.jobs.unwrap_or((cores / threads).max(1)).max(1);
@@ -386,6 +423,13 @@ impl SweepCmd {
         let earlier = recorded(&dir);
         for (i, c) in cells.iter().enumerate() {
             let record = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed)).filter(|r| r.overrides == overrides(&spec, c));
+            if let Some(keys) = stale(&dir, c) {
+                // Its base config changed since it ran: neither its result nor
+                // its checkpoints hold for the config it has now.
+                println!("[{}/{total}] {}: its config changed since it ran ({}); runs again", i + 1, c.name, keys.join(", "));
+                queue.push((i, State::Fresh));
+                continue;
+            }
             match (state(c, &runs_dir), record) {
                 (State::Finished(run), _) => {
                     println!("[{}/{total}] {}: finished, skipped ({})", i + 1, c.name, run.display());
@@ -398,6 +442,17 @@ impl SweepCmd {
                 }
                 (st, _) => queue.push((i, st)),
             }
+        }
+        if self.dry_run {
+            for (i, st) in &queue {
+                let what = match st {
+                    State::Stopped(run) => format!("would resume {}", run.display()),
+                    _ => "would start".to_string(),
+                };
+                println!("[{}/{total}] {}: {what}", i + 1, cells[*i].name);
+            }
+            println!("tcl sweep {}: {total} runs, {} to do (dry run: nothing started)", spec.name, queue.len());
+            return Ok(());
         }
         write_results(&dir, &spec, &mut rows)?;
         println!("tcl sweep {}: {total} runs, {} to do, {jobs} at a time, in {}", spec.name, queue.len(), dir.display());
@@ -525,6 +580,28 @@ mod tests {
         assert_eq!(r0.overrides, overrides(&spec, &cell(0)));
         assert_ne!(got[&key(1)].overrides, overrides(&spec, &cell(1)), "another override set is another cell");
         assert_eq!(got.len(), 2, "an unreadable line is skipped");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_cell_whose_base_config_changed_since_it_ran_is_stale() {
+        let dir = std::env::temp_dir().join(format!("tcl-sweep-stale-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("configs")).unwrap();
+        let mut now = Config::default();
+        now.learner.memory_deltas = true;
+        now.run.runs_dir = "elsewhere/runs".into();
+        let cell = Cell { task: "pendulum-p".into(), algo: "td3-tcl".into(), variant: String::new(), seed: 0, name: "c".into(), config: now.clone() };
+        assert_eq!(stale(&dir, &cell), None, "never started: nothing to compare");
+        let mut then = Config::default();
+        then.metrics.base_port = 0;
+        std::fs::write(dir.join("configs/c.toml"), then.to_documented_toml()).unwrap();
+        assert_eq!(stale(&dir, &cell), Some(vec!["learner.memory_deltas".to_string()]), "runs_dir and ports are not compared");
+        // A config written before a key existed reads it as its default.
+        let old_text: String = now.to_documented_toml().lines().filter(|l| !l.starts_with("memory_deltas")).map(|l| format!("{l}\n")).collect();
+        std::fs::write(dir.join("configs/c.toml"), old_text).unwrap();
+        let mut plain = cell.clone();
+        plain.config.learner.memory_deltas = false;
+        assert_eq!(stale(&dir, &plain), None);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
