@@ -114,8 +114,24 @@ enum BenchCmd {
     TransportWorker(bench_transport::Worker),
 }
 
+/// Commands that only print (tables, listings, a dry run) end quietly when
+/// the reader of their output goes away (`| head`), as a Unix tool does.
+/// The processes of a run keep ignoring SIGPIPE (Rust's default): an actor
+/// outlives a launcher that died, and its pipe with it.
+fn quiet_on_closed_output(cmd: &Cmd) {
+    let prints = matches!(cmd, Cmd::Config(_) | Cmd::Env(_) | Cmd::Sweep(sweep::SweepCmd { dry_run: true, .. }));
+    if prints {
+        // SAFETY: sets a signal's disposition to its default before any
+        // thread is started; no handler runs.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
+}
+
 fn main() {
     let cli = Cli::parse();
+    quiet_on_closed_output(&cli.cmd);
     let result = match cli.cmd {
         Cmd::Config(c) => c.run(),
         Cmd::Env(c) => c.run(),

@@ -44,7 +44,7 @@ pub struct SweepCmd {
     out: Option<PathBuf>,
     /// Say what each cell would do (skip, resume, start, rerun) and start nothing.
     #[arg(long)]
-    dry_run: bool,
+    pub dry_run: bool,
 }
 
 /// A sweep spec as written.
@@ -423,14 +423,16 @@ impl SweepCmd {
         let earlier = recorded(&dir);
         for (i, c) in cells.iter().enumerate() {
             let record = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed)).filter(|r| r.overrides == overrides(&spec, c));
-            if let Some(keys) = stale(&dir, c) {
+            let st = state(c, &runs_dir);
+            let ran = record.is_some() || st != State::Fresh;
+            if let Some(keys) = stale(&dir, c).filter(|_| ran) {
                 // Its base config changed since it ran: neither its result nor
                 // its checkpoints hold for the config it has now.
                 println!("[{}/{total}] {}: its config changed since it ran ({}); runs again", i + 1, c.name, keys.join(", "));
                 queue.push((i, State::Fresh));
                 continue;
             }
-            match (state(c, &runs_dir), record) {
+            match (st, record) {
                 (State::Finished(run), _) => {
                     println!("[{}/{total}] {}: finished, skipped ({})", i + 1, c.name, run.display());
                     rows.push(row(i, c, &run)?);
