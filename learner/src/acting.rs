@@ -257,11 +257,9 @@ impl ActingNet {
             let keep = Tensor::f_from_slice(&keep)?.to_device(self.device).unsqueeze(1);
             let mut prev_a = prev_action.to_device(self.device).to_kind(Kind::Float) * &keep;
             if let Some(d) = &self.delta_norm {
-                let delta = match &state.prev {
-                    Some(p) => d.step(&obs, &p.to_device(self.device), &keep),
-                    None => obs.zeros_like(),
-                };
-                prev_a = Tensor::cat(&[prev_a, delta], 1);
+                // A fresh state has no o_{t-1}: d_t = 0, as o_t minus itself.
+                let last = state.prev.as_ref().unwrap_or(&obs);
+                prev_a = Tensor::cat(&[prev_a, d.step(&obs, last, &keep)], 1);
             }
             let prev = self.delta_norm.is_some().then(|| obs.shallow_clone());
             let (h0, c0) = (&state.h * &keep, &state.c * &keep);

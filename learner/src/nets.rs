@@ -202,18 +202,13 @@ impl DeltaNorm {
     pub fn side_input(&self, prev_a: &Tensor, obs: &Tensor, keep: &Tensor) -> Tensor {
         let t = obs.size()[1];
         let prev = Tensor::cat(&[obs.narrow(1, 0, 1), obs.narrow(1, 0, t - 1)], 1);
-        let d = self.normalise(&((obs - prev) * keep.unsqueeze(-1)));
-        Tensor::cat(&[prev_a.shallow_clone(), d], 2)
+        Tensor::cat(&[prev_a.shallow_clone(), self.step(obs, &prev, &keep.unsqueeze(-1))], 2)
     }
 
-    /// d_t of one acting step `obs [E, obs]` after `prev [E, obs]`, zero
-    /// where `keep [E, 1]` is 0.
+    /// d_t of `obs [.., obs]` after `prev` (same shape), zero where `keep`
+    /// (broadcast over the last dim) is 0: one acting step, or a window.
     pub fn step(&self, obs: &Tensor, prev: &Tensor, keep: &Tensor) -> Tensor {
-        self.normalise(&((obs - prev) * keep))
-    }
-
-    fn normalise(&self, change: &Tensor) -> Tensor {
-        (change / self.scale.detach()).clamp(-DELTA_CLIP, DELTA_CLIP)
+        ((obs - prev) * keep / self.scale.detach()).clamp(-DELTA_CLIP, DELTA_CLIP)
     }
 
     /// The scale of each dimension: the RMS of o_t - o_{t-1} over the steps
