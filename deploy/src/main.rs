@@ -48,6 +48,7 @@ mod sweep;
 mod tensorboard;
 mod tunnel;
 mod join;
+mod kept;
 
 use clap::{Parser, Subcommand};
 

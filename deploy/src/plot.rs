@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 pub struct PlotCmd {
-    /// Run directories (from `tcl launch`) or sweep directories (`tcl sweep`: all its runs).
+    /// Run directories (from `tcl launch`) or sweep directories (`tcl sweep`: its finished cells).
     #[arg(required = true)]
     runs: Vec<PathBuf>,
     /// Output file, PNG or (by its `.svg` extension) SVG (default: curves.png
@@ -63,21 +63,31 @@ fn config_key(cfg: &proto::Config) -> BTreeMap<String, String> {
 }
 
 /// Run directories of the arguments: a sweep directory stands for its
-/// finished runs (as its results do: a stopped run would cut the mean
-/// curve short), a run directory for itself.
+/// finished cells (as its results do: a stopped run would cut the mean
+/// curve short), each drawn from its kept copy (`curves/<cell>/`, in git)
+/// or, for a sweep older than those, from its run; a run directory stands
+/// for itself.
 pub fn expand(paths: &[PathBuf]) -> Vec<PathBuf> {
     let finished = |r: &Path| std::fs::read_to_string(r.join("progress.toml")).is_ok_and(|t| t.lines().any(|l| l.trim() == "finished = true"));
     let mut out = Vec::new();
     for p in paths {
-        let runs = p.join("runs");
-        if p.join("spec.toml").exists() && runs.is_dir() {
-            let mut v: Vec<PathBuf> =
-                std::fs::read_dir(&runs).into_iter().flatten().flatten().map(|e| e.path()).filter(|r| r.join("config.toml").exists() && finished(r)).collect();
-            v.sort();
-            out.extend(v);
-        } else {
+        if !p.join("spec.toml").exists() {
             out.push(p.clone());
+            continue;
         }
+        let kept: Vec<(String, PathBuf)> = crate::kept::all(p).into_iter().filter(|(_, d)| finished(d)).collect();
+        let name_of = |r: &Path| crate::rundir::RunDir::open(r).and_then(|d| d.load_config()).map(|c| c.run.name).ok();
+        let mut runs: Vec<PathBuf> = std::fs::read_dir(p.join("runs"))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|r| r.join("config.toml").exists() && finished(r))
+            .filter(|r| name_of(r).is_none_or(|n| !kept.iter().any(|(k, _)| *k == n)))
+            .collect();
+        runs.extend(kept.into_iter().map(|(_, d)| d));
+        runs.sort();
+        out.extend(runs);
     }
     out
 }
@@ -313,17 +323,27 @@ mod tests {
     }
 
     #[test]
-    fn a_sweep_directory_stands_for_its_finished_runs() {
+    fn a_sweep_directory_stands_for_its_finished_cells_kept_or_run() {
         let dir = std::env::temp_dir().join(format!("tcl-plot-sweep-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(dir.join("runs")).unwrap();
         std::fs::write(dir.join("spec.toml"), "").unwrap();
-        let done = fake_run(&dir.join("runs"), "done", &["run.seed=0"]);
-        let stopped = fake_run(&dir.join("runs"), "stopped", &["run.seed=1"]);
+        let done = fake_run(&dir.join("runs"), "done", &["run.seed=0", "run.name=\"done\""]);
+        let stopped = fake_run(&dir.join("runs"), "stopped", &["run.seed=1", "run.name=\"stopped\""]);
         std::fs::write(done.join("progress.toml"), "env_steps = 200\nfinished = true\n").unwrap();
         std::fs::write(stopped.join("progress.toml"), "env_steps = 100\nfinished = false\n").unwrap();
-        assert_eq!(expand(std::slice::from_ref(&dir)), vec![done]);
+        assert_eq!(expand(std::slice::from_ref(&dir)), vec![done.clone()], "a sweep without kept copies: its finished runs");
         assert_eq!(expand(std::slice::from_ref(&stopped)), vec![stopped.clone()], "a run named itself is drawn");
+        // Kept copies: a finished cell is drawn once, from its copy; a
+        // stopped cell's copy is not drawn; a clone without runs/ draws the copies.
+        crate::kept::keep(&dir, "done", &done).unwrap();
+        crate::kept::keep(&dir, "stopped", &stopped).unwrap();
+        let kept_done = crate::kept::dir_of(&dir, "done");
+        assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done.clone()]);
+        std::fs::remove_dir_all(dir.join("runs")).unwrap();
+        assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done.clone()]);
+        assert_eq!(groups(&[kept_done], false).unwrap()[0].curves, vec![vec![(100.0, -900.0), (200.0, -500.0)]]);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

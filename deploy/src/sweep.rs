@@ -3,9 +3,11 @@
 //! finished cell is skipped, a stopped one resumed, so a sweep can span
 //! sessions. The sweep directory (`sweeps/<name>/` unless `--out`) holds
 //! the cells' resolved configs (`configs/`), their runs (`runs/`), each
-//! launch's own output (`logs/<cell>.log`),
+//! launch's own output (`logs/<cell>.log`), each cell's kept curve
+//! (`curves/<cell>/`, see `kept.rs`; refreshed every minute while it runs),
 //! `results.csv` (a row per finished run) and `results.md` (mean ± std over
-//! seeds), both rewritten after every finished run.
+//! seeds), both rewritten after every finished run. All but `runs/` and
+//! `logs/` is small and meant for git.
 //!
 //! ```toml
 //! name = "pendulum-fig4"
@@ -21,6 +23,7 @@
 //! ```
 
 use crate::eval::FinalEval;
+use crate::kept;
 use crate::rundir::{file_safe, RunDir};
 use crate::serve;
 use anyhow::{bail, Context, Result};
@@ -436,6 +439,9 @@ impl SweepCmd {
                 (State::Finished(run), _) => {
                     println!("[{}/{total}] {}: finished, skipped ({})", i + 1, c.name, run.display());
                     rows.push(row(i, c, &run)?);
+                    if !self.dry_run {
+                        kept::keep_or_say(&dir, &c.name, &run);
+                    }
                 }
                 // Its run is gone (a fresh clone keeps only the results).
                 (State::Fresh, Some(r)) => {
@@ -461,6 +467,14 @@ impl SweepCmd {
         queue.reverse();
         let mut running: Vec<(usize, Child, Instant)> = Vec::new();
         let mut failed = 0;
+        let mut kept_at = Instant::now();
+        let keep_running = |running: &[(usize, Child, Instant)]| {
+            for (i, _, _) in running {
+                if let Some(run) = run_of(&runs_dir, &cells[*i].name) {
+                    kept::keep_or_say(&dir, &cells[*i].name, &run);
+                }
+            }
+        };
         while !queue.is_empty() || !running.is_empty() {
             while running.len() < jobs && !stop.load(Ordering::Relaxed) {
                 let Some((i, st)) = queue.pop() else { break };
@@ -468,6 +482,10 @@ impl SweepCmd {
                 let config = dir.join("configs").join(format!("{}.toml", c.name));
                 std::fs::write(&config, c.config.to_documented_toml())?;
                 let what = if matches!(st, State::Stopped(_)) { "resumed" } else { "started" };
+                if st == State::Fresh {
+                    // A rerun's copy must not show the old run's curve.
+                    let _ = std::fs::remove_dir_all(kept::dir_of(&dir, &c.name));
+                }
                 println!("[{}/{total}] {}: {what}", i + 1, c.name);
                 let log = dir.join("logs").join(format!("{}.log", c.name));
                 running.push((i, start(c, &st, &config, &log)?, Instant::now()));
@@ -481,6 +499,7 @@ impl SweepCmd {
                 for (_, child, _) in running.iter_mut() {
                     let _ = child.wait();
                 }
+                keep_running(&running);
                 println!("tcl sweep: stopped; run it again to resume");
                 return Ok(());
             }
@@ -491,13 +510,17 @@ impl SweepCmd {
                     let c = &cells[i];
                     match state(c, &runs_dir) {
                         State::Finished(run) if status.success() => {
+                            kept::keep_or_say(&dir, &c.name, &run);
                             let r = row(i, c, &run)?;
                             println!("[{}/{total}] {}: done in {:.0} s, {} env steps, final return {:.1} ± {:.1}", i + 1, c.name, t0.elapsed().as_secs_f64(), r.figures.env_steps, r.figures.mean, r.figures.std);
                             rows.push(r);
                             write_results(&dir, &spec, &mut rows)?;
                         }
-                        _ => {
+                        st => {
                             failed += 1;
+                            if let State::Stopped(run) = st {
+                                kept::keep_or_say(&dir, &c.name, &run);
+                            }
                             let log = dir.join("logs").join(format!("{}.log", c.name));
                             if status.success() {
                                 // Stopped from outside (a signal to its launcher): resumable.
@@ -510,6 +533,10 @@ impl SweepCmd {
                 } else {
                     k += 1;
                 }
+            }
+            if kept_at.elapsed() >= kept::EVERY {
+                keep_running(&running);
+                kept_at = Instant::now();
             }
             std::thread::sleep(Duration::from_millis(200));
         }

@@ -471,6 +471,19 @@ fn a_sweep_runs_its_grid_writes_results_and_skips_finished_runs() {
     let text = std::fs::read_to_string(&svg).unwrap();
     let lines: Vec<&str> = text.lines().map(str::trim).collect();
     assert!(lines.contains(&"pendulum-p: evaluation return, 600 env steps") && lines.contains(&"td3") && lines.contains(&"td3-tcl"), "{}", &text[..text.len().min(2000)]);
+    // Each cell's curve is kept beside the results (what git holds), the
+    // same as its run's; a clone without runs/ draws the same figure.
+    for algo in ["td3-tcl", "td3"] {
+        let kept = out_dir.join(format!("curves/pendulum-p-{algo}-seed3"));
+        let run = run_dir(&out_dir.join("runs"), &format!("pendulum-p-{algo}-seed3")).unwrap();
+        for f in ["config.toml", "eval.csv", "progress.toml", "final_eval.toml"] {
+            assert_eq!(std::fs::read(kept.join(f)).unwrap(), std::fs::read(run.join(f)).unwrap(), "{algo}: {f}");
+        }
+    }
+    std::fs::remove_dir_all(out_dir.join("runs")).unwrap();
+    let out = Command::new(TCL).args(["plot", out_dir.to_str().unwrap(), "--out", svg.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "plot without runs failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::read_to_string(&svg).unwrap(), text, "the kept curves draw the same figure");
 }
 
 #[test]
