@@ -53,11 +53,13 @@ pub trait Policy {
     fn state_len(&self) -> usize {
         0
     }
-    /// The recurrent state each env enters its next `act` with, `[E,
-    /// state_len]` into `out` (for a recurrent net: the LSTM's h then c;
-    /// zeros for an env whose episode starts there). The actor sends it
-    /// with the transition when the learner trains from stored states.
-    fn states(&self, out: &mut [f32]) {
+    /// The recurrent state each env enters its next `act` on `obs [E,
+    /// obs_dim]` with, `[E, state_len]` into `out` (for a recurrent net: the
+    /// LSTM's h then c, and the last observation where the memory reads
+    /// its change; zeros for an env whose episode starts there). The actor
+    /// sends it with the transition when the learner trains from stored states.
+    fn states(&self, obs: &[f32], out: &mut [f32]) {
+        let _ = obs;
         out.fill(0.0);
     }
     /// The memory representation of env 0 after the last `act` (the LSTM
@@ -351,7 +353,7 @@ pub fn run(
         }
         if sd > 0 {
             // Before the policy steps: the state each env acts from now.
-            policy.states(&mut state_b);
+            policy.states(&obs_b, &mut state_b);
         }
         let random = version == 0 || steps < opts.start_steps;
         if !random {

@@ -64,9 +64,9 @@ fn config_key(cfg: &proto::Config) -> BTreeMap<String, String> {
 
 /// Run directories of the arguments: a sweep directory stands for its
 /// finished cells (as its results do: a stopped run would cut the mean
-/// curve short), each drawn from its kept copy (`curves/<cell>/`, in git)
-/// or, for a sweep older than those, from its run; a run directory stands
-/// for itself.
+/// curve short), each drawn once: from its kept copy (`curves/<cell>/`, in
+/// git) where the sweep keeps one, else (a sweep older than those) from
+/// its newest run; a run directory stands for itself.
 pub fn expand(paths: &[PathBuf]) -> Vec<PathBuf> {
     let finished = |r: &Path| std::fs::read_to_string(r.join("progress.toml")).is_ok_and(|t| t.lines().any(|l| l.trim() == "finished = true"));
     let mut out = Vec::new();
@@ -75,19 +75,21 @@ pub fn expand(paths: &[PathBuf]) -> Vec<PathBuf> {
             out.push(p.clone());
             continue;
         }
-        let kept: Vec<(String, PathBuf)> = crate::kept::all(p).into_iter().filter(|(_, d)| finished(d)).collect();
-        let name_of = |r: &Path| crate::rundir::RunDir::open(r).and_then(|d| d.load_config()).map(|c| c.run.name).ok();
-        let mut runs: Vec<PathBuf> = std::fs::read_dir(p.join("runs"))
-            .into_iter()
-            .flatten()
-            .flatten()
-            .map(|e| e.path())
-            .filter(|r| r.join("config.toml").exists() && finished(r))
-            .filter(|r| name_of(r).is_none_or(|n| !kept.iter().any(|(k, _)| *k == n)))
-            .collect();
-        runs.extend(kept.into_iter().map(|(_, d)| d));
+        let kept = crate::kept::all(p);
+        // Each cell's newest run (`<name>-<timestamp>` sorts by time).
+        let mut newest: BTreeMap<String, PathBuf> = BTreeMap::new();
+        let mut runs: Vec<PathBuf> = std::fs::read_dir(p.join("runs")).into_iter().flatten().flatten().map(|e| e.path()).collect();
         runs.sort();
-        out.extend(runs);
+        for r in runs {
+            if let Ok(cfg) = crate::rundir::RunDir::open(&r).and_then(|d| d.load_config()) {
+                newest.insert(cfg.run.name, r);
+            }
+        }
+        let mut cells: Vec<PathBuf> = newest.into_iter().filter(|(name, _)| !kept.iter().any(|(k, _)| k == name)).map(|(_, r)| r).collect();
+        cells.extend(kept.into_iter().map(|(_, d)| d));
+        cells.retain(|r| finished(r));
+        cells.sort();
+        out.extend(cells);
     }
     out
 }
@@ -328,16 +330,22 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(dir.join("runs")).unwrap();
         std::fs::write(dir.join("spec.toml"), "").unwrap();
-        let done = fake_run(&dir.join("runs"), "done", &["run.seed=0", "run.name=\"done\""]);
-        let stopped = fake_run(&dir.join("runs"), "stopped", &["run.seed=1", "run.name=\"stopped\""]);
-        std::fs::write(done.join("progress.toml"), "env_steps = 200\nfinished = true\n").unwrap();
-        std::fs::write(stopped.join("progress.toml"), "env_steps = 100\nfinished = false\n").unwrap();
-        assert_eq!(expand(std::slice::from_ref(&dir)), vec![done.clone()], "a sweep without kept copies: its finished runs");
-        assert_eq!(expand(std::slice::from_ref(&stopped)), vec![stopped.clone()], "a run named itself is drawn");
+        let run = |dir_name: &str, cell: &str, seed: u64, finished: bool| {
+            let r = fake_run(&dir.join("runs"), dir_name, &[&format!("run.seed={seed}"), &format!("run.name=\"{cell}\"")]);
+            std::fs::write(r.join("progress.toml"), format!("env_steps = 200\nfinished = {finished}\n")).unwrap();
+            r
+        };
+        let done = run("done-20261221-000000", "done", 0, true);
+        // Cell "again": a finished run, then a rerun (its config changed) stopped half-way.
+        let old = run("again-20261220-000000", "again", 1, true);
+        let rerun = run("again-20261221-000000", "again", 1, false);
+        assert_eq!(expand(std::slice::from_ref(&dir)), vec![done.clone()], "each cell's newest run, if finished");
+        assert_eq!(expand(std::slice::from_ref(&old)), vec![old.clone()], "a run named itself is drawn");
         // Kept copies: a finished cell is drawn once, from its copy; a
-        // stopped cell's copy is not drawn; a clone without runs/ draws the copies.
+        // stopped cell's copy is not drawn, nor its older run; a clone
+        // without runs/ draws the copies.
         crate::kept::keep(&dir, "done", &done).unwrap();
-        crate::kept::keep(&dir, "stopped", &stopped).unwrap();
+        crate::kept::keep(&dir, "again", &rerun).unwrap();
         let kept_done = crate::kept::dir_of(&dir, "done");
         assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done.clone()]);
         std::fs::remove_dir_all(dir.join("runs")).unwrap();

@@ -71,8 +71,9 @@ impl Policy for TorchPolicy {
     fn state_len(&self) -> usize {
         self.net.recurrent_state_len()
     }
-    fn states(&self, out: &mut [f32]) {
-        self.net.recurrent_states(&self.state, &self.first, out);
+    fn states(&self, obs: &[f32], out: &mut [f32]) {
+        let obs = Tensor::from_slice(obs).view([self.first.len() as i64, -1]);
+        self.net.recurrent_states(&self.state, &obs, &self.first, out);
     }
     fn memory(&self) -> Option<Vec<f32>> {
         let h = self.net.memory(&self.state)?.get(0).contiguous();

@@ -192,12 +192,31 @@ fn changed_keys(then: &Config, now: &Config) -> Vec<String> {
     out
 }
 
-/// The cell's config as it was when its run started (`configs/<name>.toml`
-/// of the sweep directory), if that differs from its config now: the keys
-/// that differ.
-fn stale(dir: &Path, cell: &Cell) -> Option<Vec<String>> {
-    let then = Config::from_file(&dir.join("configs").join(format!("{}.toml", cell.name))).ok()?;
+/// The cell's config as it ran, if that differs from its config now: the
+/// keys that differ. What it ran with is its run's own `config.toml`, or,
+/// its run gone, its kept copy's, or the sweep's `configs/<name>.toml`
+/// (rewritten whenever the cell starts, so it alone can be newer than the run).
+fn stale(dir: &Path, cell: &Cell, run: Option<&Path>) -> Option<Vec<String>> {
+    let sources = run.map(|r| r.join("config.toml")).into_iter().chain([kept::dir_of(dir, &cell.name).join("config.toml"), dir.join("configs").join(format!("{}.toml", cell.name))]);
+    let then = sources.filter(|p| p.exists()).find_map(|p| Config::from_file(&p).ok())?;
     Some(changed_keys(&then, &cell.config)).filter(|k| !k.is_empty())
+}
+
+/// The run directory a cell's state names, if any.
+fn run_in(st: &State) -> Option<&Path> {
+    match st {
+        State::Fresh => None,
+        State::Stopped(r) | State::Finished(r) => Some(r),
+    }
+}
+
+/// A cell's launch in flight: `before` is a run directory of the cell that
+/// existed when it started afresh (an older run), never taken for its own.
+struct Running {
+    index: usize,
+    child: Child,
+    started: Instant,
+    before: Option<PathBuf>,
 }
 
 /// The overrides a cell's row names: the spec's and its variant's.
@@ -428,10 +447,13 @@ impl SweepCmd {
             let record = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed)).filter(|r| r.overrides == overrides(&spec, c));
             let st = state(c, &runs_dir);
             let ran = record.is_some() || st != State::Fresh;
-            if let Some(keys) = stale(&dir, c).filter(|_| ran) {
+            if let Some(keys) = stale(&dir, c, run_in(&st)).filter(|_| ran) {
                 // Its base config changed since it ran: neither its result nor
-                // its checkpoints hold for the config it has now.
+                // its checkpoints hold for the config it has now, nor its curve.
                 println!("[{}/{total}] {}: its config changed since it ran ({}); runs again", i + 1, c.name, keys.join(", "));
+                if !self.dry_run {
+                    let _ = std::fs::remove_dir_all(kept::dir_of(&dir, &c.name));
+                }
                 queue.push((i, State::Fresh));
                 continue;
             }
@@ -463,15 +485,24 @@ impl SweepCmd {
             return Ok(());
         }
         write_results(&dir, &spec, &mut rows)?;
+        // Kept curves follow the cells, as results.csv does.
+        for (name, path) in kept::all(&dir) {
+            if !cells.iter().any(|c| c.name == name) {
+                println!("tcl sweep: {} is no longer a cell of the sweep; its kept curve is removed", name);
+                let _ = std::fs::remove_dir_all(path);
+            }
+        }
         println!("tcl sweep {}: {total} runs, {} to do, {jobs} at a time, in {}", spec.name, queue.len(), dir.display());
         queue.reverse();
-        let mut running: Vec<(usize, Child, Instant)> = Vec::new();
+        let mut running: Vec<Running> = Vec::new();
         let mut failed = 0;
         let mut kept_at = Instant::now();
-        let keep_running = |running: &[(usize, Child, Instant)]| {
-            for (i, _, _) in running {
-                if let Some(run) = run_of(&runs_dir, &cells[*i].name) {
-                    kept::keep_or_say(&dir, &cells[*i].name, &run);
+        // A launch's own run, once it has made it.
+        let own_run = |r: &Running| run_of(&runs_dir, &cells[r.index].name).filter(|run| Some(run) != r.before.as_ref());
+        let keep_running = |running: &[Running]| {
+            for r in running {
+                if let Some(run) = own_run(r) {
+                    kept::keep_or_say(&dir, &cells[r.index].name, &run);
                 }
             }
         };
@@ -488,16 +519,17 @@ impl SweepCmd {
                 }
                 println!("[{}/{total}] {}: {what}", i + 1, c.name);
                 let log = dir.join("logs").join(format!("{}.log", c.name));
-                running.push((i, start(c, &st, &config, &log)?, Instant::now()));
+                let before = if st == State::Fresh { run_of(&runs_dir, &c.name) } else { None };
+                running.push(Running { index: i, child: start(c, &st, &config, &log)?, started: Instant::now(), before });
             }
             if stop.load(Ordering::Relaxed) {
                 // Each run stops in order and keeps its checkpoints; a rerun resumes it.
-                for (_, child, _) in &running {
+                for r in &running {
                     // SAFETY: plain kill(2) on our own child's pid.
-                    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+                    unsafe { libc::kill(r.child.id() as i32, libc::SIGINT) };
                 }
-                for (_, child, _) in running.iter_mut() {
-                    let _ = child.wait();
+                for r in running.iter_mut() {
+                    let _ = r.child.wait();
                 }
                 keep_running(&running);
                 println!("tcl sweep: stopped; run it again to resume");
@@ -505,10 +537,11 @@ impl SweepCmd {
             }
             let mut k = 0;
             while k < running.len() {
-                if let Some(status) = running[k].1.try_wait()? {
-                    let (i, _, t0) = running.remove(k);
+                if let Some(status) = running[k].child.try_wait()? {
+                    let st = if own_run(&running[k]).is_some() { state(&cells[running[k].index], &runs_dir) } else { State::Fresh };
+                    let Running { index: i, started: t0, .. } = running.remove(k);
                     let c = &cells[i];
-                    match state(c, &runs_dir) {
+                    match st {
                         State::Finished(run) if status.success() => {
                             kept::keep_or_say(&dir, &c.name, &run);
                             let r = row(i, c, &run)?;
@@ -620,17 +653,25 @@ mod tests {
         now.learner.memory_deltas = true;
         now.run.runs_dir = "elsewhere/runs".into();
         let cell = Cell { task: "pendulum-p".into(), algo: "td3-tcl".into(), variant: String::new(), seed: 0, name: "c".into(), config: now.clone() };
-        assert_eq!(stale(&dir, &cell), None, "never started: nothing to compare");
+        assert_eq!(stale(&dir, &cell, None), None, "never started: nothing to compare");
         let mut then = Config::default();
         then.metrics.base_port = 0;
         std::fs::write(dir.join("configs/c.toml"), then.to_documented_toml()).unwrap();
-        assert_eq!(stale(&dir, &cell), Some(vec!["learner.memory_deltas".to_string()]), "runs_dir and ports are not compared");
+        assert_eq!(stale(&dir, &cell, None), Some(vec!["learner.memory_deltas".to_string()]), "runs_dir and ports are not compared");
+        // configs/ is rewritten when a cell starts: a run's own config says
+        // what it ran with (a rerun that stopped before making its run).
+        let run = dir.join("runs/c-20261221-000000");
+        std::fs::create_dir_all(&run).unwrap();
+        std::fs::write(run.join("config.toml"), then.to_documented_toml()).unwrap();
+        std::fs::write(dir.join("configs/c.toml"), now.to_documented_toml()).unwrap();
+        assert_eq!(stale(&dir, &cell, Some(&run)), Some(vec!["learner.memory_deltas".to_string()]));
+        assert_eq!(stale(&dir, &cell, None), None);
         // A config written before a key existed reads it as its default.
         let old_text: String = now.to_documented_toml().lines().filter(|l| !l.starts_with("memory_deltas")).map(|l| format!("{l}\n")).collect();
         std::fs::write(dir.join("configs/c.toml"), old_text).unwrap();
         let mut plain = cell.clone();
         plain.config.learner.memory_deltas = false;
-        assert_eq!(stale(&dir, &plain), None);
+        assert_eq!(stale(&dir, &plain, None), None);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

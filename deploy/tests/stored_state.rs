@@ -16,8 +16,9 @@ const OBS: usize = 3;
 const ACT: usize = 2;
 const EPISODE: u64 = 30;
 
-fn config(algo: &str, initial: InitialState) -> Config {
+fn config(algo: &str, initial: InitialState, deltas: bool) -> Config {
     let mut c = Config::default();
+    c.learner.memory_deltas = deltas;
     c.replay.burn_in = 0;
     let l = &mut c.learner;
     l.algo = algo.parse().unwrap();
@@ -40,7 +41,7 @@ fn act_episode(net: &ActingNet, store: &mut SequenceStore) -> Vec<Vec<f32>> {
         let obs = Tensor::randn([1, OBS as i64], (Kind::Float, Device::Cpu));
         let o = Vec::<f32>::try_from(obs.view([-1])).unwrap();
         let mut s = vec![0.0; net.recurrent_state_len()];
-        net.recurrent_states(&state, &[first], &mut s);
+        net.recurrent_states(&state, &obs, &[first], &mut s);
         let mut f = if t == EPISODE { flags::FINAL_OBS } else if first { flags::FIRST } else { 0 };
         if t + 1 == EPISODE {
             f |= flags::TRUNCATED;
@@ -65,30 +66,35 @@ fn learner_actions(l: &Learner, store: &SequenceStore, start: usize) -> Tensor {
     l.window_actions(&b, SnapshotSource::Online).unwrap().get(0)
 }
 
+/// With `learner.memory_deltas` the stored state also holds the last
+/// observation (d_t of a window's first frame is the change acting saw).
 #[test]
 fn a_window_from_the_stored_state_sees_the_memory_acting_had() {
-    for algo in ["td3-tcl", "td3-lstm", "sac-lstm"] {
+    for (algo, deltas) in [("td3-tcl", false), ("td3-lstm", false), ("sac-lstm", false), ("td3-tcl", true), ("td3-lstm", true)] {
+        let tag = format!("{algo}{}", if deltas { " (memory_deltas)" } else { "" });
         let spec = EnvSpec::boxed("t", OBS, ACT);
-        let stored = Learner::new(&config(algo, InitialState::Stored), &spec, Device::Cpu, 3).unwrap();
+        let stored = Learner::new(&config(algo, InitialState::Stored, deltas), &spec, Device::Cpu, 3).unwrap();
         // The same weights, windows from zero.
-        let zero = Learner::new(&config(algo, InitialState::Zero), &spec, Device::Cpu, 3).unwrap();
-        let mut net = ActingNet::new(&config(algo, InitialState::Stored).learner, &spec, Device::Cpu).unwrap();
+        let zero = Learner::new(&config(algo, InitialState::Zero, deltas), &spec, Device::Cpu, 3).unwrap();
+        let mut net = ActingNet::new(&config(algo, InitialState::Stored, deltas).learner, &spec, Device::Cpu).unwrap();
         net.load_flat(&stored.acting_snapshot(SnapshotSource::Online)).unwrap();
+        let state_len = 2 * 7 + if deltas { OBS } else { 0 };
+        assert_eq!((net.recurrent_state_len(), stored.state_dim() as usize), (state_len, state_len), "{tag}: (h, c) and, with deltas, o_{{t-1}}");
         tch::manual_seed(9);
-        let mut store = SequenceStore::with_state(100, Dims { obs: OBS, act: ACT }, 2 * 7);
+        let mut store = SequenceStore::with_state(100, Dims { obs: OBS, act: ACT }, state_len);
         let acted = act_episode(&net, &mut store);
         let window = stored.window() as usize;
         for start in [0usize, 11, 20] {
             let want = Tensor::from_slice(&acted[start..start + window].concat()).view([window as i64, ACT as i64]);
             let got = learner_actions(&stored, &store, start);
             let d = (&got - &want).abs().max().double_value(&[]);
-            assert!(d < 1e-5, "{algo}, window at step {start}: the learner's actions differ from acting's by {d}");
+            assert!(d < 1e-5, "{tag}, window at step {start}: the learner's actions differ from acting's by {d}");
             let stateless = store.clone().into_state_dim(0);
             let cold = (learner_actions(&zero, &stateless, start) - &want).abs().max().double_value(&[]);
             if start == 0 {
-                assert!(cold < 1e-5, "{algo}: at an episode start both agree ({cold})");
+                assert!(cold < 1e-5, "{tag}: at an episode start both agree ({cold})");
             } else {
-                assert!(cold > 1e-4, "{algo}, window at step {start}: a zero start should not reproduce acting ({cold})");
+                assert!(cold > 1e-4, "{tag}, window at step {start}: a zero start should not reproduce acting ({cold})");
             }
         }
     }
@@ -96,14 +102,14 @@ fn a_window_from_the_stored_state_sees_the_memory_acting_had() {
 
 #[test]
 fn stored_state_is_refused_where_there_is_none_and_a_bad_state_is_rejected() {
-    let mut c = config("td3", InitialState::Stored);
+    let mut c = config("td3", InitialState::Stored, false);
     let e = c.validate().unwrap_err().to_string();
     assert!(e.contains("learner.initial_state") && e.contains("frame stack"), "{e}");
     c.learner.algo = "ppo-lstm".parse().unwrap();
     assert!(c.validate().is_err());
     // A batch whose state is not finite is refused before anything changes.
     let spec = EnvSpec::boxed("t", OBS, ACT);
-    let mut l = Learner::new(&config("td3-tcl", InitialState::Stored), &spec, Device::Cpu, 3).unwrap();
+    let mut l = Learner::new(&config("td3-tcl", InitialState::Stored, false), &spec, Device::Cpu, 3).unwrap();
     let mut b = learner::bench::synthetic_batch(2, l.window(), OBS as i64, ACT as i64, 40, 1);
     b.state = Tensor::zeros([2, 14], (Kind::Float, Device::Cpu));
     let _ = b.state.get(1).get(3).fill_(f32::NAN as f64);

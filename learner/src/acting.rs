@@ -131,30 +131,49 @@ impl ActingNet {
         }
     }
 
-    /// Floats of one env's LSTM state (h then c) as actors send it with
-    /// `learner.initial_state = "stored"`; 0 for the fc baseline.
+    /// Floats of one env's memory state as actors send it with
+    /// `learner.initial_state = "stored"`: the LSTM's h then c, then, with
+    /// `learner.memory_deltas`, the last observation (as the net read it);
+    /// 0 for the fc baseline.
     pub fn recurrent_state_len(&self) -> usize {
+        let deltas = if self.delta_norm.is_some() { self.dims.obs as usize } else { 0 };
         match self.algo.arch() {
-            Arch::Tcl | Arch::Lstm => 2 * self.dims.lstm as usize,
+            Arch::Tcl | Arch::Lstm => 2 * self.dims.lstm as usize + deltas,
             Arch::Fc => 0,
         }
     }
 
-    /// The LSTM state every env enters its next step with, `[E, 2 H]` (h
-    /// then c per env) into `out`; zero for an env whose `first` is set (its
-    /// state is reset on that step).
-    pub fn recurrent_states(&self, state: &ActState, first: &[bool], out: &mut [f32]) {
+    /// The memory state every env enters its next step with, `[E,
+    /// recurrent_state_len]` into `out`, for the step on `obs [E, obs]`: h,
+    /// c and, with `learner.memory_deltas`, o_{t-1} (`obs` itself from a
+    /// fresh state, so that d_t = 0 as the step takes it); zero for an env
+    /// whose `first` is set (its state is reset on that step).
+    pub fn recurrent_states(&self, state: &ActState, obs: &Tensor, first: &[bool], out: &mut [f32]) {
         let len = self.recurrent_state_len();
         if len == 0 {
             return;
         }
-        let hc = Tensor::cat(&[&state.h, &state.c], 1).to_device(Device::Cpu).contiguous();
-        assert_eq!(out.len(), hc.numel(), "a state buffer holds [E, 2 lstm_hidden]");
+        let mut parts = vec![state.h.shallow_clone(), state.c.shallow_clone()];
+        if self.delta_norm.is_some() {
+            let last = state.prev.as_ref().map_or_else(|| self.normalise(obs), Tensor::shallow_clone);
+            parts.push(last.to_device(state.h.device()));
+        }
+        let hc = Tensor::cat(&parts, 1).to_device(Device::Cpu).contiguous();
+        assert_eq!(out.len(), hc.numel(), "a state buffer holds [E, recurrent_state_len]");
         hc.copy_data(out, out.len());
         for (e, f) in first.iter().enumerate() {
             if *f {
                 out[e * len..(e + 1) * len].fill(0.0);
             }
+        }
+    }
+
+    /// `obs` as the networks read it (on the device, normalised offline).
+    fn normalise(&self, obs: &Tensor) -> Tensor {
+        let obs = obs.to_device(self.device).to_kind(Kind::Float);
+        match &self.obs_norm {
+            Some(n) => tch::no_grad(|| n.apply(&obs)),
+            None => obs,
         }
     }
 
@@ -248,11 +267,7 @@ impl ActingNet {
             None => (self.pi.forward(feat), None),
         };
         tch::no_grad(|| {
-            let obs = obs.to_device(self.device).to_kind(Kind::Float);
-            let obs = match &self.obs_norm {
-                Some(n) => n.apply(&obs),
-                None => obs,
-            };
+            let obs = self.normalise(obs);
             let keep: Vec<f32> = first.iter().map(|f| if *f { 0.0 } else { 1.0 }).collect();
             let keep = Tensor::f_from_slice(&keep)?.to_device(self.device).unsqueeze(1);
             let mut prev_a = prev_action.to_device(self.device).to_kind(Kind::Float) * &keep;

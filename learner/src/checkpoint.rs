@@ -210,7 +210,10 @@ impl Learner {
     pub fn load_checkpoint(&mut self, dir: &Path) -> Result<Restored> {
         let newest = dir.join(MANIFEST_FILE);
         let why = match self.load_generation(&newest) {
-            Ok(()) => return Ok(Restored { manifest: newest, updates: self.updates, skipped: None }),
+            Ok(()) => {
+                self.delta_fitted = true;
+                return Ok(Restored { manifest: newest, updates: self.updates, skipped: None });
+            }
             Err(Load::Refused(e)) => return Err(e),
             Err(Load::Damaged(e)) => e,
         };
@@ -219,7 +222,10 @@ impl Learner {
             return Err(why);
         }
         match self.load_generation(&prev) {
-            Ok(()) => Ok(Restored { manifest: prev, updates: self.updates, skipped: Some(why.to_string()) }),
+            Ok(()) => {
+                self.delta_fitted = true;
+                Ok(Restored { manifest: prev, updates: self.updates, skipped: Some(why.to_string()) })
+            }
             Err(Load::Refused(e) | Load::Damaged(e)) => Err(LearnerError::checkpoint(
                 dir,
                 format!("no usable generation: the newest: {why}; the previous: {e}"),

@@ -158,6 +158,8 @@ pub struct Learner {
     pub(crate) precision: precision::Resolved,
     pub(crate) seed: u64,
     pub(crate) updates: u64,
+    /// `learner.memory_deltas`: the scale of d_t is set (fitted or restored).
+    pub(crate) delta_fitted: bool,
     pub(crate) online: Nets,
     pub(crate) online_groups: Groups,
     pub(crate) target: Nets,
@@ -286,6 +288,7 @@ impl Learner {
             precision,
             seed,
             updates: 0,
+            delta_fitted: false,
             online,
             online_groups,
             target,
@@ -303,15 +306,24 @@ impl Learner {
         self.algo
     }
 
-    /// Floats of acting state each batch window carries: (h, c) of the
-    /// acting LSTM with `learner.initial_state = "stored"`, else 0.
+    /// Floats of acting state each batch window carries
+    /// ([`proto::config::Learner::stored_state_dim`]): with
+    /// `learner.initial_state = "stored"`, (h, c) of the acting LSTM, then,
+    /// with `learner.memory_deltas`, o_{t-1} of the window's first frame.
     pub fn state_dim(&self) -> i64 {
-        self.cfg.stored_state_dim() as i64
+        self.cfg.stored_state_dim(self.dims.obs as usize) as i64
     }
 
-    /// The initial state of the acting LSTM for `batch`'s windows.
-    fn initial<'b>(&self, batch: &'b Batch) -> Option<&'b Tensor> {
-        (self.state_dim() > 0).then_some(&batch.state)
+    /// The initial state (h, c) of the acting LSTM for `batch`'s windows.
+    fn initial(&self, batch: &Batch) -> Option<Tensor> {
+        (self.state_dim() > 0).then(|| batch.state.narrow(1, 0, 2 * self.dims.lstm))
+    }
+
+    /// o_{t-1} of each window's first frame, as acting's memory read it
+    /// (stored state with `learner.memory_deltas`), `[N, obs]`.
+    fn stored_prev(&self, batch: &Batch) -> Option<Tensor> {
+        let hc = 2 * self.dims.lstm;
+        (self.state_dim() > hc).then(|| batch.state.narrow(1, hc, self.dims.obs))
     }
 
     /// The number format of the update's products, and why it was picked.
@@ -380,7 +392,7 @@ impl Learner {
         let train = |x: &Tensor| x.narrow(1, b, tq);
         let keep = 1.0 - &batch.first;
         let resets = reset_steps(&keep);
-        let prev_a = self.memory_side(&batch.prev_action, &batch.obs, &keep);
+        let prev_a = self.memory_side(&batch.prev_action, &batch.obs, &keep, self.stored_prev(&batch).as_ref());
 
         let fwd = match arch {
             Arch::Tcl => self.forward_tcl(&batch, &keep, &resets, &prev_a),
@@ -608,22 +620,25 @@ impl Learner {
 
     /// What the memories read beside z_t over a window: a_{t-1} (zeroed
     /// where `keep` is 0) and, with `learner.memory_deltas`, d_t
-    /// ([`nets::DeltaNorm`]); online and target copies share its scale.
-    pub(crate) fn memory_side(&self, prev_action: &Tensor, obs: &Tensor, keep: &Tensor) -> Tensor {
+    /// ([`nets::DeltaNorm`]; the first frame's o_{t-1} is `first_prev` when
+    /// the window starts from a stored state); online and target copies
+    /// share its scale.
+    pub(crate) fn memory_side(&self, prev_action: &Tensor, obs: &Tensor, keep: &Tensor, first_prev: Option<&Tensor>) -> Tensor {
         let prev_a = prev_action * keep.unsqueeze(-1);
         match &self.online.delta_norm {
-            Some(d) => d.side_input(&prev_a, obs, keep),
+            Some(d) => d.side_input(&prev_a, obs, keep, first_prev),
             None => prev_a,
         }
     }
 
-    /// `learner.memory_deltas`: before the first update, sets the scale of
-    /// d_t (online and target) to the RMS of the observation changes in
-    /// `batch` ([`nets::DeltaNorm::scale_of`]). A restored learner keeps its
+    /// `learner.memory_deltas`: until it is set, sets the scale of d_t
+    /// (online and target) to the RMS of the observation changes in
+    /// `batch` ([`nets::DeltaNorm::scale_of`]): the first batch that has
+    /// two consecutive steps of one episode. A restored learner keeps its
     /// checkpoint's.
-    pub(crate) fn fit_delta_scale(&self, batch: &Batch) {
+    pub(crate) fn fit_delta_scale(&mut self, batch: &Batch) {
         let (Some(o), Some(t)) = (&self.online.delta_norm, &self.target.delta_norm) else { return };
-        if self.updates != 0 {
+        if self.delta_fitted {
             return;
         }
         let keep = 1.0 - &batch.first;
@@ -633,12 +648,20 @@ impl Learner {
                     n.scale.shallow_clone().copy_(&scale);
                 }
             });
+            self.delta_fitted = true;
         }
     }
 
-    /// The scale of d_t per observation dimension (`learner.memory_deltas`).
+    /// The scale of d_t per observation dimension (`learner.memory_deltas`;
+    /// ones until it is set).
     pub fn delta_scale(&self) -> Option<Vec<f32>> {
         self.online.delta_norm.as_ref().map(|d| Vec::<f32>::try_from(&d.scale.to_device(Device::Cpu)).expect("f32 scale"))
+    }
+
+    /// The scale of d_t once it is set from a batch or restored (None
+    /// before, and without `learner.memory_deltas`).
+    pub fn fitted_delta_scale(&self) -> Option<Vec<f32>> {
+        self.delta_scale().filter(|_| self.delta_fitted)
     }
 
     /// Sets the observation normalisation of an offline algorithm (online
@@ -695,6 +718,7 @@ impl Learner {
         let z = f.forward(&batch.obs);
         let z_leaf = z.detach().set_requires_grad(true);
         let init = self.initial(batch);
+        let init = init.as_ref();
         let (hs, trace) = h.lstm.forward_from(&Tensor::cat(&[z.detach(), prev_a.shallow_clone()], 2), keep, resets, init);
         let hs_leaf = hs.narrow(1, b, tq).detach().set_requires_grad(true);
         let q = h.head.forward(&hs_leaf);
@@ -735,6 +759,7 @@ impl Learner {
         // the critics' own LSTM, which no actor runs, from zero.
         let run = |t: &Trunk, init: Option<&Tensor>| t.memory().forward(&batch.obs, prev_a, keep, resets, init);
         let init = self.initial(batch);
+        let init = init.as_ref();
         let critic = run(self.online.critic_trunk(), None);
         let hc_leaf = critic.hs.narrow(1, b, tq).detach().set_requires_grad(true);
         let actor = actor_on.then(|| {
@@ -904,14 +929,15 @@ impl Learner {
         };
         let keep = 1.0 - &b.first;
         let resets = reset_steps(&keep);
-        let prev_a = self.memory_side(&b.prev_action, &b.obs, &keep);
+        let prev_a = self.memory_side(&b.prev_action, &b.obs, &keep, self.stored_prev(&b).as_ref());
+        let init = self.initial(&b);
         Ok(tch::no_grad(|| match &nets.trunk {
             Trunk::Tcl { f, h } => {
                 let z = f.forward(&b.obs);
-                let (hs, _) = h.lstm.forward_from(&Tensor::cat(&[z.shallow_clone(), prev_a], 2), &keep, &resets, self.initial(&b));
+                let (hs, _) = h.lstm.forward_from(&Tensor::cat(&[z.shallow_clone(), prev_a], 2), &keep, &resets, init.as_ref());
                 nets.pi.forward(&Tensor::cat(&[z, h.head.forward(&hs)], 2))
             }
-            Trunk::Lstm(m) => nets.pi.forward(&m.forward(&b.obs, &prev_a, &keep, &resets, self.initial(&b)).hs),
+            Trunk::Lstm(m) => nets.pi.forward(&m.forward(&b.obs, &prev_a, &keep, &resets, init.as_ref()).hs),
             Trunk::Fc { .. } => nets.pi.forward(&nets::frame_stack(&nets.trunk.frames(&b.obs), &keep)),
         }))
     }

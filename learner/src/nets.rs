@@ -197,11 +197,14 @@ impl DeltaNorm {
 
     /// What a memory reads beside z_t over a window: `[a_{t-1}, d_t]` from
     /// `prev_a [N, T, act]` (zeroed at episode starts) and `obs [N, T, obs]`;
-    /// d_t is zero where `keep [N, T]` is 0 (an episode's first step) and at
-    /// the window's first frame, whose o_{t-1} the window lacks.
-    pub fn side_input(&self, prev_a: &Tensor, obs: &Tensor, keep: &Tensor) -> Tensor {
+    /// d_t is zero where `keep [N, T]` is 0 (an episode's first step). The
+    /// first frame's o_{t-1} is `first_prev [N, obs]` (a window from a stored
+    /// acting state); without it, that frame's d_t is zero, as on acting's
+    /// first step from a fresh state.
+    pub fn side_input(&self, prev_a: &Tensor, obs: &Tensor, keep: &Tensor, first_prev: Option<&Tensor>) -> Tensor {
         let t = obs.size()[1];
-        let prev = Tensor::cat(&[obs.narrow(1, 0, 1), obs.narrow(1, 0, t - 1)], 1);
+        let head = first_prev.map_or_else(|| obs.narrow(1, 0, 1), |p| p.unsqueeze(1));
+        let prev = Tensor::cat(&[head, obs.narrow(1, 0, t - 1)], 1);
         Tensor::cat(&[prev_a.shallow_clone(), self.step(obs, &prev, &keep.unsqueeze(-1))], 2)
     }
 

@@ -133,7 +133,7 @@ impl Learner {
             }
             Arch::Lstm => {
                 let resets = reset_steps(&keep);
-                let prev_a = self.memory_side(&sel(&b.prev_action), &obs, &keep);
+                let prev_a = self.memory_side(&sel(&b.prev_action), &obs, &keep, None);
                 let run = |t: &Trunk| t.memory().forward(&obs, &prev_a, &keep, &resets, None);
                 let (critic, actor) = (run(self.online.critic_trunk()), run(&self.online.trunk));
                 let leaf = |h: &Tensor| if grad { h.detach().set_requires_grad(true) } else { h.shallow_clone() };

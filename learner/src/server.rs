@@ -182,6 +182,7 @@ pub fn run(
     let mut published: VecDeque<(u64, u64)> = VecDeque::from([(snaps.version, l.updates())]);
     let (mut last_report, mut last_updates) = (Instant::now(), l.updates());
     let mut last_stats = None;
+    let mut said_scale = false;
     while !stop.load(Ordering::Relaxed) && (lc.max_updates == 0 || l.updates() < lc.max_updates) {
         let wait = Instant::now();
         let got = rx.recv_with(Duration::from_millis(50), |_, p| Batch::from_payload(&layout, p))?;
@@ -194,10 +195,11 @@ pub fn run(
             continue;
         };
         let stats = l.update(&batch?.to_device(device))?;
-        if l.updates() == 1 {
-            if let Some(scale) = l.delta_scale() {
+        if !said_scale {
+            if let Some(scale) = l.fitted_delta_scale() {
                 let scale: Vec<String> = scale.iter().map(|v| format!("{v:.2e}")).collect();
-                say(&format!("memory deltas: observation changes scaled by [{}] (their RMS in the first batch)", scale.join(", ")));
+                say(&format!("memory deltas: observation changes scaled by [{}] (their RMS in the first batch with two steps of an episode, or the checkpoint's)", scale.join(", ")));
+                said_scale = true;
             }
         }
         metrics.updates.inc();

@@ -292,6 +292,12 @@ fn memory_deltas_are_scaled_by_the_first_batch_and_acting_reads_them_as_training
         let mut l = learner_with(&cfg, 7);
         let b = batch(&l, 8);
         assert_eq!(l.delta_scale().unwrap(), vec![1.0; OBS], "{algo}: identity before the first update");
+        // A batch without two consecutive steps of one episode says nothing
+        // of the changes: the scale waits for the next batch.
+        let mut lonely = batch(&l, 6);
+        lonely.first = Tensor::ones_like(&lonely.first);
+        l.update(&lonely).unwrap();
+        assert_eq!((l.delta_scale().unwrap(), l.fitted_delta_scale()), (vec![1.0; OBS], None), "{algo}");
         l.update(&b).unwrap();
         // The scale is the RMS of o_t - o_{t-1} over steps that follow a
         // step of their own episode, computed here from the batch itself.
@@ -310,7 +316,7 @@ fn memory_deltas_are_scaled_by_the_first_batch_and_acting_reads_them_as_training
                 }
             }
         }
-        let got = l.delta_scale().unwrap();
+        let got = l.fitted_delta_scale().unwrap();
         for k in 0..OBS {
             let want = (sum[k] / count).sqrt().max(1e-4);
             assert!((got[k] as f64 - want).abs() < 1e-4 * want.max(1.0), "{algo} dim {k}: {} vs {want}", got[k]);

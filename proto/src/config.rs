@@ -355,7 +355,7 @@ section! {
         updates_per_step: f64 = 1.0, Rule::Range(0.0, 1e4);
         /// Publish a parameter snapshot every this many updates.
         snapshot_every: usize = 50usize, Rule::Range(1.0, 1e9);
-        /// The LSTM state a training window starts from: zero, or the acting policy's state stored with the transition (td3-tcl's h, the LSTM baselines' actor LSTM; the critics' own LSTM starts from zero). Both are refreshed by replay.burn_in steps.
+        /// The LSTM state a training window starts from: zero, or the acting policy's state stored with the transition (td3-tcl's h, the LSTM baselines' actor LSTM; the critics' own LSTM starts from zero; with memory_deltas also the last observation). Both are refreshed by replay.burn_in steps.
         initial_state: InitialState = InitialState::Zero, Rule::OneOf(InitialState::NAMES);
         /// Memory algorithms (td3-tcl and the LSTM baselines): their LSTMs also read the observation's change since the last step, d_t = (o_t - o_{t-1}) / s (zero at an episode's first step), s the per-dimension RMS of the changes in the learner's first batch; for hidden rates (velocities) that move the observation by a small fraction of its range per step.
         memory_deltas: bool = false, Rule::Any;
@@ -425,11 +425,13 @@ pub struct Config {
 }
 
 impl Learner {
-    /// Floats of acting state each transition and window carries: (h, c)
-    /// of the acting LSTM with `initial_state = "stored"`, else none.
-    pub fn stored_state_dim(&self) -> usize {
+    /// Floats of acting state each transition and window carries for
+    /// observations of `obs_dim` floats: with `initial_state = "stored"`,
+    /// (h, c) of the acting LSTM and, with `memory_deltas`, the last
+    /// observation as the memory read it (its o_{t-1}); else none.
+    pub fn stored_state_dim(&self, obs_dim: usize) -> usize {
         match self.initial_state {
-            InitialState::Stored => 2 * self.lstm_hidden,
+            InitialState::Stored => 2 * self.lstm_hidden + if self.memory_deltas { obs_dim } else { 0 },
             InitialState::Zero => 0,
         }
     }

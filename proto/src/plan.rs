@@ -103,7 +103,7 @@ impl Plan {
     /// Floats of acting state each transition carries: (h, c) of the
     /// acting LSTM with `learner.initial_state = "stored"`, else none.
     pub fn state_dim(&self) -> usize {
-        self.config.learner.stored_state_dim()
+        self.config.learner.stored_state_dim(self.spec.obs_dim())
     }
 
     /// iceoryx2 service sizes every process of the run opens with.
