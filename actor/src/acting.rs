@@ -465,6 +465,11 @@ pub struct EvalResult {
     /// Fraction of episodes whose info scalar `success` was > 0 at the end
     /// (0 when the task reports none).
     pub success: f64,
+    /// Steps of each episode.
+    pub lengths: Vec<u64>,
+    /// Episodes the time limit ended (truncated, not terminated): a policy
+    /// that neither reaches nor fails the task's end state.
+    pub time_limit: usize,
 }
 
 /// Runs `episodes` deterministic episodes on `env` with a one-slot policy
@@ -473,33 +478,39 @@ pub fn evaluate(env: &mut Box<dyn Env>, policy: &mut dyn Policy, episodes: usize
     let spec = env.spec().clone();
     let ad = spec.action_dim;
     let mut returns = Vec::with_capacity(episodes);
-    let mut successes = 0;
+    let mut lengths = Vec::with_capacity(episodes);
+    let (mut successes, mut time_limit) = (0, 0);
     for k in 0..episodes {
         let mut obs = env.reset(seed.wrapping_add(k as u64))?.obs;
         policy.reset(0);
         let mut prev = vec![0.0; ad];
         let mut a = vec![0.0; ad];
-        let mut ret = 0.0;
+        let (mut ret, mut len) = (0.0, 0u64);
         loop {
             policy.act(&obs, &prev, &mut a);
             let st = env.step(&a)?;
             ret += st.reward as f64;
+            len += 1;
             prev.copy_from_slice(&a);
             if st.done() {
                 if st.info.scalar(&spec, "success").unwrap_or(0.0) > 0.0 {
                     successes += 1;
+                }
+                if st.truncated && !st.terminated {
+                    time_limit += 1;
                 }
                 break;
             }
             obs = st.obs;
         }
         returns.push(ret);
+        lengths.push(len);
     }
     policy.reset(0);
     let n = returns.len().max(1) as f64;
     let mean = returns.iter().sum::<f64>() / n;
     let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-    Ok(EvalResult { returns, mean, std, success: successes as f64 / n })
+    Ok(EvalResult { returns, mean, std, success: successes as f64 / n, lengths, time_limit })
 }
 
 /// What [`visit_rollouts`] shows of one step: the observation o_t, the

@@ -129,7 +129,26 @@ fn evaluation_is_deterministic_and_leaves_training_state_alone() {
     assert_eq!(a, b);
     assert_eq!(a.returns.len(), 3);
     assert_eq!(p.state[0], 0, "state reset after evaluation");
+    assert_eq!((a.lengths.clone(), a.time_limit), (vec![200; 3], 3), "the pendulum only ends at its time limit");
     let _ = Evaluator { env: &mut env, policy: &mut p };
+    // A lander with its engines off falls and crashes: the task ends it.
+    struct Off;
+    impl Policy for Off {
+        fn param_len(&self) -> usize {
+            0
+        }
+        fn layout_hash(&self) -> u64 {
+            0
+        }
+        fn load_flat(&mut self, _: &[f32]) {}
+        fn reset(&mut self, _: usize) {}
+        fn act(&mut self, _: &[f32], _: &[f32], out: &mut [f32]) {
+            out.fill(-1.0);
+        }
+    }
+    let mut lander = actor::make_env("lunar-lander-p", &Default::default()).unwrap();
+    let c = acting::evaluate(&mut lander, &mut Off, 2, 7).unwrap();
+    assert!(c.time_limit == 0 && c.lengths.iter().all(|l| (20..1000).contains(l)), "{c:?}");
 }
 
 #[test]

@@ -98,12 +98,19 @@ pub fn evaluate(target: &Path, config: Option<&Path>, task: Option<&str>, object
 
 fn describe(r: &EvalResult, version: u64, updates: u64) -> String {
     format!(
-        "return {:.1} ± {:.1} over {} episodes, success {:.0}% (snapshot v{version}, {updates} updates)",
+        "return {:.1} ± {:.1} over {} episodes, success {:.0}%, {:.0} steps an episode, {} ended by the time limit (snapshot v{version}, {updates} updates)",
         r.mean,
         r.std,
         r.returns.len(),
-        100.0 * r.success
+        100.0 * r.success,
+        mean_length(r),
+        r.time_limit
     )
+}
+
+/// Mean steps of `r`'s episodes.
+fn mean_length(r: &EvalResult) -> f64 {
+    r.lengths.iter().sum::<u64>() as f64 / r.lengths.len().max(1) as f64
 }
 
 /// One row of the unseen-object table.
@@ -180,6 +187,12 @@ pub struct FinalEval {
     pub episodes: usize,
     pub snapshot_version: u64,
     pub updates: u64,
+    /// Mean steps of an episode (0 in files written before it was kept).
+    #[serde(default)]
+    pub mean_length: f64,
+    /// Episodes the time limit ended (truncated, not terminated).
+    #[serde(default)]
+    pub time_limit: usize,
 }
 
 /// After a launch: curves.png and a final evaluation (printed and written to `final_eval.toml`).
@@ -193,7 +206,7 @@ pub fn finish(root: &Path) -> Result<()> {
     if run.checkpoints().join(learner::server::ACTING_FILE).exists() {
         let (r, v, u) = evaluate(root, None, None, None, cfg.actor.eval_episodes.max(10), 1_000_000)?;
         println!("eval: {}", describe(&r, v, u));
-        let fe = FinalEval { mean: r.mean, std: r.std, success: r.success, episodes: r.returns.len(), snapshot_version: v, updates: u };
+        let fe = FinalEval { mean: r.mean, std: r.std, success: r.success, episodes: r.returns.len(), snapshot_version: v, updates: u, mean_length: mean_length(&r), time_limit: r.time_limit };
         let text = toml::to_string(&fe).context("final eval as TOML")?;
         std::fs::write(run.final_eval(), text).with_context(|| format!("write {}", run.final_eval().display()))?;
     } else {
