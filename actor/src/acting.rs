@@ -490,13 +490,14 @@ pub fn evaluate(env: &mut Box<dyn Env>, policy: &mut dyn Policy, episodes: usize
             policy.act(&obs, &prev, &mut a);
             let st = env.step(&a)?;
             ret += st.reward as f64;
-            len += 1;
+            // A cut step did not happen (a driver fault, a diverged simulation).
+            len += u64::from(!st.cut);
             prev.copy_from_slice(&a);
             if st.done() {
                 if st.info.scalar(&spec, "success").unwrap_or(0.0) > 0.0 {
                     successes += 1;
                 }
-                if st.truncated && !st.terminated {
+                if st.truncated && !st.terminated && !st.cut {
                     time_limit += 1;
                 }
                 break;

@@ -90,7 +90,13 @@ fn a_window_from_the_stored_state_sees_the_memory_acting_had() {
             let d = (&got - &want).abs().max().double_value(&[]);
             assert!(d < 1e-5, "{tag}, window at step {start}: the learner's actions differ from acting's by {d}");
             let stateless = store.clone().into_state_dim(0);
-            let cold = (learner_actions(&zero, &stateless, start) - &want).abs().max().double_value(&[]);
+            let zero_actions = learner_actions(&zero, &stateless, start);
+            let cold = (&zero_actions - &want).abs().max().double_value(&[]);
+            // A state the replay could not use is stored as zeros: a fresh
+            // state in every part, the first change included.
+            let zeroed = store.clone().into_state_dim(0).into_state_dim(state_len);
+            let fresh = (learner_actions(&stored, &zeroed, start) - &zero_actions).abs().max().double_value(&[]);
+            assert!(fresh < 1e-6, "{tag}, window at step {start}: a zeroed stored state differs from a zero start by {fresh}");
             if start == 0 {
                 assert!(cold < 1e-5, "{tag}: at an episode start both agree ({cold})");
             } else {

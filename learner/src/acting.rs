@@ -133,8 +133,8 @@ impl ActingNet {
 
     /// Floats of one env's memory state as actors send it with
     /// `learner.initial_state = "stored"`: the LSTM's h then c, then, with
-    /// `learner.memory_deltas`, the last observation (as the net read it);
-    /// 0 for the fc baseline.
+    /// `learner.memory_deltas`, the change o_t - o_{t-1} its step reads
+    /// (unscaled); 0 for the fc baseline.
     pub fn recurrent_state_len(&self) -> usize {
         let deltas = if self.delta_norm.is_some() { self.dims.obs as usize } else { 0 };
         match self.algo.arch() {
@@ -145,9 +145,10 @@ impl ActingNet {
 
     /// The memory state every env enters its next step with, `[E,
     /// recurrent_state_len]` into `out`, for the step on `obs [E, obs]`: h,
-    /// c and, with `learner.memory_deltas`, o_{t-1} (`obs` itself from a
-    /// fresh state, so that d_t = 0 as the step takes it); zero for an env
-    /// whose `first` is set (its state is reset on that step).
+    /// c and, with `learner.memory_deltas`, o_t - o_{t-1} as the step takes
+    /// it (zero from a fresh state); zero for an env whose `first` is set
+    /// (its state is reset on that step). A zero row is thus a fresh state
+    /// in every part, as the replay fills states it cannot use.
     pub fn recurrent_states(&self, state: &ActState, obs: &Tensor, first: &[bool], out: &mut [f32]) {
         let len = self.recurrent_state_len();
         if len == 0 {
@@ -155,8 +156,12 @@ impl ActingNet {
         }
         let mut parts = vec![state.h.shallow_clone(), state.c.shallow_clone()];
         if self.delta_norm.is_some() {
-            let last = state.prev.as_ref().map_or_else(|| self.normalise(obs), Tensor::shallow_clone);
-            parts.push(last.to_device(state.h.device()));
+            let now = self.normalise(obs);
+            let change = match &state.prev {
+                Some(last) => &now - last,
+                None => now.zeros_like(),
+            };
+            parts.push(change.to_device(state.h.device()));
         }
         let hc = Tensor::cat(&parts, 1).to_device(Device::Cpu).contiguous();
         assert_eq!(out.len(), hc.numel(), "a state buffer holds [E, recurrent_state_len]");

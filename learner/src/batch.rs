@@ -106,7 +106,7 @@ impl Batch {
                         "has shape {:?}, expected {want:?} ({})",
                         x.size(),
                         match (a.per_window(), dim.is_some()) {
-                            (true, _) => "N, 2 x learner.lstm_hidden with learner.initial_state = \"stored\", else 0",
+                            (true, _) => "N, 2 x learner.lstm_hidden (+ obs with learner.memory_deltas) with learner.initial_state = \"stored\", else 0",
                             (false, true) => "N, T = burn_in + l1 + l2, dim",
                             (false, false) => "N, T = burn_in + l1 + l2",
                         }

@@ -211,7 +211,7 @@ impl Learner {
         let newest = dir.join(MANIFEST_FILE);
         let why = match self.load_generation(&newest) {
             Ok(()) => {
-                self.delta_fitted = true;
+                self.restored_delta_scale();
                 return Ok(Restored { manifest: newest, updates: self.updates, skipped: None });
             }
             Err(Load::Refused(e)) => return Err(e),
@@ -223,7 +223,7 @@ impl Learner {
         }
         match self.load_generation(&prev) {
             Ok(()) => {
-                self.delta_fitted = true;
+                self.restored_delta_scale();
                 Ok(Restored { manifest: prev, updates: self.updates, skipped: Some(why.to_string()) })
             }
             Err(Load::Refused(e) | Load::Damaged(e)) => Err(LearnerError::checkpoint(
@@ -231,6 +231,13 @@ impl Learner {
                 format!("no usable generation: the newest: {why}; the previous: {e}"),
             )),
         }
+    }
+
+    /// After a restore: the scale of d_t is set unless it is still the ones
+    /// it starts with (a checkpoint written before the first batch that could
+    /// fit it); then the next such batch fits it.
+    fn restored_delta_scale(&mut self) {
+        self.delta_fitted = self.delta_scale().is_some_and(|s| s.iter().any(|v| *v != 1.0));
     }
 
     /// Loads the generation of the manifest `mpath`.

@@ -309,7 +309,7 @@ impl Learner {
     /// Floats of acting state each batch window carries
     /// ([`proto::config::Learner::stored_state_dim`]): with
     /// `learner.initial_state = "stored"`, (h, c) of the acting LSTM, then,
-    /// with `learner.memory_deltas`, o_{t-1} of the window's first frame.
+    /// with `learner.memory_deltas`, o_t - o_{t-1} at the window's first frame.
     pub fn state_dim(&self) -> i64 {
         self.cfg.stored_state_dim(self.dims.obs as usize) as i64
     }
@@ -319,9 +319,9 @@ impl Learner {
         (self.state_dim() > 0).then(|| batch.state.narrow(1, 0, 2 * self.dims.lstm))
     }
 
-    /// o_{t-1} of each window's first frame, as acting's memory read it
-    /// (stored state with `learner.memory_deltas`), `[N, obs]`.
-    fn stored_prev(&self, batch: &Batch) -> Option<Tensor> {
+    /// o_t - o_{t-1} at each window's first frame, as acting's memory read
+    /// it (stored state with `learner.memory_deltas`), `[N, obs]`.
+    fn stored_change(&self, batch: &Batch) -> Option<Tensor> {
         let hc = 2 * self.dims.lstm;
         (self.state_dim() > hc).then(|| batch.state.narrow(1, hc, self.dims.obs))
     }
@@ -392,7 +392,7 @@ impl Learner {
         let train = |x: &Tensor| x.narrow(1, b, tq);
         let keep = 1.0 - &batch.first;
         let resets = reset_steps(&keep);
-        let prev_a = self.memory_side(&batch.prev_action, &batch.obs, &keep, self.stored_prev(&batch).as_ref());
+        let prev_a = self.memory_side(&batch.prev_action, &batch.obs, &keep, self.stored_change(&batch).as_ref());
 
         let fwd = match arch {
             Arch::Tcl => self.forward_tcl(&batch, &keep, &resets, &prev_a),
@@ -620,13 +620,13 @@ impl Learner {
 
     /// What the memories read beside z_t over a window: a_{t-1} (zeroed
     /// where `keep` is 0) and, with `learner.memory_deltas`, d_t
-    /// ([`nets::DeltaNorm`]; the first frame's o_{t-1} is `first_prev` when
+    /// ([`nets::DeltaNorm`]; the first frame's change is `first_change` when
     /// the window starts from a stored state); online and target copies
     /// share its scale.
-    pub(crate) fn memory_side(&self, prev_action: &Tensor, obs: &Tensor, keep: &Tensor, first_prev: Option<&Tensor>) -> Tensor {
+    pub(crate) fn memory_side(&self, prev_action: &Tensor, obs: &Tensor, keep: &Tensor, first_change: Option<&Tensor>) -> Tensor {
         let prev_a = prev_action * keep.unsqueeze(-1);
         match &self.online.delta_norm {
-            Some(d) => d.side_input(&prev_a, obs, keep, first_prev),
+            Some(d) => d.side_input(&prev_a, obs, keep, first_change),
             None => prev_a,
         }
     }
@@ -929,7 +929,7 @@ impl Learner {
         };
         let keep = 1.0 - &b.first;
         let resets = reset_steps(&keep);
-        let prev_a = self.memory_side(&b.prev_action, &b.obs, &keep, self.stored_prev(&b).as_ref());
+        let prev_a = self.memory_side(&b.prev_action, &b.obs, &keep, self.stored_change(&b).as_ref());
         let init = self.initial(&b);
         Ok(tch::no_grad(|| match &nets.trunk {
             Trunk::Tcl { f, h } => {

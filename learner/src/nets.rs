@@ -198,20 +198,25 @@ impl DeltaNorm {
     /// What a memory reads beside z_t over a window: `[a_{t-1}, d_t]` from
     /// `prev_a [N, T, act]` (zeroed at episode starts) and `obs [N, T, obs]`;
     /// d_t is zero where `keep [N, T]` is 0 (an episode's first step). The
-    /// first frame's o_{t-1} is `first_prev [N, obs]` (a window from a stored
-    /// acting state); without it, that frame's d_t is zero, as on acting's
-    /// first step from a fresh state.
-    pub fn side_input(&self, prev_a: &Tensor, obs: &Tensor, keep: &Tensor, first_prev: Option<&Tensor>) -> Tensor {
+    /// first frame's o_t - o_{t-1} is `first_change [N, obs]` (a window
+    /// from a stored acting state); without it, that frame's d_t is zero,
+    /// as on acting's first step from a fresh state.
+    pub fn side_input(&self, prev_a: &Tensor, obs: &Tensor, keep: &Tensor, first_change: Option<&Tensor>) -> Tensor {
         let t = obs.size()[1];
-        let head = first_prev.map_or_else(|| obs.narrow(1, 0, 1), |p| p.unsqueeze(1));
-        let prev = Tensor::cat(&[head, obs.narrow(1, 0, t - 1)], 1);
-        Tensor::cat(&[prev_a.shallow_clone(), self.step(obs, &prev, &keep.unsqueeze(-1))], 2)
+        let head = first_change.map_or_else(|| obs.narrow(1, 0, 1).zeros_like(), |c| c.unsqueeze(1));
+        let change = Tensor::cat(&[head, obs.narrow(1, 1, t - 1) - obs.narrow(1, 0, t - 1)], 1);
+        Tensor::cat(&[prev_a.shallow_clone(), self.scaled(&change, &keep.unsqueeze(-1))], 2)
     }
 
     /// d_t of `obs [.., obs]` after `prev` (same shape), zero where `keep`
-    /// (broadcast over the last dim) is 0: one acting step, or a window.
+    /// (broadcast over the last dim) is 0: one acting step.
     pub fn step(&self, obs: &Tensor, prev: &Tensor, keep: &Tensor) -> Tensor {
-        ((obs - prev) * keep / self.scale.detach()).clamp(-DELTA_CLIP, DELTA_CLIP)
+        self.scaled(&(obs - prev), keep)
+    }
+
+    /// d_t of the change o_t - o_{t-1}: scaled, clipped, zero where `keep` is 0.
+    fn scaled(&self, change: &Tensor, keep: &Tensor) -> Tensor {
+        (change * keep / self.scale.detach()).clamp(-DELTA_CLIP, DELTA_CLIP)
     }
 
     /// The scale of each dimension: the RMS of o_t - o_{t-1} over the steps

@@ -321,10 +321,27 @@ fn memory_deltas_are_scaled_by_the_first_batch_and_acting_reads_them_as_training
             let want = (sum[k] / count).sqrt().max(1e-4);
             assert!((got[k] as f64 - want).abs() < 1e-4 * want.max(1.0), "{algo} dim {k}: {} vs {want}", got[k]);
         }
-        // Set once: later updates keep it; snapshots, the target and the
-        // acting layout carry it.
+        // Set once: later updates keep it, and so does a learner restored
+        // from its checkpoint; snapshots, the target and the acting layout
+        // carry it.
         l.update(&batch(&l, 9)).unwrap();
         assert_eq!(l.delta_scale().unwrap(), got, "{algo}");
+        let dir = std::env::temp_dir().join(format!("tcl-deltas-{algo}-{}", std::process::id()));
+        l.save_checkpoint(&dir).unwrap();
+        let mut back = learner_with(&cfg, 7);
+        back.load_checkpoint(&dir).unwrap();
+        back.update(&batch(&back, 10)).unwrap();
+        assert_eq!(back.fitted_delta_scale(), Some(got.clone()), "{algo}: restored, not refitted");
+        // A checkpoint written before any fit (a run stopped during its
+        // random start) leaves the scale to the next batch.
+        let early = learner_with(&cfg, 7);
+        early.save_checkpoint(&dir).unwrap();
+        let mut back = learner_with(&cfg, 7);
+        back.load_checkpoint(&dir).unwrap();
+        assert_eq!(back.fitted_delta_scale(), None, "{algo}");
+        back.update(&b).unwrap();
+        assert!(back.fitted_delta_scale().is_some_and(|s| s != vec![1.0; OBS]), "{algo}: fitted after the restore");
+        std::fs::remove_dir_all(&dir).unwrap();
         let mut net = ActingNet::new(&cfg.learner, &EnvSpec::boxed("t", OBS, ACT), Device::Cpu).unwrap();
         assert_eq!(net.layout(), l.acting_layout(), "{algo}");
         assert!(net.layout().iter().any(|(n, _)| n == "delta_norm.scale"), "{algo}");

@@ -427,8 +427,9 @@ pub struct Config {
 impl Learner {
     /// Floats of acting state each transition and window carries for
     /// observations of `obs_dim` floats: with `initial_state = "stored"`,
-    /// (h, c) of the acting LSTM and, with `memory_deltas`, the last
-    /// observation as the memory read it (its o_{t-1}); else none.
+    /// (h, c) of the acting LSTM and, with `memory_deltas`, the change
+    /// o_t - o_{t-1} the memory reads at the transition's step (zero from a
+    /// fresh state); else none.
     pub fn stored_state_dim(&self, obs_dim: usize) -> usize {
         match self.initial_state {
             InitialState::Stored => 2 * self.lstm_hidden + if self.memory_deltas { obs_dim } else { 0 },

@@ -194,8 +194,8 @@ pub fn load_with_fallback(path: &Path, dims: Option<Dims>, capacity: Option<usiz
     Ok((r, Some(why.to_string())))
 }
 
-/// Widest acting state a file may claim: (h, c) of the widest LSTM a
-/// config allows.
+/// Widest acting state a file may claim beside an observation's change:
+/// (h, c) of the widest LSTM a config allows.
 const MAX_STATE_DIM: usize = 2 * 65536;
 
 /// Reads and verifies a checkpoint; `dims` must match the running replay
@@ -253,12 +253,14 @@ pub fn decode(bytes: &[u8], path: &Path, dims: Option<Dims>, capacity: Option<us
     } else {
         0
     };
-    // (h, c) of an LSTM the config allows (lstm_hidden <= 65536); a wider
-    // claim is a damaged or hostile file, refused before any allocation.
-    if sd > MAX_STATE_DIM {
-        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("{sd} floats of acting state per transition (at most {MAX_STATE_DIM})") });
-    }
     let d = meta.dims;
+    // (h, c) of an LSTM the config allows (lstm_hidden <= 65536) and an
+    // observation's change; a wider claim is a damaged or hostile file,
+    // refused before any allocation.
+    let most = MAX_STATE_DIM.saturating_add(d.obs);
+    if sd > most {
+        return Err(CheckpointError::Meta { path: path.to_owned(), msg: format!("{sd} floats of acting state per transition (at most {most})") });
+    }
     let per = d
         .obs
         .checked_add(d.act)
