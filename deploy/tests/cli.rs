@@ -39,6 +39,44 @@ fn shipped_configs_pass_check_and_sit_at_task_slash_algo() {
     assert!(n >= 6, "{n} configs");
 }
 
+/// The offline configs (Fig. 5) train what the task's td3-tcl.toml trains:
+/// its networks, batch, windows, learning rates, snapshots, number format
+/// and, where the algorithm has a memory, its `memory_deltas`.
+#[test]
+fn each_tasks_offline_configs_follow_its_td3_tcl_config() {
+    use proto::config::Arch;
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/configs");
+    let mut n = 0;
+    for task_dir in std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()) {
+        let Ok(base) = proto::Config::from_file(&task_dir.join("td3-tcl.toml")) else { continue };
+        // `memory` = whether the algorithm whose config it is has a memory.
+        let shared = |c: &proto::Config, memory: bool| {
+            let l = &c.learner;
+            let mut v = vec![
+                format!("sizes {} {} {} {} {}", l.hidden, l.z_dim, l.lstm_hidden, l.d_q, l.d_k),
+                format!("batch {} x {}+{}", l.batch_size, l.l1, l.l2),
+                format!("lrs {} {} {}", l.critic_lr, l.actor_lr, l.encoder_lr),
+                format!("snapshots every {} from {}", l.snapshot_every, l.snapshot_source),
+                format!("precision {}", l.precision),
+            ];
+            if memory {
+                v.push(format!("memory_deltas {}", l.memory_deltas));
+            }
+            v
+        };
+        for p in std::fs::read_dir(&task_dir).unwrap().map(|e| e.unwrap().path()) {
+            let c = proto::Config::from_file(&p).unwrap();
+            if !c.learner.algo.behaviour_cloning() {
+                continue;
+            }
+            let memory = c.learner.algo.arch() != Arch::Fc;
+            assert_eq!(shared(&c, memory), shared(&base, memory), "{} against its td3-tcl.toml", p.display());
+            n += 1;
+        }
+    }
+    assert!(n >= 10, "{n} offline configs");
+}
+
 #[test]
 fn check_names_the_bad_key_value_and_range() {
     let p = temp_file("bad-range.toml", "[learner]\nbatch_size = 0\n");
