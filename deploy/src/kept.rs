@@ -47,7 +47,8 @@ pub fn keep(sweep: &Path, name: &str, run: &Path) -> Result<()> {
 /// `keep`, an error said but not fatal: a sweep's runs go on without their copy.
 pub fn keep_or_say(sweep: &Path, name: &str, run: &Path) {
     if let Err(e) = keep(sweep, name, run) {
-        eprintln!("tcl sweep: keeping the curve of {name}: {e:#}");
+        use std::io::Write;
+        let _ = writeln!(std::io::stderr(), "tcl sweep: keeping the curve of {name}: {e:#}");
     }
 }
 

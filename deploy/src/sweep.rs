@@ -35,6 +35,15 @@ use std::process::{Child, Stdio};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
+/// A progress line on stdout; a closed stdout (the terminal or pipe gone)
+/// must not stop a sweep whose runs go on, so a failed write is dropped.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write;
+        let _ = writeln!(std::io::stdout(), $($t)*);
+    }};
+}
+
 #[derive(clap::Args)]
 pub struct SweepCmd {
     /// The sweep spec (TOML; see `deploy/src/sweep.rs`).
@@ -450,7 +459,7 @@ impl SweepCmd {
             if let Some(keys) = stale(&dir, c, run_in(&st)).filter(|_| ran) {
                 // Its base config changed since it ran: neither its result nor
                 // its checkpoints hold for the config it has now, nor its curve.
-                println!("[{}/{total}] {}: its config changed since it ran ({}); runs again", i + 1, c.name, keys.join(", "));
+                say!("[{}/{total}] {}: its config changed since it ran ({}); runs again", i + 1, c.name, keys.join(", "));
                 if !self.dry_run {
                     let _ = std::fs::remove_dir_all(kept::dir_of(&dir, &c.name));
                 }
@@ -459,7 +468,7 @@ impl SweepCmd {
             }
             match (st, record) {
                 (State::Finished(run), _) => {
-                    println!("[{}/{total}] {}: finished, skipped ({})", i + 1, c.name, run.display());
+                    say!("[{}/{total}] {}: finished, skipped ({})", i + 1, c.name, run.display());
                     rows.push(row(i, c, &run)?);
                     if !self.dry_run {
                         kept::keep_or_say(&dir, &c.name, &run);
@@ -467,7 +476,7 @@ impl SweepCmd {
                 }
                 // Its run is gone (a fresh clone keeps only the results).
                 (State::Fresh, Some(r)) => {
-                    println!("[{}/{total}] {}: finished, skipped (recorded in results.csv)", i + 1, c.name);
+                    say!("[{}/{total}] {}: finished, skipped (recorded in results.csv)", i + 1, c.name);
                     rows.push(Row { index: i, cell: c.clone(), figures: r.figures.clone() });
                 }
                 (st, _) => queue.push((i, st)),
@@ -479,20 +488,20 @@ impl SweepCmd {
                     State::Stopped(run) => format!("would resume {}", run.display()),
                     _ => "would start".to_string(),
                 };
-                println!("[{}/{total}] {}: {what}", i + 1, cells[*i].name);
+                say!("[{}/{total}] {}: {what}", i + 1, cells[*i].name);
             }
-            println!("tcl sweep {}: {total} runs, {} to do (dry run: nothing started)", spec.name, queue.len());
+            say!("tcl sweep {}: {total} runs, {} to do (dry run: nothing started)", spec.name, queue.len());
             return Ok(());
         }
         write_results(&dir, &spec, &mut rows)?;
         // Kept curves follow the cells, as results.csv does.
         for (name, path) in kept::all(&dir) {
             if !cells.iter().any(|c| c.name == name) {
-                println!("tcl sweep: {} is no longer a cell of the sweep; its kept curve is removed", name);
+                say!("tcl sweep: {} is no longer a cell of the sweep; its kept curve is removed", name);
                 let _ = std::fs::remove_dir_all(path);
             }
         }
-        println!("tcl sweep {}: {total} runs, {} to do, {jobs} at a time, in {}", spec.name, queue.len(), dir.display());
+        say!("tcl sweep {}: {total} runs, {} to do, {jobs} at a time, in {}", spec.name, queue.len(), dir.display());
         queue.reverse();
         let mut running: Vec<Running> = Vec::new();
         let mut failed = 0;
@@ -517,7 +526,7 @@ impl SweepCmd {
                     // A rerun's copy must not show the old run's curve.
                     let _ = std::fs::remove_dir_all(kept::dir_of(&dir, &c.name));
                 }
-                println!("[{}/{total}] {}: {what}", i + 1, c.name);
+                say!("[{}/{total}] {}: {what}", i + 1, c.name);
                 let log = dir.join("logs").join(format!("{}.log", c.name));
                 let before = if st == State::Fresh { run_of(&runs_dir, &c.name) } else { None };
                 running.push(Running { index: i, child: start(c, &st, &config, &log)?, started: Instant::now(), before });
@@ -532,7 +541,7 @@ impl SweepCmd {
                     let _ = r.child.wait();
                 }
                 keep_running(&running);
-                println!("tcl sweep: stopped; run it again to resume");
+                say!("tcl sweep: stopped; run it again to resume");
                 return Ok(());
             }
             let mut k = 0;
@@ -545,7 +554,7 @@ impl SweepCmd {
                         State::Finished(run) if status.success() => {
                             kept::keep_or_say(&dir, &c.name, &run);
                             let r = row(i, c, &run)?;
-                            println!("[{}/{total}] {}: done in {:.0} s, {} env steps, final return {:.1} ± {:.1}", i + 1, c.name, t0.elapsed().as_secs_f64(), r.figures.env_steps, r.figures.mean, r.figures.std);
+                            say!("[{}/{total}] {}: done in {:.0} s, {} env steps, final return {:.1} ± {:.1}", i + 1, c.name, t0.elapsed().as_secs_f64(), r.figures.env_steps, r.figures.mean, r.figures.std);
                             rows.push(r);
                             write_results(&dir, &spec, &mut rows)?;
                         }
@@ -557,9 +566,9 @@ impl SweepCmd {
                             let log = dir.join("logs").join(format!("{}.log", c.name));
                             if status.success() {
                                 // Stopped from outside (a signal to its launcher): resumable.
-                                println!("[{}/{total}] {}: stopped before its budget; run the sweep again to resume it (see {})", i + 1, c.name, log.display());
+                                say!("[{}/{total}] {}: stopped before its budget; run the sweep again to resume it (see {})", i + 1, c.name, log.display());
                             } else {
-                                println!("[{}/{total}] {}: failed ({status}); see {}", i + 1, c.name, log.display());
+                                say!("[{}/{total}] {}: failed ({status}); see {}", i + 1, c.name, log.display());
                             }
                         }
                     }
@@ -573,7 +582,7 @@ impl SweepCmd {
             }
             std::thread::sleep(Duration::from_millis(200));
         }
-        println!("tcl sweep {}: {} of {total} runs finished{}; results in {} and results.md", spec.name, rows.len(), if failed > 0 { format!(", {failed} failed") } else { String::new() }, dir.join("results.csv").display());
+        say!("tcl sweep {}: {} of {total} runs finished{}; results in {} and results.md", spec.name, rows.len(), if failed > 0 { format!(", {failed} failed") } else { String::new() }, dir.join("results.csv").display());
         if failed > 0 {
             bail!("{failed} runs failed");
         }

@@ -487,6 +487,60 @@ fn a_sweep_runs_its_grid_writes_results_and_skips_finished_runs() {
 }
 
 #[test]
+fn two_sweeps_at_once_do_not_collide_and_a_stopped_sweep_finishes_what_it_left() {
+    let dir = temp_dir("two-sweeps");
+    let cfg = small_config(&dir, "base", 2500);
+    let spec = |name: &str, algo: &str, seeds: &str| {
+        let p = dir.join(format!("{name}.toml"));
+        std::fs::write(&p, format!("name = \"{name}\"\nalgos = [\"{algo}\"]\nseeds = [{seeds}]\n[configs]\npendulum-p = \"{}\"\n", cfg.display())).unwrap();
+        p
+    };
+    let (spec_a, spec_b) = (spec("a", "td3-tcl", "1, 2"), spec("b", "td3", "1"));
+    let sweep = |spec: &Path, name: &str| {
+        let mut c = Command::new(TCL);
+        c.args(["sweep", spec.to_str().unwrap(), "--jobs", "1", "--out", dir.join(name).to_str().unwrap()]);
+        c
+    };
+    let mut a = sweep(&spec_a, "a").stdout(std::process::Stdio::piped()).spawn().unwrap();
+    // Sweep b's stdout is closed at once (a terminal gone): it goes on.
+    let mut b = sweep(&spec_b, "b").stdout(std::process::Stdio::piped()).spawn().unwrap();
+    drop(b.stdout.take());
+    // Stop sweep a while its second cell runs.
+    let runs_a = dir.join("a/runs");
+    let second = wait_some("sweep a's second cell to run", Duration::from_secs(120), || {
+        let runs = if runs_a.is_dir() { run_dirs(&runs_a, "pendulum-p-td3-tcl-seed2") } else { vec![] };
+        runs.into_iter().find(|r| progress(r).is_some_and(|(s, _)| s > 0))
+    });
+    kill(a.id() as i32, libc::SIGTERM);
+    let out = a.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && stdout.contains("tcl sweep: stopped; run it again to resume"), "{stdout}");
+    let done_b = b.wait().unwrap();
+    assert!(done_b.success(), "sweep b, without its stdout, beside sweep a: {done_b}");
+    assert_eq!(std::fs::read_to_string(dir.join("b/results.csv")).unwrap().lines().count(), 2);
+    // Run again: the finished cell is skipped, the stopped one resumed in
+    // its own run directory, and both end recorded with their curves.
+    let out = sweep(&spec_a, "a").output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("[1/2] pendulum-p-td3-tcl-seed1: finished, skipped") && stdout.contains("[2/2] pendulum-p-td3-tcl-seed2: resumed"), "{stdout}");
+    assert_eq!(run_dirs(&runs_a, "pendulum-p-td3-tcl-seed2"), vec![second.clone()], "resumed, not started again");
+    assert!(progress(&second).is_some_and(|(s, _)| s >= 2500), "the resumed cell reached its budget");
+    let rows = std::fs::read_to_string(dir.join("a/results.csv")).unwrap();
+    assert_eq!(rows.lines().count(), 3, "{rows}");
+    for cell in ["pendulum-p-td3-tcl-seed1", "pendulum-p-td3-tcl-seed2"] {
+        let kept = std::fs::read_to_string(dir.join("a/curves").join(cell).join("progress.toml")).unwrap();
+        assert!(kept.contains("finished = true"), "{cell}: {kept}");
+    }
+    // The two sweeps' runs: each its own directory and shared-memory namespace.
+    let mut ids: Vec<String> = run_dirs(&runs_a, "pendulum-p").iter().chain(&run_dirs(&dir.join("b/runs"), "pendulum-p")).map(|r| run_id_of(r)).collect();
+    assert_eq!(ids.len(), 3);
+    ids.sort();
+    ids.dedup();
+    assert_eq!(ids.len(), 3, "three runs, three namespaces");
+}
+
+#[test]
 fn a_robot_log_exports_without_its_cut_steps_and_trains_offline() {
     // A simulated hook-pull-tab robot behind the plug-in boundary whose
     // driver faults on every 37th step: the actor cuts each episode there
