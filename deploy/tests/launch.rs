@@ -501,7 +501,7 @@ fn two_sweeps_at_once_do_not_collide_and_a_stopped_sweep_finishes_what_it_left()
         c.args(["sweep", spec.to_str().unwrap(), "--jobs", "1", "--out", dir.join(name).to_str().unwrap()]);
         c
     };
-    let mut a = sweep(&spec_a, "a").stdout(std::process::Stdio::piped()).spawn().unwrap();
+    let a = sweep(&spec_a, "a").stdout(std::process::Stdio::piped()).spawn().unwrap();
     // Sweep b's stdout is closed at once (a terminal gone): it goes on.
     let mut b = sweep(&spec_b, "b").stdout(std::process::Stdio::piped()).spawn().unwrap();
     drop(b.stdout.take());
