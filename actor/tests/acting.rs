@@ -39,6 +39,30 @@ impl Policy for Linear {
     }
 }
 
+// act gives the mode 0; act_sampled returns the noise it was handed.
+struct Sampler;
+impl Policy for Sampler {
+    fn param_len(&self) -> usize {
+        0
+    }
+    fn layout_hash(&self) -> u64 {
+        0
+    }
+    fn load_flat(&mut self, _: &[f32]) {}
+    fn reset(&mut self, _: usize) {}
+    fn act(&mut self, _: &[f32], _: &[f32], out: &mut [f32]) {
+        out.fill(0.0);
+    }
+    fn samples(&self) -> bool {
+        true
+    }
+    fn act_sampled(&mut self, _: &[f32], _: &[f32], std_normal: &[f32], out: &mut [f32], _: &mut [f32]) {
+        for (o, n) in out.iter_mut().zip(std_normal) {
+            *o = n.clamp(-2.0, 2.0);
+        }
+    }
+}
+
 fn sizing() -> Sizing {
     Sizing { max_publishers: 4, max_param_subscribers: 4, max_nodes: 16, transition_buffer: 8192, stall_timeout: Duration::from_millis(200), resend_bytes: 16 << 20, resend_after: Duration::from_secs(1), first_remote: 4, link_window: u64::MAX }
 }
@@ -131,23 +155,9 @@ fn evaluation_is_deterministic_and_leaves_training_state_alone() {
     assert_eq!(p.state[0], 0, "state reset after evaluation");
     assert_eq!((a.lengths.clone(), a.time_limit), (vec![200; 3], 3), "the pendulum only ends at its time limit");
     let _ = Evaluator { env: &mut env, policy: &mut p };
-    // A lander with its engines off falls and crashes: the task ends it.
-    struct Off;
-    impl Policy for Off {
-        fn param_len(&self) -> usize {
-            0
-        }
-        fn layout_hash(&self) -> u64 {
-            0
-        }
-        fn load_flat(&mut self, _: &[f32]) {}
-        fn reset(&mut self, _: usize) {}
-        fn act(&mut self, _: &[f32], _: &[f32], out: &mut [f32]) {
-            out.fill(-1.0);
-        }
-    }
+    // A lander with its engines off (actions 0) falls and crashes: the task ends it.
     let mut lander = actor::make_env("lunar-lander-p", &Default::default()).unwrap();
-    let c = acting::evaluate(&mut lander, &mut Off, 2, 7).unwrap();
+    let c = acting::evaluate(&mut lander, &mut Sampler, 2, 7).unwrap();
     assert!(c.time_limit == 0 && c.lengths.iter().all(|l| (20..1000).contains(l)), "{c:?}");
 }
 
@@ -194,29 +204,6 @@ fn probe_rollouts_pair_each_observation_with_its_own_privileged_state() {
 
 #[test]
 fn a_stochastic_policy_explores_by_its_own_samples_and_evaluates_with_its_mode() {
-    // act gives the mode 0; act_sampled returns the noise it was handed.
-    struct Sampler;
-    impl Policy for Sampler {
-        fn param_len(&self) -> usize {
-            0
-        }
-        fn layout_hash(&self) -> u64 {
-            0
-        }
-        fn load_flat(&mut self, _: &[f32]) {}
-        fn reset(&mut self, _: usize) {}
-        fn act(&mut self, _: &[f32], _: &[f32], out: &mut [f32]) {
-            out.fill(0.0);
-        }
-        fn samples(&self) -> bool {
-            true
-        }
-        fn act_sampled(&mut self, _: &[f32], _: &[f32], std_normal: &[f32], out: &mut [f32], _: &mut [f32]) {
-            for (o, n) in out.iter_mut().zip(std_normal) {
-                *o = n.clamp(-2.0, 2.0);
-            }
-        }
-    }
     let mut env = actor::make_env("pendulum-p", &Default::default()).unwrap();
     let mut actions = Vec::new();
     acting::visit_rollouts(&mut env, &mut Sampler, 400, 5, 0.1, |v| actions.push(v.action[0])).unwrap();
