@@ -112,6 +112,27 @@ fn stored_states_travel_from_the_actors_through_the_replay_to_the_learner() {
         }
     }
     assert!(zero_at_first > 0 && live > 100, "{zero_at_first} episode starts, {live} steps with a live state");
+    // With memory_deltas the state also carries the change o_t - o_{t-1}
+    // the step read: the observations' difference, or zero from a fresh state.
+    let mut l = launch(&[c, "--set", "learner.initial_state=stored", "--set", "learner.memory_deltas=true", "--set", "actor.total_env_steps=800"]);
+    assert!(l.0.wait().unwrap().success());
+    let run = run_dirs(&dir, "stored-").into_iter().find(|r| r.to_string_lossy().contains("memory_deltas")).unwrap();
+    let store = replay::checkpoint::load(&run.join("checkpoints/replay.ckpt"), None, None).unwrap().store;
+    assert_eq!(store.state_dim(), 2 * 16 + 2, "(h, c), then the change of pendulum-p's 2 observation dims");
+    let (mut changes, mut fresh) = (0, 0);
+    for e in store.episodes() {
+        for w in e.steps.windows(2) {
+            let change = &store.state_at(w[1])[32..];
+            let diff: Vec<f32> = store.obs_at(w[1]).iter().zip(store.obs_at(w[0])).map(|(a, b)| a - b).collect();
+            if change.iter().all(|x| *x == 0.0) {
+                fresh += 1;
+            } else {
+                assert_eq!(change, &diff[..], "the stored change is the observations' difference");
+                changes += 1;
+            }
+        }
+    }
+    assert!(changes > 100, "{changes} steps carry their change, {fresh} a fresh state");
 }
 
 #[test]
