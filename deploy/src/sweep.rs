@@ -179,10 +179,15 @@ fn state(cell: &Cell, runs_dir: &Path) -> State {
     }
 }
 
+/// Keys a cell's result does not depend on: where the sweep keeps its
+/// runs, their ids and ports, and the threads of learner and actors (the
+/// same updates and actions, in other time).
+const NOT_COMPARED: [&str; 5] = ["run.runs_dir", "run.run_id", "metrics.base_port", "learner.threads", "actor.threads"];
+
 /// Keys whose value differs between a cell's config when it ran and now
-/// (`section.key`), its base config having changed since; where the
-/// sweep keeps its runs and ports are not compared. A key added to the
-/// schema since reads as its default on both sides.
+/// (`section.key`), its base config having changed since; those of
+/// [`NOT_COMPARED`] are not compared. A key added to the schema since
+/// reads as its default on both sides.
 fn changed_keys(then: &Config, now: &Config) -> Vec<String> {
     let value = |c: &Config| toml::Value::try_from(c).unwrap_or(toml::Value::Table(Default::default()));
     let (a, b) = (value(then), value(now));
@@ -192,7 +197,7 @@ fn changed_keys(then: &Config, now: &Config) -> Vec<String> {
         let (Some(sa), Some(sb)) = (sa.as_table(), b.get(section).and_then(|v| v.as_table())) else { continue };
         for (key, va) in sa {
             let name = format!("{section}.{key}");
-            if ["run.runs_dir", "run.run_id", "metrics.base_port"].contains(&name.as_str()) {
+            if NOT_COMPARED.contains(&name.as_str()) {
                 continue;
             }
             if sb.get(key) != Some(va) {
@@ -445,8 +450,9 @@ mod tests {
         assert_eq!(stale(&dir, &cell, None), None, "never started: nothing to compare");
         let mut then = Config::default();
         then.metrics.base_port = 0;
+        then.learner.threads = 7;
         std::fs::write(dir.join("configs/c.toml"), then.to_documented_toml()).unwrap();
-        assert_eq!(stale(&dir, &cell, None), Some(vec!["learner.memory_deltas".to_string()]), "runs_dir and ports are not compared");
+        assert_eq!(stale(&dir, &cell, None), Some(vec!["learner.memory_deltas".to_string()]), "runs_dir, ports and threads are not compared");
         // configs/ is rewritten when a cell starts: a run's own config says
         // what it ran with (a rerun that stopped before making its run).
         let run = dir.join("runs/c-20261221-000000");
