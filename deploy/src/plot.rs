@@ -62,11 +62,26 @@ fn config_key(cfg: &proto::Config) -> BTreeMap<String, String> {
         .collect()
 }
 
+/// Names of the cells of the sweep directory's spec as it last ran; `None`
+/// (every cell drawn, with a warning) where it does not parse.
+fn spec_cells(sweep: &Path) -> Option<Vec<String>> {
+    let path = sweep.join("spec.toml");
+    let parsed = std::fs::read_to_string(&path).map_err(anyhow::Error::from).and_then(|t| Ok(toml::from_str::<crate::sweep::Spec>(&t)?));
+    match parsed {
+        Ok(spec) => Some(spec.cell_names()),
+        Err(e) => {
+            eprintln!("tcl plot: {}: {e:#}; drawing every run found there", path.display());
+            None
+        }
+    }
+}
+
 /// Run directories of the arguments: a sweep directory stands for its
 /// finished cells (as its results do: a stopped run would cut the mean
-/// curve short), each drawn once: from its kept copy (`curves/<cell>/`, in
-/// git) where the sweep keeps one, else (a sweep older than those) from
-/// its newest run; a run directory stands for itself.
+/// curve short), those of its spec only, each drawn once: from its kept
+/// copy (`curves/<cell>/`, in git) where the sweep keeps one, else (a sweep
+/// older than those) from its newest run; a run directory stands for
+/// itself.
 pub fn expand(paths: &[PathBuf]) -> Vec<PathBuf> {
     let finished = |r: &Path| std::fs::read_to_string(r.join("progress.toml")).is_ok_and(|t| t.lines().any(|l| l.trim() == "finished = true"));
     let mut out = Vec::new();
@@ -85,8 +100,11 @@ pub fn expand(paths: &[PathBuf]) -> Vec<PathBuf> {
                 newest.insert(cfg.run.name, r);
             }
         }
-        let mut cells: Vec<PathBuf> = newest.into_iter().filter(|(name, _)| !kept.iter().any(|(k, _)| k == name)).map(|(_, r)| r).collect();
-        cells.extend(kept.into_iter().map(|(_, d)| d));
+        let in_spec = spec_cells(p);
+        let wanted = |name: &str| in_spec.as_ref().is_none_or(|names| names.iter().any(|n| n == name));
+        let mut cells: Vec<PathBuf> =
+            newest.into_iter().filter(|(name, _)| wanted(name) && !kept.iter().any(|(k, _)| k == name)).map(|(_, r)| r).collect();
+        cells.extend(kept.into_iter().filter(|(name, _)| wanted(name)).map(|(_, d)| d));
         cells.retain(|r| finished(r));
         cells.sort();
         out.extend(cells);
@@ -329,24 +347,27 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("tcl-plot-sweep-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(dir.join("runs")).unwrap();
-        std::fs::write(dir.join("spec.toml"), "").unwrap();
+        std::fs::write(dir.join("spec.toml"), "name = \"s\"\nalgos = [\"td3\"]\nseeds = [0, 1]\n[configs]\npendulum-p = \"x\"\n").unwrap();
         let run = |dir_name: &str, cell: &str, seed: u64, finished: bool| {
             let r = fake_run(&dir.join("runs"), dir_name, &[&format!("run.seed={seed}"), &format!("run.name=\"{cell}\"")]);
             std::fs::write(r.join("progress.toml"), format!("env_steps = 200\nfinished = {finished}\n")).unwrap();
             r
         };
-        let done = run("done-20261221-000000", "done", 0, true);
-        // Cell "again": a finished run, then a rerun (its config changed) stopped half-way.
-        let old = run("again-20261220-000000", "again", 1, true);
-        let rerun = run("again-20261221-000000", "again", 1, false);
-        assert_eq!(expand(std::slice::from_ref(&dir)), vec![done.clone()], "each cell's newest run, if finished");
+        let (done_cell, again_cell) = ("pendulum-p-td3-seed0", "pendulum-p-td3-seed1");
+        let done = run("pendulum-p-td3-seed0-20261221-000000", done_cell, 0, true);
+        // The second seed: a finished run, then a rerun (its config changed) stopped half-way.
+        let old = run("pendulum-p-td3-seed1-20261220-000000", again_cell, 1, true);
+        let rerun = run("pendulum-p-td3-seed1-20261221-000000", again_cell, 1, false);
+        // A finished run of a cell the spec no longer has.
+        run("pendulum-p-td3-seed2-20261221-000000", "pendulum-p-td3-seed2", 2, true);
+        assert_eq!(expand(std::slice::from_ref(&dir)), vec![done.clone()], "each cell of the spec: its newest run, if finished");
         assert_eq!(expand(std::slice::from_ref(&old)), vec![old.clone()], "a run named itself is drawn");
         // Kept copies: a finished cell is drawn once, from its copy; a
         // stopped cell's copy is not drawn, nor its older run; a clone
         // without runs/ draws the copies.
-        crate::kept::keep(&dir, "done", &done).unwrap();
-        crate::kept::keep(&dir, "again", &rerun).unwrap();
-        let kept_done = crate::kept::dir_of(&dir, "done");
+        crate::kept::keep(&dir, done_cell, &done).unwrap();
+        crate::kept::keep(&dir, again_cell, &rerun).unwrap();
+        let kept_done = crate::kept::dir_of(&dir, done_cell);
         assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done.clone()]);
         std::fs::remove_dir_all(dir.join("runs")).unwrap();
         assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done.clone()]);

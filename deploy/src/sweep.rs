@@ -90,6 +90,28 @@ pub struct Cell {
     pub config: Config,
 }
 
+/// A cell's name: `task-algo[-variant]-seedS`, file-safe.
+fn cell_name(task: &str, algo: &str, variant: &str, seed: u64) -> String {
+    let variant = if variant.is_empty() { String::new() } else { format!("-{}", file_safe(variant).replace('=', "_")) };
+    format!("{task}-{algo}{variant}-seed{seed}")
+}
+
+impl Spec {
+    /// The names of its cells, without reading their configs.
+    pub fn cell_names(&self) -> Vec<String> {
+        let variants: Vec<&str> = if self.variants.is_empty() { vec![""] } else { self.variants.keys().map(String::as_str).collect() };
+        let mut out = Vec::new();
+        for task in self.configs.keys() {
+            for algo in &self.algos {
+                for variant in &variants {
+                    out.extend(self.seeds.iter().map(|&seed| cell_name(task, algo, variant, seed)));
+                }
+            }
+        }
+        out
+    }
+}
+
 /// Every cell of `spec`, its config resolved and checked; an error names
 /// the cell and the key before anything starts.
 pub fn cells(spec: &Spec, runs_dir: &Path) -> Result<Vec<Cell>> {
@@ -112,11 +134,7 @@ pub fn cells(spec: &Spec, runs_dir: &Path) -> Result<Vec<Cell>> {
             }
             for (variant, sets) in &variants {
                 for &seed in &spec.seeds {
-                    let mut name = format!("{task}-{algo}");
-                    if !variant.is_empty() {
-                        name = format!("{name}-{}", file_safe(variant).replace('=', "_"));
-                    }
-                    let name = format!("{name}-seed{seed}");
+                    let name = cell_name(task, algo, variant, seed);
                     if !proto::config::is_name(&name) {
                         bail!("cell {name}: its name (task-algo[-variant]-seed) must be 1-64 chars of [A-Za-z0-9_.-]; shorten the variant name");
                     }
