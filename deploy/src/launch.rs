@@ -520,6 +520,30 @@ fn csv_file(path: &std::path::Path, header: &str, fresh: bool) -> Result<std::fs
     Ok(f)
 }
 
+/// What a fresh run reads before it starts is there and readable:
+/// `replay.dataset` (a missing or corrupt one would only fail the replay,
+/// again at each restart).
+pub fn check_inputs(cfg: &Config) -> Result<()> {
+    let dataset = &cfg.replay.dataset;
+    if dataset.is_empty() {
+        return Ok(());
+    }
+    let path = std::path::Path::new(dataset);
+    if !path.exists() {
+        let cwd = std::env::current_dir().map(|d| d.display().to_string()).unwrap_or_default();
+        bail!(
+            "replay.dataset = {dataset:?}: no such file or directory (relative paths are from {cwd}); make it with `tcl collect RUN_DIR --steps N --out {dataset}` or `tcl replay export`"
+        );
+    }
+    let plan = crate::plan::of(cfg.clone())?;
+    let dims = replay::store::Dims { obs: plan.spec.obs_dim(), act: plan.spec.action_dim };
+    let have = replay::server::load_dataset(path, dims, cfg.replay.capacity)?.len();
+    if plan.offline() && have < cfg.replay.min_size {
+        bail!("replay.dataset = {dataset:?}: {have} transitions, fewer than replay.min_size = {}: with no actors the learner would wait forever", cfg.replay.min_size);
+    }
+    Ok(())
+}
+
 impl LaunchCmd {
     pub fn run(self) -> Result<()> {
         let (cfg, run, resumed) = match (&self.config, &self.resume) {
@@ -538,6 +562,7 @@ impl LaunchCmd {
                     tags.push(format!("seed{seed}"));
                 }
                 cfg.apply_overrides(&sets).context("--set / --seed")?;
+                check_inputs(&cfg)?;
                 let run = RunDir::create(&cfg, &tags)?;
                 (cfg, run, None)
             }

@@ -273,12 +273,6 @@ impl SweepCmd {
         let dir = self.out.clone().unwrap_or_else(|| Path::new("sweeps").join(&spec.name));
         let runs_dir = dir.join("runs");
         let cells = cells(&spec, &runs_dir)?;
-        if !self.dry_run {
-            for sub in [&dir, &runs_dir, &dir.join("configs"), &dir.join("logs")] {
-                std::fs::create_dir_all(sub).with_context(|| format!("create {}", sub.display()))?;
-            }
-            std::fs::write(dir.join("spec.toml"), &text)?;
-        }
         let threads = cells.iter().map(|c| c.config.learner.threads).max().unwrap_or(1).max(1);
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
         let jobs = self.jobs.unwrap_or((cores / threads).max(1)).max(1);
@@ -286,6 +280,8 @@ impl SweepCmd {
         let total = cells.len();
         let mut rows: Vec<Row> = Vec::new();
         let mut queue = Vec::new();
+        // Stale cells, whose kept curves go once the sweep starts.
+        let mut rerun = Vec::new();
         let earlier = recorded(&dir);
         for (i, c) in cells.iter().enumerate() {
             let record = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed)).filter(|r| r.overrides == overrides(&spec, c));
@@ -295,9 +291,7 @@ impl SweepCmd {
                 // Its base config changed since it ran: neither its result nor
                 // its checkpoints hold for the config it has now, nor its curve.
                 say!("[{}/{total}] {}: its config changed since it ran ({}); runs again", i + 1, c.name, keys.join(", "));
-                if !self.dry_run {
-                    let _ = std::fs::remove_dir_all(kept::dir_of(&dir, &c.name));
-                }
+                rerun.push(i);
                 queue.push((i, State::Fresh));
                 continue;
             }
@@ -315,6 +309,25 @@ impl SweepCmd {
                     rows.push(Row { index: i, cell: c.clone(), figures: r.figures.clone() });
                 }
                 (st, _) => queue.push((i, st)),
+            }
+        }
+        // A cell that would start needs its inputs now, not after the cells
+        // before it have run.
+        let missing: Vec<String> = queue
+            .iter()
+            .filter(|(_, st)| *st == State::Fresh)
+            .filter_map(|(i, _)| crate::launch::check_inputs(&cells[*i].config).err().map(|e| format!("cell {}: {e:#}", cells[*i].name)))
+            .collect();
+        if !missing.is_empty() {
+            bail!("nothing started:\n  {}", missing.join("\n  "));
+        }
+        if !self.dry_run {
+            for sub in [&dir, &runs_dir, &dir.join("configs"), &dir.join("logs")] {
+                std::fs::create_dir_all(sub).with_context(|| format!("create {}", sub.display()))?;
+            }
+            std::fs::write(dir.join("spec.toml"), &text)?;
+            for &i in &rerun {
+                let _ = std::fs::remove_dir_all(kept::dir_of(&dir, &cells[i].name));
             }
         }
         if self.dry_run {

@@ -20,6 +20,20 @@ fn two_launches_at_once_with_free_ports_do_not_collide() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("learner.batch_sise") && err.contains("batch_size"), "{err}");
     assert!(run_dirs(&dir, "twin").is_empty(), "a refused launch made a run directory");
+    // So is an offline run whose dataset is not there, naming the key and how to make one.
+    let offline = ["--set", "env.actors=0", "--set", "learner.algo=\"td3-bc\"", "--set", "learner.max_updates=10", "--set", "replay.dataset=\"no-such.tclr\""];
+    let out = Command::new(TCL).args([&["launch", cfg.to_str().unwrap(), "--quiet"][..], &offline].concat()).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("replay.dataset = \"no-such.tclr\"") && err.contains("tcl collect"), "{err}");
+    assert!(run_dirs(&dir, "twin").is_empty(), "a launch without its dataset made a run directory");
+    // Or whose dataset is not one.
+    let bad = dir.join("bad.tclr");
+    std::fs::write(&bad, b"not a dataset").unwrap();
+    let set = format!("replay.dataset={:?}", bad.display().to_string());
+    let out = Command::new(TCL).args([&["launch", cfg.to_str().unwrap(), "--quiet"][..], &offline[..6], &["--set", &set]].concat()).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("replay.dataset") && err.contains("truncated"), "{err}");
+    assert!(run_dirs(&dir, "twin").is_empty(), "a launch with a corrupt dataset made a run directory");
     // The same config, seed and overrides twice in the same second.
     let c = cfg.to_str().unwrap();
     let mut a = launch(&[c, "--seed", "5", "--set", "learner.hidden=24"]);
@@ -463,6 +477,14 @@ fn a_sweep_runs_its_grid_writes_results_and_skips_finished_runs() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("learner.algo") && err.contains("td3-tcl"), "{err}");
     assert!(!out_dir.exists(), "a refused sweep made its directory");
+    // So is one whose offline cells lack their dataset: each such cell is named.
+    let p = dir.join("offline.toml");
+    let sets = r#"set = ["env.actors=0", "learner.max_updates=10", "replay.dataset=\"no-such.tclr\""]"#;
+    std::fs::write(&p, format!("name = \"grid\"\nalgos = [\"td3-bc\", \"sac-bc\"]\nseeds = [3]\n{sets}\n[configs]\npendulum-p = \"{}\"\n", cfg.display())).unwrap();
+    let out = sweep(&p);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("pendulum-p-td3-bc-seed3") && err.contains("pendulum-p-sac-bc-seed3") && err.contains("replay.dataset"), "{err}");
+    assert!(!out_dir.exists(), "a sweep refused for a missing dataset made its directory");
     // Two cells side by side.
     let spec = spec("\"td3-tcl\", \"td3\"");
     let out = sweep(&spec);

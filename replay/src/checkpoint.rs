@@ -34,8 +34,8 @@ const FORMAT: u32 = 3;
 /// Why a checkpoint could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
-    #[error("checkpoint {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("checkpoint {path}: {err}")]
+    Io { path: PathBuf, err: std::io::Error },
     #[error("checkpoint {path} is not a replay checkpoint (bad magic)")]
     Magic { path: PathBuf },
     #[error("checkpoint {path} is truncated: {what}")]
@@ -93,7 +93,7 @@ impl<W: Write> Write for CrcWriter<W> {
 
 /// Writes `store` (+ limiter, rng) to `path` atomically.
 pub fn save(path: &Path, store: &SequenceStore, limiter: LimiterState, rng: [u64; 4], note: &str) -> Result<(), CheckpointError> {
-    let io = |source| CheckpointError::Io { path: path.to_owned(), source };
+    let io = |err| CheckpointError::Io { path: path.to_owned(), err };
     // Unique to this call: an export and a checkpoint of one path never
     // share a temporary.
     let tmp = proto::durable::temp_path(path);
@@ -165,7 +165,7 @@ pub fn previous_of(path: &Path) -> PathBuf {
 /// the previous generation costs no copy).
 pub fn save_keeping_previous(path: &Path, store: &SequenceStore, limiter: LimiterState, rng: [u64; 4], note: &str) -> Result<(), CheckpointError> {
     if path.exists() {
-        let io = |source| CheckpointError::Io { path: path.to_owned(), source };
+        let io = |err| CheckpointError::Io { path: path.to_owned(), err };
         let prev = previous_of(path);
         let tmp = proto::durable::temp_path(&prev);
         std::fs::hard_link(path, &tmp).map_err(io)?;
@@ -203,7 +203,7 @@ const MAX_STATE_DIM: usize = 2 * 65536;
 /// `capacity`; without one, exactly those stored (a file's claimed capacity
 /// is not allocated on its word; it is in [`Restored::capacity`]).
 pub fn load(path: &Path, dims: Option<Dims>, capacity: Option<usize>) -> Result<Restored, CheckpointError> {
-    let io = |source| CheckpointError::Io { path: path.to_owned(), source };
+    let io = |err| CheckpointError::Io { path: path.to_owned(), err };
     let bytes = {
         let mut f = BufReader::new(std::fs::File::open(path).map_err(io)?);
         let mut v = Vec::new();

@@ -36,8 +36,8 @@ const METADATA_FILE: &str = "metadata.json";
 
 #[derive(Debug, thiserror::Error)]
 pub enum MinariError {
-    #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {err}")]
+    Io { path: PathBuf, err: std::io::Error },
     #[error("{path}: HDF5 {what}: {msg}")]
     Hdf5 { path: PathBuf, what: String, msg: String },
     #[error("{path}: {what}")]
@@ -84,7 +84,7 @@ fn h5err(path: &Path, what: impl Into<String>) -> impl FnOnce(hdf5::Error) -> Mi
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> MinariError {
     let path = path.to_owned();
-    move |source| MinariError::Io { path, source }
+    move |err| MinariError::Io { path, err }
 }
 
 /// A float as Python's `json` writes it (`Infinity` for an unbounded side).

@@ -61,6 +61,8 @@ pub enum ServerError {
     Minari(#[from] crate::minari::MinariError),
     #[error("replay.capacity = {capacity} transitions of {per} bytes needs {need_gib:.1} GiB, but only {avail_gib:.1} GiB of memory is available: lower replay.capacity")]
     Memory { capacity: usize, per: usize, need_gib: f64, avail_gib: f64 },
+    #[error("replay.dataset = {path:?}: {why}")]
+    Dataset { path: PathBuf, why: String },
     #[error("{path}: {have} transitions, fewer than replay.min_size = {min_size}: with no actors to add more the learner would wait forever (lower replay.min_size or use a larger dataset)")]
     DatasetTooSmall { path: PathBuf, have: usize, min_size: usize },
 }
@@ -93,10 +95,11 @@ impl ServerOptions {
 /// The transitions of an offline dataset: a Minari dataset directory or a
 /// `tclr` file (the checkpoint format), the newest `capacity` of them.
 pub fn load_dataset(path: &std::path::Path, dims: Dims, capacity: usize) -> Result<SequenceStore, ServerError> {
+    let why = |e: &dyn std::fmt::Display| ServerError::Dataset { path: path.to_owned(), why: e.to_string() };
     Ok(if crate::minari::is_minari_dir(path) {
-        crate::minari::import(path, dims, capacity)?.0
+        crate::minari::import(path, dims, capacity).map_err(|e| why(&e))?.0
     } else {
-        checkpoint::load(path, Some(dims), Some(capacity))?.store
+        checkpoint::load(path, Some(dims), Some(capacity)).map_err(|e| why(&e))?.store
     })
 }
 

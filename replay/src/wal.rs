@@ -49,8 +49,8 @@ fn suffixed(p: &Path, suffix: &str) -> PathBuf {
 
 #[derive(Debug, thiserror::Error)]
 pub enum WalError {
-    #[error("insert log {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    #[error("insert log {path}: {err}")]
+    Io { path: PathBuf, err: std::io::Error },
     #[error("insert log {path}, record at byte {offset}: transitions of obs {obs} + action {act} floats, this replay stores obs {want_obs} + action {want_act}: the log belongs to another task (move it away to start without it)")]
     Dims { path: PathBuf, offset: u64, obs: usize, act: usize, want_obs: usize, want_act: usize },
 }
@@ -133,7 +133,7 @@ fn decode(body: &[u8]) -> Option<Record> {
 /// offsets), in order; returns the bytes after the last intact record.
 /// Nothing is allocated from a length before it is bounded.
 fn each_record(path: &Path, max_body: usize, mut each: impl FnMut(u64, Record) -> Result<(), WalError>) -> Result<u64, WalError> {
-    let io = |source| WalError::Io { path: path.to_owned(), source };
+    let io = |err| WalError::Io { path: path.to_owned(), err };
     let file = match std::fs::File::open(path) {
         Ok(f) => f,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
@@ -235,7 +235,7 @@ impl Wal {
     /// Starts a new generation at `path`: the current log becomes the
     /// previous one, the new one begins with `marks`, fsynced.
     pub fn start(path: &Path, marks: &[Mark], every: Duration) -> Result<Wal, WalError> {
-        let io = |source| WalError::Io { path: path.to_owned(), source };
+        let io = |err| WalError::Io { path: path.to_owned(), err };
         if path.exists() {
             std::fs::rename(path, previous_of(path)).map_err(io)?;
         }
@@ -259,7 +259,7 @@ impl Wal {
         if !path.exists() {
             return Wal::start(path, marks, every);
         }
-        let io = |source| WalError::Io { path: path.to_owned(), source };
+        let io = |err| WalError::Io { path: path.to_owned(), err };
         let file = std::fs::OpenOptions::new().append(true).open(path).map_err(io)?;
         let bytes = file.metadata().map_err(io)?.len();
         Ok(Wal::on(path, file, marks, every, bytes))
