@@ -22,7 +22,7 @@ pub fn is_permanent(e: &anyhow::Error) -> bool {
             || c.downcast_ref::<TransportError>().is_some_and(role_taken)
             || c.downcast_ref::<learner::LearnerError>().is_some_and(|l| matches!(l, learner::LearnerError::Transport(t) if role_taken(t)))
             || c.downcast_ref::<ServerError>().is_some_and(|s| match s {
-                ServerError::DatasetTooSmall { .. } => true,
+                ServerError::DatasetTooSmall { .. } | ServerError::Dataset { .. } => true,
                 ServerError::Transport(t) => role_taken(t),
                 _ => false,
             })

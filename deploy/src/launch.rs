@@ -530,9 +530,12 @@ pub fn check_inputs(cfg: &Config) -> Result<()> {
     }
     let path = std::path::Path::new(dataset);
     if !path.exists() {
-        let cwd = std::env::current_dir().map(|d| d.display().to_string()).unwrap_or_default();
+        let from = match std::env::current_dir() {
+            Ok(cwd) if path.is_relative() => format!(" (from {})", cwd.display()),
+            _ => String::new(),
+        };
         bail!(
-            "replay.dataset = {dataset:?}: no such file or directory (relative paths are from {cwd}); make it with `tcl collect RUN_DIR --steps N --out {dataset}` or `tcl replay export`"
+            "replay.dataset = {dataset:?}: no such file or directory{from}; make one with `tcl collect RUN_DIR --steps N --out {dataset}` or `tcl replay export`, or name a Minari dataset directory"
         );
     }
     let plan = crate::plan::of(cfg.clone())?;

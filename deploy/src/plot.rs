@@ -359,7 +359,7 @@ mod tests {
         let old = run("pendulum-p-td3-seed1-20261220-000000", again_cell, 1, true);
         let rerun = run("pendulum-p-td3-seed1-20261221-000000", again_cell, 1, false);
         // A finished run of a cell the spec no longer has.
-        run("pendulum-p-td3-seed2-20261221-000000", "pendulum-p-td3-seed2", 2, true);
+        let dropped = run("pendulum-p-td3-seed2-20261221-000000", "pendulum-p-td3-seed2", 2, true);
         assert_eq!(expand(std::slice::from_ref(&dir)), vec![done.clone()], "each cell of the spec: its newest run, if finished");
         assert_eq!(expand(std::slice::from_ref(&old)), vec![old.clone()], "a run named itself is drawn");
         // Kept copies: a finished cell is drawn once, from its copy; a
@@ -367,11 +367,15 @@ mod tests {
         // without runs/ draws the copies.
         crate::kept::keep(&dir, done_cell, &done).unwrap();
         crate::kept::keep(&dir, again_cell, &rerun).unwrap();
+        crate::kept::keep(&dir, "pendulum-p-td3-seed2", &dropped).unwrap();
         let kept_done = crate::kept::dir_of(&dir, done_cell);
         assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done.clone()]);
         std::fs::remove_dir_all(dir.join("runs")).unwrap();
         assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done.clone()]);
-        assert_eq!(groups(&[kept_done], false).unwrap()[0].curves, vec![vec![(100.0, -900.0), (200.0, -500.0)]]);
+        assert_eq!(groups(&[kept_done.clone()], false).unwrap()[0].curves, vec![vec![(100.0, -900.0), (200.0, -500.0)]]);
+        // A spec that does not parse: every finished copy is drawn.
+        std::fs::write(dir.join("spec.toml"), "algos = 3").unwrap();
+        assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done, crate::kept::dir_of(&dir, "pendulum-p-td3-seed2")]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -56,7 +56,8 @@ pub struct SweepCmd {
     /// The sweep directory (default: sweeps/<name>).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Say what each cell would do (skip, resume, start, rerun) and start nothing.
+    /// Say what each cell would do (skip, resume, start, rerun) and start
+    /// nothing; like the sweep, refuse with the cells whose inputs are missing.
     #[arg(long)]
     pub dry_run: bool,
 }

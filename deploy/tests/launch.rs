@@ -264,8 +264,8 @@ fn launch_trains_stops_on_sigint_and_resumes() {
         assert!(out.status.success(), "offline run from {} failed: {}", dataset.display(), String::from_utf8_lossy(&out.stderr));
         assert!(stdout.contains("eval: return") && stdout.contains("60 updates"), "{stdout}");
     }
-    // A dataset smaller than replay.min_size is an error, not a learner
-    // that waits forever.
+    // A dataset smaller than replay.min_size is refused before anything
+    // starts, not a learner that waits forever.
     let small = std::fs::read_to_string(dir.join("offline0.toml")).unwrap().replace("min_size = 100\n", "min_size = 100000\n").replace("name = \"offline0\"", "name = \"too-small\"");
     let small = merge_sections(&small);
     let path = dir.join("too-small.toml");
@@ -274,8 +274,8 @@ fn launch_trains_stops_on_sigint_and_resumes() {
     let out = Command::new(TCL).args(["launch", path.to_str().unwrap(), "--quiet"]).output().unwrap();
     let all = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     assert!(!out.status.success(), "{all}");
-    let logs = std::fs::read_dir(run_dirs(&dir, "too-small")[0].join("logs")).unwrap().flatten().map(|e| std::fs::read_to_string(e.path()).unwrap_or_default()).collect::<String>();
-    assert!(format!("{all}{logs}").contains("fewer than replay.min_size = 100000"), "{all}\n{logs}");
+    assert!(all.contains("fewer than replay.min_size = 100000"), "{all}");
+    assert!(run_dirs(&dir, "too-small").is_empty(), "a refused launch made a run directory");
     assert!(start.elapsed() < std::time::Duration::from_secs(60), "took {:?}", start.elapsed());
 }
 
@@ -527,6 +527,16 @@ fn a_sweep_runs_its_grid_writes_results_and_skips_finished_runs() {
     let out = Command::new(TCL).args(["plot", out_dir.to_str().unwrap(), "--out", svg.to_str().unwrap()]).output().unwrap();
     assert!(out.status.success(), "plot without runs failed: {}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(std::fs::read_to_string(&svg).unwrap(), text, "the kept curves draw the same figure");
+    // The base config changes (both cells would run again) to one whose
+    // dataset is not there: refused, with the results and curves kept.
+    let base = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, base.replace("[replay]\n", "[replay]\ndataset = \"no-such.tclr\"\n")).unwrap();
+    let (csv_before, kept_before) = (std::fs::read(out_dir.join("results.csv")).unwrap(), std::fs::read(out_dir.join("curves/pendulum-p-td3-seed3/eval.csv")).unwrap());
+    let out = sweep(&spec);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("nothing started") && err.contains("no-such.tclr"), "{err}");
+    assert_eq!(std::fs::read(out_dir.join("results.csv")).unwrap(), csv_before, "a refused sweep changed results.csv");
+    assert_eq!(std::fs::read(out_dir.join("curves/pendulum-p-td3-seed3/eval.csv")).unwrap(), kept_before, "a refused sweep lost a kept curve");
 }
 
 #[test]

@@ -98,6 +98,8 @@ pub fn load_dataset(path: &std::path::Path, dims: Dims, capacity: usize) -> Resu
     let why = |e: &dyn std::fmt::Display| ServerError::Dataset { path: path.to_owned(), why: e.to_string() };
     Ok(if crate::minari::is_minari_dir(path) {
         crate::minari::import(path, dims, capacity).map_err(|e| why(&e))?.0
+    } else if path.is_dir() {
+        return Err(why(&"a directory, but not a Minari dataset (it has no data/metadata.json)"));
     } else {
         checkpoint::load(path, Some(dims), Some(capacity)).map_err(|e| why(&e))?.store
     })
