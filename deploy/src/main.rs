@@ -33,6 +33,7 @@ mod cmd_replay;
 mod driver;
 mod eval;
 mod exit;
+mod figure;
 mod hosts;
 mod launch;
 mod metadata;

@@ -8,7 +8,6 @@
 
 use anyhow::{bail, Context, Result};
 use plotters::prelude::*;
-use plotters::style::{register_font, FontStyle};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -202,14 +201,8 @@ pub fn mean_std(curves: &[Vec<(f64, f64)>], points: usize) -> Vec<(f64, f64, f64
 /// A curve to draw: its group's label, how many runs it averages, and its (x, mean, std) points.
 type Series = (String, usize, Vec<(f64, f64, f64)>);
 
-pub fn load_font() -> Result<()> {
-    // DejaVu Sans ships inside the binary (the `dejavu` crate): no system font needed.
-    register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular()).map_err(|_| anyhow::anyhow!("the embedded DejaVu Sans font does not load"))
-}
-
 /// Draws the curves of `runs` into `out` (SVG when it ends in `.svg`).
 pub fn plot(runs: &[PathBuf], out: &Path, train: bool) -> Result<()> {
-    load_font()?;
     let groups = groups(runs, train)?;
     if groups.is_empty() {
         bail!("no data points in {} yet", if train { "metrics.csv" } else { "eval.csv" });
@@ -218,18 +211,10 @@ pub fn plot(runs: &[PathBuf], out: &Path, train: bool) -> Result<()> {
     tasks.sort();
     tasks.dedup();
     let size = (900 * tasks.len().min(2) as u32, 560 * tasks.len().div_ceil(2) as u32);
-    if out.extension().is_some_and(|e| e == "svg") {
-        draw(SVGBackend::new(out, size).into_drawing_area(), &tasks, &groups, train)?;
-    } else {
-        draw(BitMapBackend::new(out, size).into_drawing_area(), &tasks, &groups, train)?;
-    }
-    Ok(())
+    crate::figure::save(out, size, |root| draw(root, &tasks, &groups, train))
 }
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, plotters::coord::Shift>, tasks: &[String], groups: &[Group], train: bool) -> Result<()>
-where
-    DB::ErrorType: 'static,
-{
+fn draw(root: &crate::figure::Area<'_>, tasks: &[String], groups: &[Group], train: bool) -> Result<()> {
     root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
     let panels = root.split_evenly((tasks.len().div_ceil(2), tasks.len().min(2)));
     for (task, area) in tasks.iter().zip(panels.iter()) {

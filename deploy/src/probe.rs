@@ -152,28 +152,27 @@ impl ProbeCmd {
 /// one row of panels per run, with the identity line.
 fn plot_predictions(probes: &[RunProbe], components: usize, out: &std::path::Path) -> Result<()> {
     use plotters::prelude::*;
-    crate::plot::load_font()?;
     let cols = probes.iter().map(|p| p.fields.len()).max().unwrap_or(1).min(components.max(1));
-    let root = BitMapBackend::new(out, (260 * cols as u32, 260 * probes.len() as u32)).into_drawing_area();
-    root.fill(&WHITE)?;
-    for (probe, panels) in probes.iter().zip(root.split_evenly((probes.len(), cols)).chunks(cols)) {
-        let dim = probe.fields.len();
-        for (c, area) in panels.iter().enumerate().take(dim) {
-            let pts: Vec<(f32, f32)> = probe.truth.chunks(dim).zip(probe.memory.predicted.chunks(dim)).map(|(t, y)| (t[c], y[c])).collect();
-            let lo = pts.iter().map(|p| p.0.min(p.1)).fold(f32::MAX, f32::min);
-            let hi = pts.iter().map(|p| p.0.max(p.1)).fold(f32::MIN, f32::max);
-            let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 1.0, lo + 1.0) };
-            let mut chart = ChartBuilder::on(area)
-                .caption(format!("{} {}: R² {:.3}", probe.algo, probe.fields[c], probe.memory.r2[c]), ("sans-serif", 13))
-                .margin(6)
-                .x_label_area_size(22)
-                .y_label_area_size(34)
-                .build_cartesian_2d(lo..hi, lo..hi)?;
-            chart.configure_mesh().max_light_lines(2).x_desc("true").y_desc("predicted").label_style(("sans-serif", 10)).draw()?;
-            chart.draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y), 1, BLUE.mix(0.3).filled())))?;
-            chart.draw_series(LineSeries::new([(lo, lo), (hi, hi)], BLACK.stroke_width(1)))?;
+    crate::figure::save(out, (260 * cols as u32, 260 * probes.len() as u32), |root| {
+        root.fill(&WHITE)?;
+        for (probe, panels) in probes.iter().zip(root.split_evenly((probes.len(), cols)).chunks(cols)) {
+            let dim = probe.fields.len();
+            for (c, area) in panels.iter().enumerate().take(dim) {
+                let pts: Vec<(f32, f32)> = probe.truth.chunks(dim).zip(probe.memory.predicted.chunks(dim)).map(|(t, y)| (t[c], y[c])).collect();
+                let lo = pts.iter().map(|p| p.0.min(p.1)).fold(f32::MAX, f32::min);
+                let hi = pts.iter().map(|p| p.0.max(p.1)).fold(f32::MIN, f32::max);
+                let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 1.0, lo + 1.0) };
+                let mut chart = ChartBuilder::on(area)
+                    .caption(format!("{} {}: R² {:.3}", probe.algo, probe.fields[c], probe.memory.r2[c]), ("sans-serif", 13))
+                    .margin(6)
+                    .x_label_area_size(22)
+                    .y_label_area_size(34)
+                    .build_cartesian_2d(lo..hi, lo..hi)?;
+                chart.configure_mesh().max_light_lines(2).x_desc("true").y_desc("predicted").label_style(("sans-serif", 10)).draw()?;
+                chart.draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y), 1, BLUE.mix(0.3).filled())))?;
+                chart.draw_series(LineSeries::new([(lo, lo), (hi, hi)], BLACK.stroke_width(1)))?;
+            }
         }
-    }
-    root.present().with_context(|| format!("write {}", out.display()))?;
-    Ok(())
+        Ok(())
+    })
 }
