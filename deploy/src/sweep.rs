@@ -98,14 +98,15 @@ fn cell_name(task: &str, algo: &str, variant: &str, seed: u64) -> String {
 }
 
 impl Spec {
-    /// The names of its cells, without reading their configs.
+    /// The names of its cells in the order `cells` gives them, without
+    /// reading their configs.
     pub fn cell_names(&self) -> Vec<String> {
         let variants: Vec<&str> = if self.variants.is_empty() { vec![""] } else { self.variants.keys().map(String::as_str).collect() };
         let mut out = Vec::new();
-        for task in self.configs.keys() {
-            for algo in &self.algos {
-                for variant in &variants {
-                    out.extend(self.seeds.iter().map(|&seed| cell_name(task, algo, variant, seed)));
+        for &seed in &self.seeds {
+            for task in self.configs.keys() {
+                for algo in &self.algos {
+                    out.extend(variants.iter().map(|variant| cell_name(task, algo, variant, seed)));
                 }
             }
         }
@@ -159,6 +160,9 @@ pub fn cells(spec: &Spec, runs_dir: &Path) -> Result<Vec<Cell>> {
             }
         }
     }
+    // Seed by seed: every task, algorithm and variant gets its first seed
+    // before any gets its second, so a sweep stopped early has compared them.
+    out.sort_by_key(|c| spec.seeds.iter().position(|&s| s == c.seed));
     Ok(out)
 }
 
@@ -468,6 +472,14 @@ mod tests {
         assert_eq!(delays, [("td3".to_string(), 2), ("sac".to_string(), 1)]);
         let e = format!("{:#}", cells_err(&spec(&["td3-lstm"])));
         assert!(e.contains("td3-lstm") && e.contains("td3-lstm.toml"), "{e}");
+        // Cells come seed by seed; their names without configs are the same.
+        let mut grid = spec(&["td3", "sac"]);
+        grid.seeds = vec![4, 1];
+        grid.variants = [("a=1".to_string(), vec![]), ("b".to_string(), vec![])].into();
+        let names: Vec<String> = super::cells(&grid, Path::new("runs")).unwrap().into_iter().map(|c| c.name).collect();
+        let want = ["td3-a_1-seed4", "td3-b-seed4", "sac-a_1-seed4", "sac-b-seed4", "td3-a_1-seed1", "td3-b-seed1", "sac-a_1-seed1", "sac-b-seed1"];
+        assert_eq!(names, want.map(|n| format!("pendulum-p-{n}")));
+        assert_eq!(grid.cell_names(), names);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
