@@ -19,8 +19,8 @@ fn load_font() -> Result<()> {
     register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular()).map_err(|_| anyhow::anyhow!("the embedded DejaVu Sans font does not load"))
 }
 
-/// Draws a `size` figure with `draw` into `out`: SVG where its name ends
-/// in `.svg`, else PNG.
+/// Draws a `size` figure with `draw` into `out`: SVG or PNG, by its
+/// extension.
 pub fn save(out: &Path, size: (u32, u32), draw: impl FnOnce(&Area<'_>) -> Result<()>) -> Result<()> {
     load_font()?;
     let mut svg = String::new();
@@ -29,7 +29,12 @@ pub fn save(out: &Path, size: (u32, u32), draw: impl FnOnce(&Area<'_>) -> Result
         draw(&root)?;
         root.present().context("finish the SVG")?;
     }
-    let bytes = if out.extension().is_some_and(|e| e.eq_ignore_ascii_case("svg")) { svg.into_bytes() } else { png_of(&svg, size)? };
+    let ext = out.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let bytes = match ext.as_deref() {
+        Some("svg") => svg.into_bytes(),
+        Some("png") => png_of(&svg, size)?,
+        _ => anyhow::bail!("{}: a figure is written as .png or .svg", out.display()),
+    };
     std::fs::write(out, bytes).with_context(|| format!("write {}", out.display()))
 }
 
@@ -73,22 +78,22 @@ mod tests {
 
     #[test]
     fn png_text_keeps_each_glyphs_side_bearings() {
-        // "cl" drawn with its side bearings leaves a blank column between
-        // the two glyphs; without them "l" overlaps "c" (reads as "d").
+        // DejaVu Sans's "l" has a left side bearing of 193/2048 em, ~2.1 px
+        // here: drawn at x = 10, its ink starts at column 12, not at 10 (as
+        // plotters' bitmap text drew it, so that "cl" read as "d").
         let dir = std::env::temp_dir().join(format!("tcl-figure-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let out = dir.join("cl.png");
-        save(&out, (60, 40), |root| {
+        let l = |root: &Area<'_>| -> Result<()> {
             root.fill(&WHITE)?;
-            root.draw(&Text::new("cl", (10, 10), ("sans-serif", 28)))?;
+            root.draw(&Text::new("l", (10, 10), ("sans-serif", 28)))?;
             Ok(())
-        })
-        .unwrap();
-        let cols = inked_columns(&std::fs::read(&out).unwrap());
-        let gaps = cols.windows(2).filter(|w| w[1] > w[0] + 1).count();
-        assert!(!cols.is_empty() && gaps >= 1, "no gap between c and l: inked columns {cols:?}");
-        save(&dir.join("cl.svg"), (60, 40), |root| Ok(root.draw(&Text::new("cl", (10, 10), ("sans-serif", 28)))?)).unwrap();
-        assert!(std::fs::read_to_string(dir.join("cl.svg")).unwrap().lines().any(|l| l.trim() == "cl"), "the SVG keeps its text as text");
+        };
+        save(&dir.join("l.png"), (40, 40), l).unwrap();
+        let cols = inked_columns(&std::fs::read(dir.join("l.png")).unwrap());
+        assert!(cols.first().is_some_and(|&c| (11..=13).contains(&c)), "inked columns {cols:?}");
+        save(&dir.join("l.svg"), (40, 40), l).unwrap();
+        assert!(std::fs::read_to_string(dir.join("l.svg")).unwrap().lines().any(|t| t.trim() == "l"), "the SVG keeps its text as text");
+        assert!(format!("{:#}", save(&dir.join("l.jpg"), (40, 40), l).unwrap_err()).contains(".png or .svg"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
