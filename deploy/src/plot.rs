@@ -357,7 +357,7 @@ mod tests {
         assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done.clone()]);
         std::fs::remove_dir_all(dir.join("runs")).unwrap();
         assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done.clone()]);
-        assert_eq!(groups(&[kept_done.clone()], false).unwrap()[0].curves, vec![vec![(100.0, -900.0), (200.0, -500.0)]]);
+        assert_eq!(groups(std::slice::from_ref(&kept_done), false).unwrap()[0].curves, vec![vec![(100.0, -900.0), (200.0, -500.0)]]);
         // A spec that does not parse: every finished copy is drawn.
         std::fs::write(dir.join("spec.toml"), "algos = 3").unwrap();
         assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done, crate::kept::dir_of(&dir, "pendulum-p-td3-seed2")]);
