@@ -14,6 +14,8 @@
 //!   `PLUGIN.md`), its protocol and watchdog.
 //! - [`acting`]: the acting loop of an actor process (its metrics:
 //!   `proto::metrics::ActorMetrics`).
+//! - [`snapshot_eval`]: an offline run's evaluator, which evaluates the
+//!   learner's snapshots every so many updates.
 //! - [`policy`]: the random policy and the privileged heuristic
 //!   controllers (a port of Gymnasium's lander heuristic).
 //! - [`rollout`]: rolling out one episode and writing it as CSV; parsing
@@ -34,6 +36,7 @@ pub mod policy;
 pub mod python;
 pub mod rng;
 pub mod rollout;
+pub mod snapshot_eval;
 
 pub use env::{Env, EnvError, EnvOptions, Info, Reset, Step, TaskOption};
 pub use proto::spec::{EnvSpec, ObsField};

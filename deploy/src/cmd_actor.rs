@@ -34,6 +34,13 @@ pub struct ActorCmd {
     /// Run evaluation episodes every actor.eval_every env steps (of the whole run).
     #[arg(long)]
     eval: bool,
+    /// Only evaluate (an offline run's evaluator): every actor.eval_every
+    /// learner updates and at learner.max_updates (then it exits), the
+    /// newest snapshot's actor.eval_episodes episodes;
+    /// no transitions are sent (the launcher passes --actor 0; --max-steps
+    /// and --start-steps do not apply).
+    #[arg(long, conflicts_with_all = ["eval", "env"])]
+    evaluate_only: bool,
     /// Seed stream of this process (0 = the run's seed as it is; the
     /// launcher gives a restarted or resumed actor another, so that it does
     /// not repeat an earlier process's episodes and noise).
@@ -49,11 +56,41 @@ pub struct ActorCmd {
 }
 
 impl ActorCmd {
+    /// `--evaluate-only`: [`actor::snapshot_eval::run`] until stopped.
+    fn evaluate_snapshots(&self, plan: &proto::plan::Plan, stop: &std::sync::atomic::AtomicBool) -> Result<()> {
+        let cfg = &plan.config;
+        anyhow::ensure!(cfg.actor.eval_every > 0, "--evaluate-only with actor.eval_every = 0: nothing to do");
+        let env_opts = actor::EnvOptions::from_config(&cfg.env);
+        let mut env = actor::make_env(cfg.env.task.name(), &env_opts)?;
+        tch::manual_seed(cfg.run.seed as i64);
+        let mut policy = TorchPolicy::new(cfg, &plan.spec, 1)?;
+        let t = Transport::open(&self.run_id, "evaluator", plan.sizing())?;
+        let mut params = t.params_subscriber(policy.param_len(), policy.layout_hash())?;
+        eprintln!("evaluator: {} episodes of {} every {} updates, policy of {} floats", cfg.actor.eval_episodes, cfg.env.task, cfg.actor.eval_every, policy.param_len());
+        let mut registry = proto::metrics::run_registry(&self.run_id);
+        let metrics = ActorMetrics::register(&mut registry);
+        serve::serve_metrics(registry, self.metrics_port.unwrap_or(plan.metrics_port(Process::Evaluator)))?;
+        let mut out = std::io::stdout();
+        let eval = Evaluator { env: &mut env, policy: &mut policy };
+        let schedule = actor::snapshot_eval::Schedule { every: cfg.actor.eval_every, last: cfg.learner.max_updates, episodes: cfg.actor.eval_episodes, seed: cfg.run.seed };
+        let n = actor::snapshot_eval::run(eval, &mut params, schedule, stop, |e| {
+            metrics.record(e);
+            let _ = writeln!(out, "{e}");
+            let _ = out.flush();
+        })
+        .context("evaluator")?;
+        eprintln!("evaluator: {n} evaluations");
+        Ok(())
+    }
+
     pub fn run(self) -> Result<()> {
         let plan = plan::load(&self.config)?;
         let cfg = &plan.config;
         let stop = serve::stop_flag();
         tch::set_num_threads(cfg.actor.threads as i32);
+        if self.evaluate_only {
+            return self.evaluate_snapshots(&plan, stop);
+        }
         let actors = plan.actors().max(1) as u64;
         let mut env_opts = actor::EnvOptions::from_config(&cfg.env);
         if cfg.actor.step_timeout_s > 0.0 {

@@ -57,7 +57,7 @@ impl Hosts {
     /// The command each host runs to join (`config` is the run's config.toml there).
     pub fn join_commands(cfg: &Config, run_id: &str, config: &str) -> Vec<String> {
         let ep = advertised(&cfg.remote.listen);
-        cfg.remote.host_list().iter().map(|h| format!("tcl join --config {config} --run-id {run_id} --host {} --connect {ep}", h.name)).collect()
+        cfg.remote.host_list().iter().map(|h| format!("tcl join --config {config} --run-id={run_id} --host {} --connect {ep}", h.name)).collect()
     }
 
     /// Publishes the control board when due, reads the hosts' boards, and

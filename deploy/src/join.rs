@@ -58,7 +58,7 @@ impl JoinCmd {
         let logs = self.logs.clone().unwrap_or_else(|| PathBuf::from(format!("join-{}-{host}", self.run_id)));
         std::fs::create_dir_all(&logs).map_err(|e| anyhow!("create {}: {e}", logs.display()))?;
         let config = self.config.to_string_lossy().into_owned();
-        let common = |sub: &str| vec![sub.to_string(), "--config".into(), config.clone(), "--run-id".into(), self.run_id.clone()];
+        let common = |sub: &str| vec![sub.to_string(), format!("--config={config}"), format!("--run-id={}", self.run_id)];
         let (tx, rx) = mpsc::channel::<(Process, String)>();
         let mut tunnel = Supervised::new(Process::Tunnel, [common("tunnel"), vec!["--connect".into(), self.connect.clone()]].concat());
         let t = Transport::open(&self.run_id, &format!("join-{host}"), plan.sizing())?;

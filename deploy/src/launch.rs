@@ -5,7 +5,7 @@
 //! on Ctrl-C / SIGTERM stops every child in order (actors, learner, replay)
 //! so checkpoints are written and no process or shared memory is left.
 
-use crate::progress::StatusBar;
+use crate::progress::{Budget, StatusBar};
 use crate::rundir::{Progress, RunDir};
 use crate::tensorboard::EventWriter;
 use crate::serve;
@@ -122,8 +122,11 @@ impl Status {
                 self.actor_version.insert(i, version);
             }
             (Process::Actor(i), Report::Done { steps }) => self.saw_steps(i, steps),
-            (Process::Actor(_), Report::Eval { version, mean, std, success, episodes, .. }) => {
-                let row = EvalRow(self.env_steps(self.base_steps), version as f64, mean, std, success, episodes as f64);
+            (Process::Actor(_) | Process::Evaluator, Report::Eval { steps, version, mean, std, success, episodes }) => {
+                // Online, at the run's env steps; an offline evaluator's
+                // `steps` are the learner updates of the snapshot.
+                let x = if role == Process::Evaluator { steps } else { self.env_steps(self.base_steps) };
+                let row = EvalRow(x, version as f64, mean, std, success, episodes as f64);
                 self.last_eval = Some((row.0, row.2, row.3, row.4));
                 on_eval(row)?;
             }
@@ -243,6 +246,8 @@ impl PortPlan {
 
 /// Seconds between two TensorBoard scalar records.
 const TB_EVERY: Duration = Duration::from_secs(2);
+/// How long a finished offline run waits for its evaluator's last evaluation.
+const EVALUATOR_GRACE: Duration = Duration::from_secs(300);
 
 /// Runs a whole training; returns the run directory.
 pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) -> Result<PathBuf> {
@@ -296,7 +301,8 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         let port = ports.pick(p)?;
         Ok(vec!["--metrics-port".into(), port.to_string()])
     };
-    let common = |sub: &str| vec![sub.to_string(), "--config".into(), config.clone(), "--run-id".into(), run_id.clone()];
+    let common = |sub: &str| vec![sub.to_string(), format!("--config={config}"), format!("--run-id={run_id}")];
+    let budget = Budget::of_config(&cfg);
     let mut procs = vec![
         Supervised::new(Process::Replay, [common("replay"), vec!["--checkpoint".into(), run.replay_checkpoint().to_string_lossy().into()], port_of(Process::Replay)?].concat()),
         Supervised::new(Process::Learner, [common("learner"), vec!["--checkpoint-dir".into(), ckpt.clone()], port_of(Process::Learner)?].concat()),
@@ -307,6 +313,11 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             a.push("--eval".into());
         }
         procs.push(Supervised::new(Process::Actor(i), a));
+    }
+    // An offline run has no actor to evaluate: an evaluator does, every
+    // actor.eval_every updates.
+    if budget == Budget::Updates && cfg.actor.eval_every > 0 {
+        procs.push(Supervised::new(Process::Evaluator, [common("actor"), vec!["--actor".into(), "0".into(), "--evaluate-only".into()], port_of(Process::Evaluator)?].concat()));
     }
     // Hardware actors (PLUGIN.md) take the ids after the native ones.
     for (k, cmd) in cfg.env.exec_actors.iter().enumerate() {
@@ -348,12 +359,12 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     }
     let new_files = resumed.is_none();
     let mut metrics_csv = csv_file(&run.metrics_csv(), "time_s,env_steps,episodes,mean_return,updates,updates_per_s,version,policy_lag", new_files)?;
-    let mut eval_csv = csv_file(&run.eval_csv(), "time_s,env_steps,version,mean_return,std_return,success,episodes", new_files)?;
+    let mut eval_csv = csv_file(&run.eval_csv(), &format!("time_s,{},version,mean_return,std_return,success,episodes", budget.column()), new_files)?;
     let start = Instant::now();
     let mut last_row = Instant::now();
     let tty = std::io::stderr().is_terminal() && !quiet;
     eprintln!("tcl launch: run {} (id {run_id}), {} actors + {} hardware + {} on other hosts, task {}", run.root.display(), cfg.env.actors, cfg.env.exec_actors.len(), cfg.remote.actors(), cfg.env.task);
-    let mut bar = StatusBar::new(cfg.actor.total_env_steps, base.env_steps, tty);
+    let mut bar = StatusBar::new(budget, budget.total(&cfg), if budget == Budget::Updates { base.updates } else { base.env_steps }, tty);
     let mut done_at: Option<Instant> = None;
     let mut readers = Vec::new();
     // A child that failed in a way no restart cures (crate::exit).
@@ -369,10 +380,10 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             if let Some(c) = p.child.as_mut() {
                 if let Some(st) = c.try_wait()? {
                     p.child = None;
-                    let done_role = matches!(p.role, Process::Actor(_)) || (p.role == Process::Learner && cfg.learner.max_updates > 0);
+                    let done_role = matches!(p.role, Process::Actor(_) | Process::Evaluator) || (p.role == Process::Learner && cfg.learner.max_updates > 0);
                     if st.success() && done_role {
                         p.finished = true;
-                    } else if st.code() == Some(crate::exit::PERMANENT) {
+                    } else if crate::exit::is_permanent_code(st.code()) {
                         let log = run.logs().join(format!("{}.log", p.role.name()));
                         fatal = Some(format!("{} failed and a restart cannot cure it: {} (log: {})", p.role.name(), last_error(&log), log.display()));
                         p.finished = true;
@@ -437,13 +448,15 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             status.lag(),
             status.last_eval.map(|e| format!("{:.1}", e.1)).unwrap_or_else(|| "-".into())
         );
-        bar.update(steps, &line);
+        bar.update(if budget == Budget::Updates { status.updates() } else { steps }, &line);
         let actors_done = cfg.all_actors() > 0 && procs.iter().filter(|p| matches!(p.role, Process::Actor(_))).all(|p| p.finished) && hosts.as_ref().is_none_or(|h| h.all_finished());
         let learner_done = procs.iter().any(|p| p.role == Process::Learner && p.finished);
+        // An offline run's evaluator evaluates the last snapshot, then exits.
+        let evaluated = procs.iter().filter(|p| p.role == Process::Evaluator).all(|p| p.finished);
         if (actors_done && cfg.actor.total_env_steps > 0) || learner_done {
             // Give the learner a moment to publish its last stats, then stop.
             let t = *done_at.get_or_insert_with(Instant::now);
-            if t.elapsed() > Duration::from_millis(500) {
+            if t.elapsed() > Duration::from_millis(500) && (evaluated || t.elapsed() > EVALUATOR_GRACE) {
                 break;
             }
         }
@@ -456,7 +469,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     if let Some(h) = hosts.as_mut() {
         h.stop(Duration::from_secs(30))?;
     }
-    for role_is in [|r: Process| matches!(r, Process::Actor(_)), |r: Process| r == Process::Learner, |r: Process| r == Process::Replay, |r: Process| r == Process::Tunnel] {
+    for role_is in [|r: Process| matches!(r, Process::Actor(_) | Process::Evaluator), |r: Process| r == Process::Learner, |r: Process| r == Process::Replay, |r: Process| r == Process::Tunnel] {
         for p in procs.iter_mut().filter(|p| role_is(p.role)) {
             stop_child(p, Duration::from_secs(20));
         }

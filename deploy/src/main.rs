@@ -22,6 +22,7 @@
 //!   `tcl join`, a host's actors for a run on another host.
 
 mod bench_learner;
+mod budget;
 mod bench_replay;
 mod bench_transport;
 mod cmd_actor;

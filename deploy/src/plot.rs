@@ -1,11 +1,13 @@
 //! `tcl plot RUN_DIR|SWEEP_DIR...`: learning curves (evaluation return
-//! against env steps) to PNG or SVG, one panel per task. Runs whose
+//! against env steps, an offline run's against learner updates) to PNG or
+//! SVG, one panel per task. Runs whose
 //! resolved configs agree but for the run section (name, seed, ids) and the
 //! metrics ports are one group, drawn as their mean with a ±1 std band
 //! across seeds (the paper's Fig. 4 style); each group's label is its
 //! algorithm and the keys in which it differs from the task's other groups
 //! of that algorithm.
 
+use crate::budget::Budget;
 use anyhow::{bail, Context, Result};
 use plotters::prelude::*;
 use std::collections::BTreeMap;
@@ -25,15 +27,16 @@ pub struct PlotCmd {
     train: bool,
 }
 
-/// (env_steps, return) points of one run.
-pub fn read_curve(run: &Path, train: bool) -> Result<Vec<(f64, f64)>> {
+/// (x, return) points of one run, x from column `x` (env_steps, or an
+/// offline run's updates).
+pub fn read_curve(run: &Path, train: bool, x: &str) -> Result<Vec<(f64, f64)>> {
     let (file, col) = if train { ("metrics.csv", "mean_return") } else { ("eval.csv", "mean_return") };
     let p = run.join(file);
     let text = std::fs::read_to_string(&p).with_context(|| format!("read {}", p.display()))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
-    let (Some(xi), Some(yi)) = (header.iter().position(|h| *h == "env_steps"), header.iter().position(|h| *h == col)) else {
-        bail!("{}: no env_steps / {col} columns", p.display());
+    let (Some(xi), Some(yi)) = (header.iter().position(|h| *h == x), header.iter().position(|h| *h == col)) else {
+        bail!("{}: no {x} / {col} columns", p.display());
     };
     let mut pts = Vec::new();
     for (n, l) in lines.enumerate() {
@@ -117,6 +120,8 @@ struct Group {
     algo: String,
     key: BTreeMap<String, String>,
     budget: u64,
+    /// What x counts (env steps; updates offline).
+    unit: Budget,
     curves: Vec<Vec<(f64, f64)>>,
 }
 
@@ -125,14 +130,15 @@ fn groups(runs: &[PathBuf], train: bool) -> Result<Vec<Group>> {
     let mut out: Vec<Group> = Vec::new();
     for r in runs {
         let cfg = crate::rundir::RunDir::open(r)?.load_config()?;
-        let c = read_curve(r, train)?;
+        let unit = Budget::of_config(&cfg);
+        let c = read_curve(r, train, unit.column())?;
         if c.is_empty() {
             continue;
         }
         let key = config_key(&cfg);
         match out.iter_mut().find(|g| g.key == key) {
             Some(g) => g.curves.push(c),
-            None => out.push(Group { task: cfg.env.task.to_string(), algo: cfg.learner.algo.to_string(), key, budget: cfg.actor.total_env_steps, curves: vec![c] }),
+            None => out.push(Group { task: cfg.env.task.to_string(), algo: cfg.learner.algo.to_string(), key, budget: unit.total(&cfg), unit, curves: vec![c] }),
         }
     }
     Ok(out)
@@ -230,6 +236,8 @@ fn draw(root: &crate::figure::Area<'_>, tasks: &[String], groups: &[Group], trai
             })
             .collect();
         let budget = gs.iter().map(|g| g.budget).max().unwrap_or(0);
+        // A panel mixing online and offline runs has two units on one axis.
+        let unit = if gs.iter().all(|g| g.unit == gs[0].unit) { gs[0].unit.unit() } else { "env steps or updates" };
         let x_max = series.iter().flat_map(|s| s.2.iter().map(|p| p.0)).fold(1.0f64, f64::max).max(budget as f64);
         let y_min = series.iter().flat_map(|s| s.2.iter().map(|p| p.1 - p.2)).fold(f64::MAX, f64::min);
         let y_max = series.iter().flat_map(|s| s.2.iter().map(|p| p.1 + p.2)).fold(f64::MIN, f64::max);
@@ -238,7 +246,7 @@ fn draw(root: &crate::figure::Area<'_>, tasks: &[String], groups: &[Group], trai
         let decimals = tick_decimals(y_max - y_min + 2.0 * pad);
         let what = if train { "training episode return" } else { "evaluation return" };
         let mut chart = ChartBuilder::on(area)
-            .caption(format!("{task}: {what}, {budget} env steps"), ("sans-serif", 20))
+            .caption(format!("{task}: {what}, {budget} {unit}"), ("sans-serif", 20))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
@@ -246,7 +254,7 @@ fn draw(root: &crate::figure::Area<'_>, tasks: &[String], groups: &[Group], trai
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         chart
             .configure_mesh()
-            .x_desc("env steps")
+            .x_desc(unit)
             .y_desc("return")
             .x_label_formatter(&|x| format!("{x:.0}"))
             .y_label_formatter(&|y| format!("{y:.*}", decimals, y = y))

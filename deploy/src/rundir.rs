@@ -73,6 +73,12 @@ pub fn unique_run_id(root: &Path) -> String {
     let random = h.finish() as u32;
     let stem: String = root.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default().chars().filter(|c| c.is_ascii_alphanumeric() || *c == '-').collect();
     let tail: String = stem.chars().rev().take(64 - 9).collect::<Vec<_>>().into_iter().rev().collect();
+    // Never a leading '-': the id goes on command lines, where it would
+    // read as a flag.
+    let tail = match tail.trim_start_matches('-') {
+        "" => "run",
+        t => t,
+    };
     format!("{tail}-{random:08x}")
 }
 
@@ -235,6 +241,23 @@ mod tests {
         let d = super::RunDir::create(&cfg, &tags).unwrap();
         assert!(d.root.exists());
         std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    #[test]
+    fn run_ids_are_unique_short_and_never_start_like_a_flag() {
+        // The 55-character tail of this name (filtered) starts at the '-'
+        // before "metrics": an id cut there read as a flag and every child
+        // of the launch exited on its command line.
+        let root = Path::new("runs/pendulum-p-td3-bc-learner.max_updates=100000-learner.threads=1-metrics.base_port=0-run.runs_dir=_tmp_diag_runs-20261221-074848");
+        let (a, b) = (super::unique_run_id(root), super::unique_run_id(root));
+        for id in [&a, &b] {
+            assert!(id.len() <= 64, "{id}");
+            assert!(id.starts_with(|c: char| c.is_ascii_alphanumeric()), "{id}");
+            assert!(id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-'), "{id}");
+            assert!(id.starts_with("metricsbaseport0-") && id.contains("20261221-074848"), "{id}");
+        }
+        assert_ne!(a, b, "two launches of one directory get two namespaces");
+        assert!(super::unique_run_id(Path::new("runs/---")).starts_with("run-"));
     }
 
     #[test]

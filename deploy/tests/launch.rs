@@ -254,7 +254,9 @@ fn launch_trains_stops_on_sigint_and_resumes() {
     for (k, dataset) in [&tclr, &minari].into_iter().enumerate() {
         let text = std::fs::read_to_string(&cfg).unwrap().replace("actors = 2", "actors = 0").replace("name = \"smoke\"", &format!("name = \"offline{k}\""))
             + &format!("\n[replay]\ndataset = \"{}\"\n", dataset.display());
-        let text = text.replace("[learner]\n", "[learner]\nalgo = \"td3-bc-tcl\"\nmax_updates = 60\n");
+        // 65 updates: snapshot_every (10) does not divide the last one, which
+        // the evaluator (every 25 updates) must still see.
+        let text = text.replace("[learner]\n", "[learner]\nalgo = \"td3-bc-tcl\"\nmax_updates = 65\n").replace("eval_every = 400\n", "eval_every = 25\n");
         // Sections must stay unique: merge the appended [replay] keys into the first one.
         let text = merge_sections(&text);
         let offline = dir.join(format!("offline{k}.toml"));
@@ -262,7 +264,16 @@ fn launch_trains_stops_on_sigint_and_resumes() {
         let out = Command::new(TCL).args(["launch", offline.to_str().unwrap(), "--quiet"]).output().unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert!(out.status.success(), "offline run from {} failed: {}", dataset.display(), String::from_utf8_lossy(&out.stderr));
-        assert!(stdout.contains("eval: return") && stdout.contains("60 updates"), "{stdout}");
+        assert!(stdout.contains("eval: return") && stdout.contains("65 updates"), "{stdout}");
+        // Offline, evaluations are placed at learner updates: those the
+        // evaluator reached, always ending at the budget's last.
+        let run = run_dir(&dir, &format!("offline{k}")).unwrap();
+        let evals = std::fs::read_to_string(run.join("eval.csv")).unwrap();
+        let mut lines = evals.lines();
+        assert_eq!(lines.next(), Some("time_s,updates,version,mean_return,std_return,success,episodes"));
+        let at: Vec<u64> = lines.map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
+        assert_eq!(at.last(), Some(&65), "{evals}");
+        assert!(at.windows(2).all(|w| w[0] < w[1]) && at.iter().all(|u| *u >= 25), "{evals}");
     }
     // A dataset smaller than replay.min_size is refused before anything
     // starts, not a learner that waits forever.

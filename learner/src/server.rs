@@ -227,6 +227,11 @@ pub fn run(
             report(&update_report(&l, snaps.version, rate, &stats));
         }
     }
+    // The budget's last update is published too (an offline run's
+    // evaluator evaluates it), whether or not snapshot_every divides it.
+    if lc.max_updates > 0 && l.updates() >= lc.max_updates && l.updates() % snapshot_every != 0 {
+        snaps.publish(&l, metrics)?;
+    }
     save(opts, &l, &snaps)?;
     if let Some(s) = last_stats {
         report(&update_report(&l, snaps.version, 0.0, &s));

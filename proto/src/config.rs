@@ -245,7 +245,7 @@ section! {
         expl_noise: f64 = 0.1, Rule::Range(0.0, 10.0);
         /// Total env steps of the run (all actors together); 0 = until stopped.
         total_env_steps: u64 = 15000u64, Rule::Range(0.0, 1e12);
-        /// Run deterministic evaluation episodes every this many env steps; 0 = never.
+        /// Run deterministic evaluation episodes every this many env steps (offline, with env.actors = 0: learner updates); 0 = never.
         eval_every: u64 = 1000u64, Rule::Range(0.0, 1e12);
         /// Episodes per evaluation.
         eval_episodes: usize = 5usize, Rule::Range(1.0, 10000.0);

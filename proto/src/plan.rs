@@ -18,10 +18,16 @@ pub enum Process {
     Actor(u32),
     /// The link tunnel to other hosts (`tcl tunnel`).
     Tunnel,
+    /// An offline run's evaluator (`tcl actor --evaluate-only`): it
+    /// evaluates the learner's snapshots and sends no transitions.
+    Evaluator,
 }
 
 /// The tunnel's /metrics port above `metrics.base_port` (after any actor's).
 pub const TUNNEL_PORT_OFFSET: u16 = 1000;
+/// An offline run's evaluator's /metrics port above `metrics.base_port`
+/// (it has no actors, so actor 0's).
+pub const EVALUATOR_PORT_OFFSET: u16 = 3;
 
 impl Process {
     /// Its name in logs and metrics labels (`replay`, `actor-3`, ...).
@@ -32,6 +38,7 @@ impl Process {
             Process::Learner => "learner".into(),
             Process::Actor(i) => format!("actor-{i}"),
             Process::Tunnel => "tunnel".into(),
+            Process::Evaluator => "evaluator".into(),
         }
     }
 
@@ -43,6 +50,7 @@ impl Process {
             Process::Learner => 2,
             Process::Actor(i) => 3 + i as u16,
             Process::Tunnel => TUNNEL_PORT_OFFSET,
+            Process::Evaluator => EVALUATOR_PORT_OFFSET,
         }
     }
 }

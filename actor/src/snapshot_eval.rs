@@ -1,0 +1,75 @@
+//! The evaluator of an offline run: no actor steps an env for the replay,
+//! so learning is measured in learner updates. It adopts the newest
+//! snapshot and, each time the learner has made `every` more updates since
+//! the last evaluation's threshold, evaluates it (its own env, its own
+//! policy copy) and reports `Report::Eval` with `steps` = the updates the
+//! snapshot was taken at; it ends after evaluating the budget's last.
+
+use crate::acting::{evaluate, ActingError, Evaluator};
+use proto::report::Report;
+use proto::transport::ParamsSubscriber;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// How often an idle evaluator looks for a newer snapshot.
+const POLL: Duration = Duration::from_millis(20);
+
+/// The first multiple of `every` above `updates`: the next evaluation's threshold.
+pub fn next_threshold(updates: u64, every: u64) -> u64 {
+    (updates / every + 1) * every
+}
+
+/// When the evaluator evaluates: every `every` learner updates (> 0),
+/// and the snapshot of the budget's last update (`last`, 0 = none), after
+/// which it is done.
+#[derive(Debug, Clone, Copy)]
+pub struct Schedule {
+    pub every: u64,
+    pub last: u64,
+    pub episodes: usize,
+    pub seed: u64,
+}
+
+/// Evaluates snapshots on `schedule` until its last or `stop`; returns
+/// the number of evaluations. A snapshot evaluated is the first one at or
+/// past its threshold (the learner does not wait for the evaluation, so
+/// several thresholds may pass during one: they count once).
+pub fn run(eval: Evaluator<'_>, params: &mut ParamsSubscriber, schedule: Schedule, stop: &AtomicBool, mut report: impl FnMut(&Report)) -> Result<u64, ActingError> {
+    let Schedule { every, last, episodes, seed } = schedule;
+    assert!(every > 0, "an evaluation interval of 0 updates");
+    let Evaluator { env, policy } = eval;
+    let mut next = every;
+    let mut evaluations = 0;
+    while !stop.load(Ordering::Relaxed) {
+        let Some((h, ())) = params.poll_with(|_, p| policy.load_flat(p))? else {
+            std::thread::sleep(POLL);
+            continue;
+        };
+        let final_one = last > 0 && h.updates >= last;
+        if h.updates < next && !final_one {
+            continue;
+        }
+        next = next_threshold(h.updates, every);
+        let ev = evaluate(env, policy, episodes, seed ^ 0xe7a1 ^ h.updates)?;
+        report(&Report::Eval { steps: h.updates, version: h.version, mean: ev.mean, std: ev.std, success: ev.success, episodes: ev.returns.len() });
+        evaluations += 1;
+        if final_one {
+            break;
+        }
+    }
+    Ok(evaluations)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::next_threshold;
+
+    #[test]
+    fn thresholds_are_the_multiples_of_the_interval_past_the_snapshot() {
+        assert_eq!(next_threshold(0, 1000), 1000);
+        assert_eq!(next_threshold(999, 1000), 1000);
+        assert_eq!(next_threshold(1000, 1000), 2000);
+        // An evaluation that outlasted two thresholds skips them.
+        assert_eq!(next_threshold(3170, 1000), 4000);
+    }
+}
