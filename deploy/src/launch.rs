@@ -140,8 +140,17 @@ impl Status {
     }
 }
 
-/// The run's scalars for TensorBoard at the current env step.
-fn tb_scalars(tb: &mut EventWriter, steps: u64, steps_per_s: f64, s: &Status, base: &Progress) -> std::io::Result<()> {
+/// The run's place in its budget: env steps online, learner updates offline
+/// (the x of its progress bar, TensorBoard scalars and evaluations).
+fn budget_position(budget: Budget, env_steps: u64, s: &Status) -> u64 {
+    match budget {
+        Budget::EnvSteps => env_steps,
+        Budget::Updates => s.updates(),
+    }
+}
+
+/// The run's scalars for TensorBoard at `x`, its place in the budget.
+fn tb_scalars(tb: &mut EventWriter, x: u64, steps_per_s: f64, s: &Status, base: &Progress) -> std::io::Result<()> {
     let mut v: Vec<(&str, f64)> = vec![
         ("run/env_steps_per_s", steps_per_s),
         ("run/episodes", (s.episodes + base.episodes) as f64),
@@ -179,7 +188,7 @@ fn tb_scalars(tb: &mut EventWriter, steps: u64, steps_per_s: f64, s: &Status, ba
             ("replay/sample_wait_s", r.sample_wait_s),
         ]);
     }
-    tb.scalars(steps as i64, &v)
+    tb.scalars(x as i64, &v)
 }
 
 /// Rows go out in one write each, so a reader never sees half a row.
@@ -433,7 +442,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             if last_tb.0.elapsed() >= TB_EVERY {
                 let rate = steps.saturating_sub(last_tb.1) as f64 / last_tb.0.elapsed().as_secs_f64();
                 last_tb = (Instant::now(), steps);
-                tb_scalars(&mut tb, steps, rate, &status, &base)?;
+                tb_scalars(&mut tb, budget_position(budget, steps, &status), rate, &status, &base)?;
                 tb.flush()?;
             }
             run.save_progress(&Progress { run_id: run_id.clone(), env_steps: steps, episodes: status.episodes + base.episodes, updates: status.updates(), wall_s: t, finished: false })?;
@@ -448,7 +457,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             status.lag(),
             status.last_eval.map(|e| format!("{:.1}", e.1)).unwrap_or_else(|| "-".into())
         );
-        bar.update(if budget == Budget::Updates { status.updates() } else { steps }, &line);
+        bar.update(budget_position(budget, steps, &status), &line);
         let actors_done = cfg.all_actors() > 0 && procs.iter().filter(|p| matches!(p.role, Process::Actor(_))).all(|p| p.finished) && hosts.as_ref().is_none_or(|h| h.all_finished());
         let learner_done = procs.iter().any(|p| p.role == Process::Learner && p.finished);
         // An offline run's evaluator evaluates the last snapshot, then exits.
@@ -489,8 +498,9 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     let t = start.elapsed().as_secs_f64() + base.wall_s;
     write_row(&mut metrics_csv, t, status.env_steps(base.env_steps), &status, &base)?;
     let rate = status.env_steps(base.env_steps).saturating_sub(last_tb.1) as f64 / last_tb.0.elapsed().as_secs_f64().max(1e-3);
-    tb_scalars(&mut tb, status.env_steps(base.env_steps), rate, &status, &base)?;
-    tb.session_end(status.env_steps(base.env_steps) as i64, !stop.load(Ordering::Relaxed))?;
+    let end = budget_position(budget, status.env_steps(base.env_steps), &status);
+    tb_scalars(&mut tb, end, rate, &status, &base)?;
+    tb.session_end(end as i64, !stop.load(Ordering::Relaxed))?;
     tb.flush()?;
     run.save_progress(&Progress { run_id: run_id.clone(), env_steps: status.env_steps(base.env_steps), episodes: status.episodes + base.episodes, updates: status.updates(), wall_s: t, finished: !interrupted })?;
     Transport::open(&run_id, "launcher-end", Sizing::from_config(&cfg))?.cleanup_dead_nodes();
