@@ -1,6 +1,7 @@
 //! A sweep's results: `results.csv` (a row per finished cell: its
 //! overrides, env steps, wall clock, final evaluation and the first env
-//! step at each of the task's target returns) and `results.md` (mean ± std
+//! step at each of the task's target returns; an offline cell's steps are
+//! its learner updates) and `results.md` (mean ± std
 //! over seeds per task, algorithm and variant), and the rows a clone
 //! without the runs reads back from `results.csv`.
 
@@ -148,7 +149,12 @@ pub(super) fn row(index: usize, cell: &Cell, run: &Path) -> Result<Row> {
     let progress = d.load_progress()?;
     let eval: FinalEval = toml::from_str(&std::fs::read_to_string(d.final_eval()).with_context(|| format!("read {}", d.final_eval().display()))?)
         .with_context(|| format!("parse {}", d.final_eval().display()))?;
-    let figures = Figures { env_steps: progress.env_steps, wall_s: progress.wall_s, mean: eval.mean, std: eval.std, success: eval.success, first: first_at(run, &cell.task) };
+    // An offline cell's budget is its learner updates (it has no env steps).
+    let steps = match crate::budget::Budget::of_config(&d.load_config()?) {
+        crate::budget::Budget::EnvSteps => progress.env_steps,
+        crate::budget::Budget::Updates => progress.updates,
+    };
+    let figures = Figures { env_steps: steps, wall_s: progress.wall_s, mean: eval.mean, std: eval.std, success: eval.success, first: first_at(run, &cell.task) };
     Ok(Row { index, cell: cell.clone(), figures })
 }
 
@@ -179,7 +185,7 @@ pub(super) fn write_results(dir: &Path, spec: &Spec, rows: &mut [Row]) -> Result
     for r in rows {
         groups.entry((r.cell.task.clone(), r.cell.algo.clone(), r.cell.variant.clone())).or_default().push(r);
     }
-    let mut md = format!("# Sweep {}\n\nFinal evaluation (10 episodes at the end of each run): mean ± std over seeds of the runs' means.\n\n", spec.name);
+    let mut md = format!("# Sweep {}\n\nFinal evaluation (10 episodes at the end of each run): mean ± std over seeds of the runs' means. Steps are env steps; an offline cell's (no actors) are learner updates.\n\n", spec.name);
     md.push_str("| task | algo | variant | seeds | env steps | final return | final success | first env step (wall clock) at target, per seed |\n|---|---|---|---|---|---|---|---|\n");
     for ((task, algo, variant), rs) in &groups {
         let n = rs.len() as f64;
