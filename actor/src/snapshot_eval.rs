@@ -19,12 +19,13 @@ pub fn next_threshold(updates: u64, every: u64) -> u64 {
     (updates / every + 1) * every
 }
 
-/// When the evaluator evaluates: every `every` learner updates (> 0),
-/// and the snapshot of the budget's last update (`last`, 0 = none), after
-/// which it is done.
+/// When the evaluator evaluates: every `every` learner updates (> 0) past
+/// `from` (what an earlier evaluator evaluated), and the snapshot of the
+/// budget's last update (`last`, 0 = none), after which it is done.
 #[derive(Debug, Clone, Copy)]
 pub struct Schedule {
     pub every: u64,
+    pub from: u64,
     pub last: u64,
     pub episodes: usize,
     pub seed: u64,
@@ -35,10 +36,10 @@ pub struct Schedule {
 /// past its threshold (the learner does not wait for the evaluation, so
 /// several thresholds may pass during one: they count once).
 pub fn run(eval: Evaluator<'_>, params: &mut ParamsSubscriber, schedule: Schedule, stop: &AtomicBool, mut report: impl FnMut(&Report)) -> Result<u64, ActingError> {
-    let Schedule { every, last, episodes, seed } = schedule;
+    let Schedule { every, from, last, episodes, seed } = schedule;
     assert!(every > 0, "an evaluation interval of 0 updates");
     let Evaluator { env, policy } = eval;
-    let mut next = every;
+    let mut next = next_threshold(from, every);
     let mut evaluations = 0;
     while !stop.load(Ordering::Relaxed) {
         let Some((h, ())) = params.poll_with(|_, p| policy.load_flat(p))? else {

@@ -41,6 +41,10 @@ pub struct ActorCmd {
     /// and --start-steps do not apply).
     #[arg(long, conflicts_with_all = ["eval", "env"])]
     evaluate_only: bool,
+    /// With --evaluate-only: learner updates already evaluated (a
+    /// restarted or resumed evaluator goes on from the next threshold).
+    #[arg(long, default_value_t = 0, requires = "evaluate_only")]
+    evaluated_to: u64,
     /// Seed stream of this process (0 = the run's seed as it is; the
     /// launcher gives a restarted or resumed actor another, so that it does
     /// not repeat an earlier process's episodes and noise).
@@ -72,7 +76,7 @@ impl ActorCmd {
         serve::serve_metrics(registry, self.metrics_port.unwrap_or(plan.metrics_port(Process::Evaluator)))?;
         let mut out = std::io::stdout();
         let eval = Evaluator { env: &mut env, policy: &mut policy };
-        let schedule = actor::snapshot_eval::Schedule { every: cfg.actor.eval_every, last: cfg.learner.max_updates, episodes: cfg.actor.eval_episodes, seed: cfg.run.seed };
+        let schedule = actor::snapshot_eval::Schedule { every: cfg.actor.eval_every, from: self.evaluated_to, last: cfg.learner.max_updates, episodes: cfg.actor.eval_episodes, seed: cfg.run.seed };
         let n = actor::snapshot_eval::run(eval, &mut params, schedule, stop, |e| {
             metrics.record(e);
             let _ = writeln!(out, "{e}");

@@ -9,7 +9,7 @@ use crate::progress::{Budget, StatusBar};
 use crate::rundir::{Progress, RunDir};
 use crate::tensorboard::EventWriter;
 use crate::serve;
-use crate::supervise::{actor_args, backoff, restart_actor_args, seed_stream, spawn, stop_child, Supervised};
+use crate::supervise::{actor_args, backoff, evaluator_args, restart_actor_args, restart_evaluator_args, seed_stream, spawn, stop_child, Supervised};
 use anyhow::{bail, Context, Result};
 use proto::transport::{Sizing, Transport};
 use proto::metrics::{LaunchMetrics, RoleLabel};
@@ -326,7 +326,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     // An offline run has no actor to evaluate: an evaluator does, every
     // actor.eval_every updates.
     if budget == Budget::Updates && cfg.actor.eval_every > 0 {
-        procs.push(Supervised::new(Process::Evaluator, [common("actor"), vec!["--actor".into(), "0".into(), "--evaluate-only".into()], port_of(Process::Evaluator)?].concat()));
+        procs.push(Supervised::new(Process::Evaluator, [evaluator_args(&common("actor"), base.updates), port_of(Process::Evaluator)?].concat()));
     }
     // Hardware actors (PLUGIN.md) take the ids after the native ones.
     for (k, cmd) in cfg.env.exec_actors.iter().enumerate() {
@@ -401,6 +401,10 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
                         m.restarts.get_or_create(&RoleLabel { role: p.role.name() }).inc();
                         p.next_start = Instant::now() + backoff(p.restarts);
                         bar.println(&format!("tcl launch: {} exited ({st}); restart {} in {:?} (log: {})", p.role.name(), p.restarts, backoff(p.restarts), run.logs().join(format!("{}.log", p.role.name())).display()));
+                        if p.role == Process::Evaluator {
+                            let evaluated_to = status.last_eval.map_or(base.updates, |e| e.0);
+                            restart_evaluator_args(&mut p.args, evaluated_to);
+                        }
                         if let Process::Actor(i) = p.role {
                             // A restarted actor counts from 0 again: keep what
                             // it did, and give it only the steps it has left.

@@ -190,3 +190,28 @@ fn bench_env(seconds: f64, tasks: &[String]) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The command lines the launcher gives its children parse, whatever
+    /// the run id looks like.
+    #[test]
+    fn the_launchers_child_command_lines_parse() {
+        let common = |sub: &str| vec![sub.to_string(), "--config=runs/r/config.toml".into(), "--run-id=-looks-like-a-flag".into()];
+        let mut evaluator = supervise::evaluator_args(&common("actor"), 12_000);
+        supervise::restart_evaluator_args(&mut evaluator, 15_000);
+        assert!(evaluator.ends_with(&["--evaluated-to".to_string(), "15000".to_string()]), "{evaluator:?}");
+        let actor = supervise::actor_args(&common("actor"), 1, 500, 100, 7);
+        for args in [evaluator, actor, common("replay"), common("learner")] {
+            let line = std::iter::once("tcl".to_string()).chain(args.iter().cloned());
+            if let Err(e) = Cli::try_parse_from(line) {
+                panic!("{args:?}: {e}");
+            }
+        }
+        // --evaluated-to belongs to the evaluator only.
+        let bad = ["tcl", "actor", "--config=c", "--run-id=r", "--actor", "0", "--evaluated-to", "5"];
+        assert!(Cli::try_parse_from(bad).is_err());
+    }
+}

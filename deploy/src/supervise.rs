@@ -113,6 +113,20 @@ pub fn restart_actor_args(args: &mut [String], done: u64, max_steps: u64, start_
     set_arg(args, "--stream", &seed_stream(false).to_string());
 }
 
+/// The arguments of an offline run's evaluator, which evaluates from the
+/// first threshold past `evaluated_to` learner updates (those before were
+/// evaluated by an earlier process or launch).
+pub fn evaluator_args(common: &[String], evaluated_to: u64) -> Vec<String> {
+    let mut a = common.to_vec();
+    a.extend(["--actor".into(), "0".into(), "--evaluate-only".into(), "--evaluated-to".into(), evaluated_to.to_string()]);
+    a
+}
+
+/// A restarted evaluator goes on past what was `evaluated_to`.
+pub fn restart_evaluator_args(args: &mut [String], evaluated_to: u64) {
+    set_arg(args, "--evaluated-to", &evaluated_to.to_string());
+}
+
 /// The arguments of actor `actor`'s process: its budget, random phase and
 /// seed stream (`common` names the config and the run).
 pub fn actor_args(common: &[String], actor: u32, max_steps: u64, start_steps: u64, stream: u64) -> Vec<String> {
