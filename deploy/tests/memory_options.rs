@@ -1,0 +1,178 @@
+//! The learner issue's memory options on a task meant to tell them apart:
+//! a bit b = ±1 is shown at t = 0 of a `LEN`-step episode and the reward
+//! b * a comes at its last step, further back than any window reaches.
+//! Acting carries the LSTM state through the episode; training windows
+//! start anywhere in it (the replay's real store and sampler), all of
+//! `FRAMES` frames (equal compute). From a zero state, with or without a
+//! burn-in, no window that holds the reward sees the bit, so those
+//! learners stay at chance; from the stored acting state the window starts
+//! from a memory that holds it. The claim is that the stored-state learner
+//! then solves the task; today it does not (see the test's doc).
+//!
+//! Acting is the actors' `ActingNet` from the learner's EMA snapshot with
+//! Gaussian noise; the store, the sampler and the learner are the ones a
+//! run uses.
+
+use learner::rng::SplitMix64;
+use learner::{ActingNet, Batch, Learner, SnapshotSource};
+use proto::config::InitialState;
+use proto::rng::Rng;
+use proto::spec::{EnvSpec, ObsField};
+use proto::wire::{flags, BatchLayout, TransitionHeader};
+use proto::Config;
+use replay::store::{Dims, SequenceStore};
+use tch::{Device, Kind, Tensor};
+
+/// Steps of an episode (the bit at t = 0, the reward at t = LEN - 1):
+/// `LEN` in the environment, else 12.
+fn len() -> usize {
+    std::env::var("LEN").ok().and_then(|v| v.parse().ok()).unwrap_or(12)
+}
+/// Frames of every learner's window (equal compute): L1 + L2 = 4 + 4, or
+/// a burn-in of 4 and L1 + L2 = 2 + 2.
+const FRAMES: usize = 8;
+const BURN_IN: usize = 4;
+const CAPACITY: usize = 200_000;
+
+fn spec() -> EnvSpec {
+    EnvSpec {
+        name: "memory-bit-far".into(),
+        obs: vec![ObsField::scalar("bit", -1.0, 1.0), ObsField::scalar("time", 0.0, 1.2)],
+        action_dim: 1,
+        action_low: vec![-1.0],
+        action_high: vec![1.0],
+        max_episode_steps: len() as u32,
+        control_period_s: 1.0,
+        info: vec![],
+        privileged: vec![],
+        init_state: vec![],
+    }
+}
+
+fn observe(bit: f32, t: usize) -> [f32; 2] {
+    [if t == 0 { bit } else { 0.0 }, t as f32 / (len() - 1) as f32]
+}
+
+fn config(initial: InitialState, burn_in: usize) -> Config {
+    let mut c = Config::default();
+    c.replay.burn_in = burn_in;
+    let (l1, l2) = ((FRAMES - burn_in) / 2, (FRAMES - burn_in) / 2);
+    let l = &mut c.learner;
+    l.algo = "td3-tcl".parse().unwrap();
+    l.initial_state = initial;
+    (l.threads, l.precision) = (1, proto::config::Precision::F32);
+    (l.batch_size, l.l1, l.l2) = (64, l1, l2);
+    (l.hidden, l.z_dim, l.lstm_hidden, l.d_q, l.d_k) = (64, 16, 32, 16, 16);
+    (l.critic_lr, l.actor_lr, l.encoder_lr) = (1e-3, 1e-3, 1e-3);
+    (l.tau, l.encoder_tau, l.gamma) = (0.02, 0.02, 0.9);
+    c
+}
+
+/// A standard normal sample (Box-Muller).
+fn gauss(rng: &mut SplitMix64) -> f32 {
+    let (u, v) = (rng.open01(), rng.open01());
+    (-2.0 * u.ln()).sqrt() * (std::f32::consts::TAU * v).cos()
+}
+
+/// Acts `envs` episodes in lockstep (the net with noise `noise`, or uniform
+/// random actions) into the store, each step with the acting state it was
+/// acted from; returns their mean return.
+fn act(net: Option<&ActingNet>, envs: usize, noise: f32, episode: u64, store: &mut SequenceStore, rng: &mut SplitMix64) -> f64 {
+    let bits: Vec<f32> = (0..envs).map(|_| if rng.next_u64() & 1 == 1 { 1.0 } else { -1.0 }).collect();
+    let state_len = store.state_dim();
+    let mut state = net.map(|n| n.initial_state(envs as i64));
+    let mut prev = Tensor::zeros([envs as i64, 1], (Kind::Float, Device::Cpu));
+    let mut ret = 0.0;
+    let n = len();
+    for t in 0..=n {
+        let obs: Vec<f32> = bits.iter().flat_map(|b| observe(*b, t)).collect();
+        let o = Tensor::from_slice(&obs).view([envs as i64, 2]);
+        let first = vec![t == 0; envs];
+        let mut states = vec![0.0; envs * state_len];
+        if let (Some(n), Some(st)) = (net, &state) {
+            if state_len > 0 {
+                n.recurrent_states(st, &o, &first, &mut states);
+            }
+        }
+        let actions: Vec<f32> = match (net, &state) {
+            _ if t == n => vec![0.0; envs],
+            (Some(n), Some(st)) => {
+                let (a, next) = n.act_step(&o, &prev, &first, st).unwrap();
+                state = Some(next);
+                Vec::<f32>::try_from(a.view([-1])).unwrap().iter().map(|a| (a + noise * gauss(rng)).clamp(-1.0, 1.0)).collect()
+            }
+            _ => (0..envs).map(|_| rng.open01() * 2.0 - 1.0).collect(),
+        };
+        for e in 0..envs {
+            let last = t + 1 == n;
+            let reward = if last { bits[e] * actions[e] } else { 0.0 };
+            let f = match t {
+                _ if t == n => flags::FINAL_OBS,
+                0 => flags::FIRST,
+                _ if last => flags::TERMINATED,
+                _ => 0,
+            };
+            let h = TransitionHeader { episode, step: t as u64, env: e as u32, flags: f, obs_dim: 2, act_dim: 1, state_dim: state_len as u32, reward, ..Default::default() };
+            store.insert_with_state(&h, &obs[2 * e..2 * e + 2], &actions[e..e + 1], &states[e * state_len..(e + 1) * state_len]);
+            ret += reward as f64;
+        }
+        prev = Tensor::from_slice(&actions).view([envs as i64, 1]);
+    }
+    ret / envs as f64
+}
+
+/// Trains TD3+TCL with `initial` windows and `burn_in` for `rounds` rounds
+/// of (16 episodes acted, 16 updates); returns the deterministic policy's
+/// mean return over 500 episodes (best 1, chance 0).
+fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64 {
+    let cfg = config(initial, burn_in);
+    let spec = spec();
+    let mut learner = Learner::new(&cfg, &spec, Device::Cpu, seed).unwrap();
+    let mut net = ActingNet::new(&cfg.learner, &spec, Device::Cpu).unwrap();
+    let state_len = learner.state_dim() as usize;
+    let mut store = SequenceStore::with_state(CAPACITY, Dims { obs: 2, act: 1 }, state_len);
+    let mut rng = SplitMix64::new(seed, 77);
+    let mut pick = Rng::seed_stream(seed, 78);
+    let layout = BatchLayout { n: cfg.learner.batch_size as usize, t: learner.window() as usize, obs_dim: 2, act_dim: 1, state_dim: state_len };
+    let mut payload = vec![0.0; layout.len()];
+    net.load_flat(&learner.acting_snapshot(SnapshotSource::Ema)).unwrap();
+    act(Some(&net), 128, 1.0, 0, &mut store, &mut rng);
+    for round in 0..rounds {
+        net.load_flat(&learner.acting_snapshot(SnapshotSource::Ema)).unwrap();
+        act(Some(&net), 16, 0.3, round as u64 + 1, &mut store, &mut rng);
+        for _ in 0..16 {
+            replay::sample::sample_batch(&store, &mut pick, &layout, &mut payload).unwrap();
+            let b = Batch::from_view(&layout, layout.view(&payload).unwrap()).unwrap();
+            let s = learner.update(&b).unwrap();
+            assert!(s.critic_loss.is_finite(), "{initial:?} round {round}: {s:?}");
+        }
+    }
+    net.load_flat(&learner.acting_snapshot(SnapshotSource::Ema)).unwrap();
+    let mut eval = SequenceStore::with_state(100_000, Dims { obs: 2, act: 1 }, state_len);
+    act(Some(&net), 500, 0.0, 0, &mut eval, &mut rng)
+}
+
+/// The learner issue's acceptance test of `initial_state = "stored"`. It
+/// fails today, and more than the task's reach explains: with `LEN=6`, where
+/// the zero-state learner's windows hold bit and reward and it solves the
+/// task (1.000 after 100 rounds), the stored-state learner stays at chance
+/// (-0.052), although it reproduces acting's actions from the stored state
+/// (`stored_state.rs`). Run it with
+/// `LEN=6 ROUNDS=100 cargo test --release -p deploy --test memory_options -- --ignored --nocapture`.
+#[test]
+#[ignore = "fails today: the stored-state learner does not learn the memory task (see its doc)"]
+fn only_the_stored_state_learner_remembers_past_its_window_and_burn_in() {
+    let rounds: usize = std::env::var("ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(150);
+    let start = std::time::Instant::now();
+    let stored = train(InitialState::Stored, 0, rounds, 1);
+    let burn_in = train(InitialState::Zero, BURN_IN, rounds, 1);
+    let zero = train(InitialState::Zero, 0, rounds, 1);
+    eprintln!("LEN {}, return after {rounds} rounds: stored {stored:.3}, zero + burn-in {BURN_IN} {burn_in:.3}, zero {zero:.3}; {:.1} s", len(), start.elapsed().as_secs_f64());
+    // A window from a zero state relates the reward (at LEN - 1) to the bit
+    // (at 0) only if both are in it and the reward's step has its next frame.
+    assert!(len() >= FRAMES, "LEN {}: the reward's windows reach t = 0", len());
+    assert!(stored > 0.8, "stored state: return {stored}");
+    assert!(burn_in.abs() < 0.25, "zero state + burn-in: return {burn_in}: no window with the reward sees the bit");
+    assert!(zero.abs() < 0.25, "zero state: return {zero}");
+}
+
