@@ -142,6 +142,19 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
         act(Some(&net), 16, 0.3, round as u64 + 1, &mut store, &mut rng);
         for _ in 0..16 {
             replay::sample::sample_batch(&store, &mut pick, &layout, &mut payload).unwrap();
+            // A diagnostic: ZERO_STATES=all|h|c zeroes that part of every
+            // window's stored state.
+            if let (Ok(which), true) = (std::env::var("ZERO_STATES"), state_len > 0) {
+                let v = layout.view_mut(&mut payload).unwrap();
+                let hd = state_len / 2;
+                for row in v.state.chunks_mut(state_len) {
+                    match which.as_str() {
+                        "h" => row[..hd].fill(0.0),
+                        "c" => row[hd..].fill(0.0),
+                        _ => row.fill(0.0),
+                    }
+                }
+            }
             let b = Batch::from_view(&layout, layout.view(&payload).unwrap()).unwrap();
             let s = learner.update(&b).unwrap();
             assert!(s.critic_loss.is_finite(), "{initial:?} round {round}: {s:?}");
@@ -153,20 +166,26 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
 }
 
 /// The learner issue's acceptance test of `initial_state = "stored"`. It
-/// fails today, and more than the task's reach explains: with `LEN=6`, where
-/// the zero-state learner's windows hold bit and reward and it solves the
-/// task (1.000 after 100 rounds), the stored-state learner stays at chance
-/// (-0.052), although it reproduces acting's actions from the stored state
-/// (`stored_state.rs`). Run it with
-/// `LEN=6 ROUNDS=100 cargo test --release -p deploy --test memory_options -- --ignored --nocapture`.
+/// fails today, and more than the task's reach explains. With `LEN=6`,
+/// where a zero-state window holds bit and reward, the zero-state learners
+/// solve the task (1.000 after 100 rounds on seeds 1-3) and the
+/// stored-state learner stays at chance (-0.05 to 0.01), although it
+/// reproduces acting's actions from the stored state (`stored_state.rs`).
+/// Fed the same windows with their stored state zeroed (`ZERO_STATES=all`),
+/// or only its h or only its c (`=h`, `=c`), it solves the task too: the
+/// exact acting state is what stops it learning. Fresher states (a replay
+/// of ~1 round, online snapshots) do not help. Run with `LEN=6 ROUNDS=100
+/// [SEED=s] [ZERO_STATES=..] cargo test --release -p deploy --test
+/// memory_options -- --ignored --nocapture`.
 #[test]
 #[ignore = "fails today: the stored-state learner does not learn the memory task (see its doc)"]
 fn only_the_stored_state_learner_remembers_past_its_window_and_burn_in() {
     let rounds: usize = std::env::var("ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(150);
     let start = std::time::Instant::now();
-    let stored = train(InitialState::Stored, 0, rounds, 1);
-    let burn_in = train(InitialState::Zero, BURN_IN, rounds, 1);
-    let zero = train(InitialState::Zero, 0, rounds, 1);
+    let seed: u64 = std::env::var("SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+    let stored = train(InitialState::Stored, 0, rounds, seed);
+    let burn_in = train(InitialState::Zero, BURN_IN, rounds, seed);
+    let zero = train(InitialState::Zero, 0, rounds, seed);
     eprintln!("LEN {}, return after {rounds} rounds: stored {stored:.3}, zero + burn-in {BURN_IN} {burn_in:.3}, zero {zero:.3}; {:.1} s", len(), start.elapsed().as_secs_f64());
     // A window from a zero state relates the reward (at LEN - 1) to the bit
     // (at 0) only if both are in it and the reward's step has its next frame.
