@@ -77,8 +77,25 @@ fn gauss(rng: &mut SplitMix64) -> f32 {
 /// Acts `envs` episodes in lockstep (the net with noise `noise`, or uniform
 /// random actions) into the store, each step with the acting state it was
 /// acted from; returns their mean return.
+/// What [`act`] did: each env's bit, each step's actions, the mean return.
+struct Acted {
+    bits: Vec<f32>,
+    actions: Vec<Vec<f32>>,
+    ret: f64,
+}
+
 fn act(net: Option<&ActingNet>, envs: usize, noise: f32, episode: u64, store: &mut SequenceStore, rng: &mut SplitMix64) -> f64 {
-    let bits: Vec<f32> = (0..envs).map(|_| if rng.next_u64() & 1 == 1 { 1.0 } else { -1.0 }).collect();
+    act_as(net, envs, noise, episode, store, rng, None).ret
+}
+
+/// [`act`], or (`forced`) the same episodes again with their actions, the
+/// states computed by `net`.
+fn act_as(net: Option<&ActingNet>, envs: usize, noise: f32, episode: u64, store: &mut SequenceStore, rng: &mut SplitMix64, forced: Option<&Acted>) -> Acted {
+    let bits: Vec<f32> = match forced {
+        Some(f) => f.bits.clone(),
+        None => (0..envs).map(|_| if rng.next_u64() & 1 == 1 { 1.0 } else { -1.0 }).collect(),
+    };
+    let mut taken = Vec::new();
     let state_len = store.state_dim();
     let mut state = net.map(|n| n.initial_state(envs as i64));
     let mut prev = Tensor::zeros([envs as i64, 1], (Kind::Float, Device::Cpu));
@@ -103,6 +120,11 @@ fn act(net: Option<&ActingNet>, envs: usize, noise: f32, episode: u64, store: &m
             }
             _ => (0..envs).map(|_| rng.open01() * 2.0 - 1.0).collect(),
         };
+        let actions = match forced {
+            Some(f) => f.actions[t].clone(),
+            None => actions,
+        };
+        taken.push(actions.clone());
         for e in 0..envs {
             let last = t + 1 == n;
             let reward = if last { bits[e] * actions[e] } else { 0.0 };
@@ -118,7 +140,7 @@ fn act(net: Option<&ActingNet>, envs: usize, noise: f32, episode: u64, store: &m
         }
         prev = Tensor::from_slice(&actions).view([envs as i64, 1]);
     }
-    ret / envs as f64
+    Acted { bits, actions: taken, ret: ret / envs as f64 }
 }
 
 /// Trains TD3+TCL with `initial` windows and `burn_in` for `rounds` rounds
@@ -136,10 +158,21 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
     let layout = BatchLayout { n: cfg.learner.batch_size as usize, t: learner.window() as usize, obs_dim: 2, act_dim: 1, state_dim: state_len };
     let mut payload = vec![0.0; layout.len()];
     net.load_flat(&learner.acting_snapshot(SnapshotSource::Ema)).unwrap();
-    act(Some(&net), 128, 1.0, 0, &mut store, &mut rng);
+    let fresh = std::env::var("FRESH").is_ok();
+    let mut acted = vec![act_as(Some(&net), 128, 1.0, 0, &mut store, &mut rng, None)];
     for round in 0..rounds {
         net.load_flat(&learner.acting_snapshot(SnapshotSource::Ema)).unwrap();
-        act(Some(&net), 16, 0.3, round as u64 + 1, &mut store, &mut rng);
+        acted.push(act_as(Some(&net), 16, 0.3, round as u64 + 1, &mut store, &mut rng, None));
+        if fresh && state_len > 0 {
+            // A diagnostic: every stored state recomputed by the online
+            // networks of now, as if acting had used them.
+            let mut now = ActingNet::new(&cfg.learner, &spec, Device::Cpu).unwrap();
+            now.load_flat(&learner.acting_snapshot(SnapshotSource::Online)).unwrap();
+            store = SequenceStore::with_state(CAPACITY, Dims { obs: 2, act: 1 }, state_len);
+            for (k, a) in acted.iter().enumerate() {
+                act_as(Some(&now), a.bits.len(), 0.0, k as u64, &mut store, &mut rng, Some(a));
+            }
+        }
         for _ in 0..16 {
             replay::sample::sample_batch(&store, &mut pick, &layout, &mut payload).unwrap();
             // A diagnostic: ZERO_STATES=all|h|c zeroes that part of every
@@ -173,10 +206,12 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
 /// reproduces acting's actions from the stored state (`stored_state.rs`).
 /// Fed the same windows with their stored state zeroed (`ZERO_STATES=all`),
 /// or only its h or only its c (`=h`, `=c`), it solves the task too: the
-/// exact acting state is what stops it learning. Fresher states (a replay
-/// of ~1 round, online snapshots) do not help. Run with `LEN=6 ROUNDS=100
-/// [SEED=s] [ZERO_STATES=..] cargo test --release -p deploy --test
-/// memory_options -- --ignored --nocapture`.
+/// whole acting state is what stops it learning. Every stored state
+/// recomputed by the online networks of the moment (`FRESH=1`) does not
+/// help either, so it is not their age; nor are the gradients wrong (the
+/// finite-difference check covers windows from a stored state). Run with
+/// `LEN=6 ROUNDS=100 [SEED=s] [ZERO_STATES=..] [FRESH=1] cargo test
+/// --release -p deploy --test memory_options -- --ignored --nocapture`.
 #[test]
 #[ignore = "fails today: the stored-state learner does not learn the memory task (see its doc)"]
 fn only_the_stored_state_learner_remembers_past_its_window_and_burn_in() {

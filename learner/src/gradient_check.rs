@@ -21,9 +21,12 @@ use tch::{Device, Kind, Tensor};
 const OBS: i64 = 3;
 const ACT: i64 = 2;
 
-fn learner(algo: &str, burn_in: usize) -> Learner {
+fn learner(algo: &str, burn_in: usize, stored: bool) -> Learner {
     let mut c = Config::default();
     c.replay.burn_in = burn_in;
+    if stored {
+        c.learner.initial_state = proto::config::InitialState::Stored;
+    }
     let l = &mut c.learner;
     l.algo = algo.parse().unwrap();
     l.threads = 1;
@@ -87,8 +90,17 @@ fn mask(l: &Learner, group: &str, prefix: &str) -> Tensor {
 /// Checks the directional derivative of `losses` along the learner's own
 /// gradient over the parameters under `prefix`.
 fn check(algo: &str, burn_in: usize, losses: Losses, prefix: &str) {
-    let mut l = learner(algo, burn_in);
-    let b = synthetic_batch(6, l.window(), OBS, ACT, 4, 11);
+    check_from(algo, burn_in, false, losses, prefix)
+}
+
+/// [`check`], with windows that start from a stored acting state when
+/// `stored` (random h and c, as a mid-episode start has).
+fn check_from(algo: &str, burn_in: usize, stored: bool, losses: Losses, prefix: &str) {
+    let mut l = learner(algo, burn_in, stored);
+    let mut b = synthetic_batch(6, l.window(), OBS, ACT, 4, 11);
+    if stored {
+        b.0.state = crate::rng::SplitMix64::new(12, 0x57a7e).normal(&[6, l.state_dim()], Device::Cpu) * 0.7;
+    }
     let grads = gradients(&mut l, &b, losses);
     let dirs: Vec<(Tensor, Tensor)> = grads
         .iter()
@@ -138,6 +150,14 @@ fn tcl_gradients_match_finite_differences() {
     // the burn-in differs from it; the parts after the LSTM still agree.
     check("td3-tcl", 2, CRITIC, "critic/");
     check("td3-tcl", 2, TCL, "encoder/g.");
+    // From a stored state.
+    for prefix in ["critic/", "encoder/h.lstm.", "encoder/f.", "encoder/h.head."] {
+        check_from("td3-tcl", 0, true, CRITIC, prefix);
+    }
+    for prefix in ["encoder/h.lstm.", "encoder/f.", "encoder/h.head.", "encoder/g.", "encoder/W"] {
+        check_from("td3-tcl", 0, true, TCL, prefix);
+    }
+    check_from("td3-tcl", 0, true, ACTOR, "actor/");
 }
 
 #[test]
