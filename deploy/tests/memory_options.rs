@@ -155,7 +155,7 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
     let mut store = SequenceStore::with_state(CAPACITY, Dims { obs: 2, act: 1 }, state_len);
     let mut rng = SplitMix64::new(seed, 77);
     let mut pick = Rng::seed_stream(seed, 78);
-    let layout = BatchLayout { n: cfg.learner.batch_size as usize, t: learner.window() as usize, obs_dim: 2, act_dim: 1, state_dim: state_len };
+    let layout = BatchLayout { n: cfg.learner.batch_size, t: learner.window() as usize, obs_dim: 2, act_dim: 1, state_dim: state_len };
     let mut payload = vec![0.0; layout.len()];
     net.load_flat(&learner.acting_snapshot(SnapshotSource::Ema)).unwrap();
     let fresh = std::env::var("FRESH").is_ok();
