@@ -209,7 +209,10 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
 /// whole acting state is what stops it learning. Every stored state
 /// recomputed by the online networks of the moment (`FRESH=1`) does not
 /// help either, so it is not their age; nor are the gradients wrong (the
-/// finite-difference check covers windows from a stored state). Run with
+/// finite-difference check covers windows from a stored state). It is
+/// TCL's: td3-lstm, whose critics' LSTM starts from zero and only the
+/// actor's from the stored state, learns the 6-step task from stored
+/// states as from zero ones (1.000 both, seed 3). Run with
 /// `LEN=6 ROUNDS=100 [SEED=s] [ZERO_STATES=..] [FRESH=1] cargo test
 /// --release -p deploy --test memory_options -- --ignored --nocapture`.
 #[test]
