@@ -35,7 +35,7 @@ fn dataset_obs_stats(plan: &proto::plan::Plan) -> Result<Option<(Vec<f32>, Vec<f
     }
     let dims = replay::store::Dims { obs: plan.spec.obs_dim(), act: plan.spec.action_dim };
     let path = std::path::Path::new(&c.replay.dataset);
-    let store = replay::server::load_dataset(path, dims, c.replay.capacity)?;
+    let store = replay::server::load_dataset(path, dims, c.replay.capacity)?.store;
     let (mean, std) = store.obs_mean_std();
     Ok(Some((mean, std.into_iter().map(|s| s + 1e-3).collect())))
 }

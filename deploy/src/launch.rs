@@ -567,9 +567,18 @@ pub fn check_inputs(cfg: &Config) -> Result<()> {
     }
     let plan = crate::plan::of(cfg.clone())?;
     let dims = replay::store::Dims { obs: plan.spec.obs_dim(), act: plan.spec.action_dim };
-    let have = replay::server::load_dataset(path, dims, cfg.replay.capacity)?.len();
+    let loaded = replay::server::load_dataset(path, dims, cfg.replay.capacity)?;
+    let have = loaded.store.len();
     if plan.offline() && have < cfg.replay.min_size {
         bail!("replay.dataset = {dataset:?}: {have} transitions, fewer than replay.min_size = {}: with no actors the learner would wait forever", cfg.replay.min_size);
+    }
+    if plan.offline() && loaded.dropped > 0 {
+        bail!(
+            "replay.dataset = {dataset:?} holds {} transitions, more than replay.capacity = {}: an offline run would train on its newest {have} only; raise replay.capacity to at least {}",
+            have + loaded.dropped,
+            cfg.replay.capacity,
+            have + loaded.dropped
+        );
     }
     Ok(())
 }

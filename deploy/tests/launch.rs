@@ -288,6 +288,16 @@ fn launch_trains_stops_on_sigint_and_resumes() {
     assert!(all.contains("fewer than replay.min_size = 100000"), "{all}");
     assert!(run_dirs(&dir, "too-small").is_empty(), "a refused launch made a run directory");
     assert!(start.elapsed() < std::time::Duration::from_secs(60), "took {:?}", start.elapsed());
+    // So is one whose dataset does not fit in replay.capacity: it would
+    // train on part of it.
+    let cut = std::fs::read_to_string(dir.join("offline0.toml")).unwrap().replace("min_size = 100\n", "min_size = 10\ncapacity = 64\n").replace("name = \"offline0\"", "name = \"cut\"");
+    let path = dir.join("cut.toml");
+    std::fs::write(&path, merge_sections(&cut)).unwrap();
+    let out = Command::new(TCL).args(["launch", path.to_str().unwrap(), "--quiet"]).output().unwrap();
+    let all = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(!out.status.success(), "{all}");
+    assert!(all.contains("more than replay.capacity = 64") && all.contains("raise replay.capacity to at least"), "{all}");
+    assert!(run_dirs(&dir, "cut").is_empty(), "a refused launch made a run directory");
 }
 
 /// Joins repeated `[section]` blocks of a TOML text into the first one.

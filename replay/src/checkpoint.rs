@@ -73,6 +73,9 @@ pub struct Restored {
     pub note: String,
     /// The capacity the file was written with (the store's may be smaller).
     pub capacity: usize,
+    /// The oldest stored transitions left out because the capacity asked
+    /// for was smaller than what the file holds.
+    pub dropped: usize,
 }
 
 struct CrcWriter<W: Write> {
@@ -316,7 +319,7 @@ pub fn decode(bytes: &[u8], path: &Path, dims: Option<Dims>, capacity: Option<us
         next_ages.push(if next == u32::MAX { None } else { Some(next as usize) });
     }
     store.finish_restore(&next_ages, skip, &meta.tails, meta.written, meta.breaks);
-    Ok(Restored { store, limiter: meta.limiter, rng: meta.rng, note: meta.note, capacity: meta.capacity })
+    Ok(Restored { store, limiter: meta.limiter, rng: meta.rng, note: meta.note, capacity: meta.capacity, dropped: skip })
 }
 
 #[cfg(test)]

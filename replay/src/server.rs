@@ -92,16 +92,27 @@ impl ServerOptions {
     }
 }
 
+/// An offline dataset as loaded into a store of some capacity.
+pub struct Dataset {
+    /// Its newest transitions, as many as the capacity holds.
+    pub store: SequenceStore,
+    /// Its oldest transitions that did not fit (0 when it all did).
+    pub dropped: usize,
+}
+
 /// The transitions of an offline dataset: a Minari dataset directory or a
 /// `tclr` file (the checkpoint format), the newest `capacity` of them.
-pub fn load_dataset(path: &std::path::Path, dims: Dims, capacity: usize) -> Result<SequenceStore, ServerError> {
+pub fn load_dataset(path: &std::path::Path, dims: Dims, capacity: usize) -> Result<Dataset, ServerError> {
     let why = |e: &dyn std::fmt::Display| ServerError::Dataset { path: path.to_owned(), why: e.to_string() };
     Ok(if crate::minari::is_minari_dir(path) {
-        crate::minari::import(path, dims, capacity).map_err(|e| why(&e))?.0
+        let store = crate::minari::import(path, dims, capacity).map_err(|e| why(&e))?.0;
+        let dropped = store.inserted() as usize - store.len();
+        Dataset { store, dropped }
     } else if path.is_dir() {
         return Err(why(&"a directory, but not a Minari dataset (it has no data/metadata.json)"));
     } else {
-        checkpoint::load(path, Some(dims), Some(capacity)).map_err(|e| why(&e))?.store
+        let r = checkpoint::load(path, Some(dims), Some(capacity)).map_err(|e| why(&e))?;
+        Dataset { store: r.store, dropped: r.dropped }
     })
 }
 
@@ -170,7 +181,10 @@ impl Replay {
             }
             (None, Some(d)) => {
                 // A dataset brings transitions, not the limiter or RNG of the run that made it.
-                let store = load_dataset(d, dims, r.capacity)?;
+                let Dataset { store, dropped } = load_dataset(d, dims, r.capacity)?;
+                if dropped > 0 {
+                    eprintln!("replay: {}: its oldest {dropped} transitions do not fit in replay.capacity = {} and were left out", d.display(), r.capacity);
+                }
                 if opts.offline && store.len() < r.min_size {
                     return Err(ServerError::DatasetTooSmall { path: d.clone(), have: store.len(), min_size: r.min_size });
                 }
