@@ -212,7 +212,9 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
 /// finite-difference check covers windows from a stored state). It is
 /// TCL's: td3-lstm, whose critics' LSTM starts from zero and only the
 /// actor's from the stored state, learns the 6-step task from stored
-/// states as from zero ones (1.000 both, seed 3). Run with
+/// states as from zero ones (1.000 both, seed 3); td3-tcl does too
+/// without its TCL loss, and not without its regulariser alone: InfoNCE
+/// over windows from stored states is what stops it (BENCHMARKS.md). Run with
 /// `LEN=6 ROUNDS=100 [SEED=s] [ZERO_STATES=..] [FRESH=1] cargo test
 /// --release -p deploy --test memory_options -- --ignored --nocapture`.
 #[test]
