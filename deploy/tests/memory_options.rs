@@ -17,7 +17,7 @@ use learner::rng::SplitMix64;
 use learner::{ActingNet, Batch, Learner, SnapshotSource};
 use proto::config::InitialState;
 use proto::rng::Rng;
-use proto::spec::{EnvSpec, ObsField};
+use proto::spec::EnvSpec;
 use proto::wire::{flags, BatchLayout, TransitionHeader};
 use proto::Config;
 use replay::store::{Dims, SequenceStore};
@@ -35,18 +35,7 @@ const BURN_IN: usize = 4;
 const CAPACITY: usize = 200_000;
 
 fn spec() -> EnvSpec {
-    EnvSpec {
-        name: "memory-bit-far".into(),
-        obs: vec![ObsField::scalar("bit", -1.0, 1.0), ObsField::scalar("time", 0.0, 1.2)],
-        action_dim: 1,
-        action_low: vec![-1.0],
-        action_high: vec![1.0],
-        max_episode_steps: len() as u32,
-        control_period_s: 1.0,
-        info: vec![],
-        privileged: vec![],
-        init_state: vec![],
-    }
+    EnvSpec { max_episode_steps: len() as u32, ..EnvSpec::boxed("memory-bit-far", 2, 1) }
 }
 
 fn observe(bit: f32, t: usize) -> [f32; 2] {
