@@ -19,6 +19,14 @@ pub fn next_threshold(updates: u64, every: u64) -> u64 {
     (updates / every + 1) * every
 }
 
+/// Whether the snapshot of `updates` is evaluated, given the next
+/// threshold `next` and the budget's `last` update (0 = none): (evaluate,
+/// it is the last one).
+pub fn due(updates: u64, next: u64, last: u64) -> (bool, bool) {
+    let last_one = last > 0 && updates >= last;
+    (updates >= next || last_one, last_one)
+}
+
 /// When the evaluator evaluates: every `every` learner updates (> 0) past
 /// `from` (what an earlier evaluator evaluated), and the snapshot of the
 /// budget's last update (`last`, 0 = none), after which it is done.
@@ -46,8 +54,8 @@ pub fn run(eval: Evaluator<'_>, params: &mut ParamsSubscriber, schedule: Schedul
             std::thread::sleep(POLL);
             continue;
         };
-        let final_one = last > 0 && h.updates >= last;
-        if h.updates < next && !final_one {
+        let (is_due, final_one) = due(h.updates, next, last);
+        if !is_due {
             continue;
         }
         next = next_threshold(h.updates, every);
@@ -63,7 +71,18 @@ pub fn run(eval: Evaluator<'_>, params: &mut ParamsSubscriber, schedule: Schedul
 
 #[cfg(test)]
 mod tests {
-    use super::next_threshold;
+    use super::{due, next_threshold};
+
+    #[test]
+    fn snapshots_are_evaluated_at_thresholds_and_at_the_last_update() {
+        assert_eq!(due(999, 1000, 20_000), (false, false));
+        assert_eq!(due(1000, 1000, 20_000), (true, false));
+        assert_eq!(due(3170, 1000, 20_000), (true, false), "past a threshold: the first snapshot there");
+        // The budget's last update, whether or not a threshold: then done.
+        assert_eq!(due(20_000, 21_000, 20_000), (true, true));
+        assert_eq!(due(2500, 3000, 2500), (true, true));
+        assert_eq!(due(5000, 6000, 0), (false, false), "no budget: thresholds only");
+    }
 
     #[test]
     fn thresholds_are_the_multiples_of_the_interval_past_the_snapshot() {

@@ -39,7 +39,7 @@ pub struct ActorCmd {
     /// newest snapshot's actor.eval_episodes episodes;
     /// no transitions are sent (the launcher passes --actor 0; --max-steps
     /// and --start-steps do not apply).
-    #[arg(long, conflicts_with_all = ["eval", "env"])]
+    #[arg(long, conflicts_with_all = ["eval", "env", "max_steps", "start_steps"])]
     evaluate_only: bool,
     /// With --evaluate-only: learner updates already evaluated (a
     /// restarted or resumed evaluator goes on from the next threshold).

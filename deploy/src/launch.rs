@@ -58,6 +58,8 @@ struct Status {
     replay: Option<ReplayReport>,
     /// Env steps of the run before this launch (a resume).
     base_steps: u64,
+    /// Learner updates of the run before this launch.
+    base_updates: u64,
 }
 
 impl Status {
@@ -76,8 +78,10 @@ impl Status {
         self.version().saturating_sub(min)
     }
     /// The learner's updates, newest snapshot version and rate, from its last report.
+    /// Until the learner reports (a restored one counts from its
+    /// checkpoint), the run's updates before this launch.
     fn updates(&self) -> u64 {
-        self.learner.map_or(0, |u| u.updates)
+        self.learner.map_or(self.base_updates, |u| u.updates.max(self.base_updates))
     }
     fn version(&self) -> u64 {
         self.learner.map_or(0, |u| u.version)
@@ -256,7 +260,7 @@ impl PortPlan {
 /// Seconds between two TensorBoard scalar records.
 const TB_EVERY: Duration = Duration::from_secs(2);
 /// How long a finished offline run waits for its evaluator's last evaluation.
-const EVALUATOR_GRACE: Duration = Duration::from_secs(300);
+const EVALUATOR_GRACE: Duration = Duration::from_secs(60);
 
 /// Runs a whole training; returns the run directory.
 pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) -> Result<PathBuf> {
@@ -343,7 +347,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         }
     }
     let (tx, rx) = mpsc::channel::<(Process, String)>();
-    let mut status = Status { base_steps: base.env_steps, ..Status::default() };
+    let mut status = Status { base_steps: base.env_steps, base_updates: base.updates, ..Status::default() };
     let mut registry = proto::metrics::run_registry(&run_id);
     let m = LaunchMetrics::register(&mut registry);
     registry.register(
@@ -469,7 +473,11 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         if (actors_done && cfg.actor.total_env_steps > 0) || learner_done {
             // Give the learner a moment to publish its last stats, then stop.
             let t = *done_at.get_or_insert_with(Instant::now);
-            if t.elapsed() > Duration::from_millis(500) && (evaluated || t.elapsed() > EVALUATOR_GRACE) {
+            if t.elapsed() > Duration::from_millis(500) && evaluated {
+                break;
+            }
+            if t.elapsed() > EVALUATOR_GRACE {
+                bar.println(&format!("tcl launch: the evaluator did not evaluate the last snapshot within {EVALUATOR_GRACE:?} of the learner's end; stopped (the final evaluation below covers it)"));
                 break;
             }
         }

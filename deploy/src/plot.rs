@@ -35,7 +35,10 @@ pub fn read_curve(run: &Path, train: bool, x: &str) -> Result<Vec<(f64, f64)>> {
     let text = std::fs::read_to_string(&p).with_context(|| format!("read {}", p.display()))?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
-    let (Some(xi), Some(yi)) = (header.iter().position(|h| *h == x), header.iter().position(|h| *h == col)) else {
+    // A run from before offline evaluations were placed at updates has
+    // only env_steps (its offline eval.csv then holds no rows).
+    let x_at = header.iter().position(|h| *h == x).or_else(|| header.iter().position(|h| *h == "env_steps"));
+    let (Some(xi), Some(yi)) = (x_at, header.iter().position(|h| *h == col)) else {
         bail!("{}: no {x} / {col} columns", p.display());
     };
     let mut pts = Vec::new();
@@ -393,6 +396,27 @@ mod tests {
         plot(&runs, &out, false).unwrap();
         let svg = std::fs::read_to_string(&out).unwrap();
         assert!(svg.contains("pendulum-p: evaluation return") && svg.contains("lunar-lander-p: evaluation return"), "one panel per task");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn an_offline_run_is_drawn_against_its_updates() {
+        let dir = std::env::temp_dir().join(format!("tcl-plot-offline-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let offline = ["replay.dataset=\"d.tclr\"", "learner.max_updates=3000", "learner.algo=td3-bc", "env.actors=0"];
+        let run = fake_run(&dir, "off", &offline);
+        std::fs::write(run.join("eval.csv"), "time_s,updates,version,mean_return,std_return,success,episodes\n1,1000,100,-900,1,0,5\n2,3000,300,-400,1,0,5\n").unwrap();
+        // One from before evaluations were placed at updates (env_steps
+        // only) is read, not refused.
+        let old = fake_run(&dir, "old", &offline);
+        let g = groups(&[run.clone(), old], false).unwrap();
+        assert_eq!((g.len(), g[0].curves.len()), (1, 2), "same config: one group of both");
+        assert_eq!((g[0].unit, g[0].budget), (Budget::Updates, 3000));
+        assert_eq!(g[0].curves[0], [(1000.0, -900.0), (3000.0, -400.0)]);
+        let out = dir.join("o.svg");
+        plot(&[run], &out, false).unwrap();
+        let svg = std::fs::read_to_string(&out).unwrap();
+        assert!(svg.contains("evaluation return, 3000 updates") && !svg.contains("env steps"), "an axis of updates");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -407,7 +407,7 @@ impl SweepCmd {
                         State::Finished(run) if status.success() => {
                             kept::keep_or_say(&dir, &c.name, &run);
                             let r = row(i, c, &run)?;
-                            say!("[{}/{total}] {}: done in {:.0} s, {} env steps, final return {:.1} ± {:.1}", i + 1, c.name, t0.elapsed().as_secs_f64(), r.figures.env_steps, r.figures.mean, r.figures.std);
+                            say!("[{}/{total}] {}: done in {:.0} s, {} steps, final return {:.1} ± {:.1}", i + 1, c.name, t0.elapsed().as_secs_f64(), r.figures.env_steps, r.figures.mean, r.figures.std);
                             rows.push(r);
                             write_results(&dir, &spec, &mut rows)?;
                         }

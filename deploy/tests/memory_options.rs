@@ -63,16 +63,16 @@ fn gauss(rng: &mut SplitMix64) -> f32 {
     (-2.0 * u.ln()).sqrt() * (std::f32::consts::TAU * v).cos()
 }
 
-/// Acts `envs` episodes in lockstep (the net with noise `noise`, or uniform
-/// random actions) into the store, each step with the acting state it was
-/// acted from; returns their mean return.
-/// What [`act`] did: each env's bit, each step's actions, the mean return.
+/// What [`act_as`] did: each env's bit, each step's actions, the mean return.
 struct Acted {
     bits: Vec<f32>,
     actions: Vec<Vec<f32>>,
     ret: f64,
 }
 
+/// Acts `envs` episodes in lockstep (the net with noise `noise`, or uniform
+/// random actions) into the store, each step with the acting state it was
+/// acted from; returns their mean return.
 fn act(net: Option<&ActingNet>, envs: usize, noise: f32, episode: u64, store: &mut SequenceStore, rng: &mut SplitMix64) -> f64 {
     act_as(net, envs, noise, episode, store, rng, None).ret
 }
@@ -217,8 +217,12 @@ fn only_the_stored_state_learner_remembers_past_its_window_and_burn_in() {
     let zero = train(InitialState::Zero, 0, rounds, seed);
     eprintln!("LEN {}, return after {rounds} rounds: stored {stored:.3}, zero + burn-in {BURN_IN} {burn_in:.3}, zero {zero:.3}; {:.1} s", len(), start.elapsed().as_secs_f64());
     // A window from a zero state relates the reward (at LEN - 1) to the bit
-    // (at 0) only if both are in it and the reward's step has its next frame.
-    assert!(len() >= FRAMES, "LEN {}: the reward's windows reach t = 0", len());
+    // (at 0) only if both are in it and the reward's step has its next frame:
+    // a shorter task is a diagnostic (every learner should solve it).
+    if len() < FRAMES {
+        eprintln!("LEN {} < {FRAMES}: zero-state windows reach t = 0; a diagnostic run, nothing asserted", len());
+        return;
+    }
     assert!(stored > 0.8, "stored state: return {stored}");
     assert!(burn_in.abs() < 0.25, "zero state + burn-in: return {burn_in}: no window with the reward sees the bit");
     assert!(zero.abs() < 0.25, "zero state: return {zero}");
