@@ -29,9 +29,14 @@ impl Budget {
 
     /// Its size in `cfg` (0 = until stopped).
     pub fn total(self, cfg: &Config) -> u64 {
+        self.pick(cfg.actor.total_env_steps, cfg.learner.max_updates)
+    }
+
+    /// Of a run's counts, the one this budget counts.
+    pub fn pick(self, env_steps: u64, updates: u64) -> u64 {
         match self {
-            Budget::EnvSteps => cfg.actor.total_env_steps,
-            Budget::Updates => cfg.learner.max_updates,
+            Budget::EnvSteps => env_steps,
+            Budget::Updates => updates,
         }
     }
 

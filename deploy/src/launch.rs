@@ -147,10 +147,7 @@ impl Status {
 /// The run's place in its budget: env steps online, learner updates offline
 /// (the x of its progress bar, TensorBoard scalars and evaluations).
 fn budget_position(budget: Budget, env_steps: u64, s: &Status) -> u64 {
-    match budget {
-        Budget::EnvSteps => env_steps,
-        Budget::Updates => s.updates(),
-    }
+    budget.pick(env_steps, s.updates())
 }
 
 /// The run's scalars for TensorBoard at `x`, its place in the budget.
@@ -377,7 +374,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     let mut last_row = Instant::now();
     let tty = std::io::stderr().is_terminal() && !quiet;
     eprintln!("tcl launch: run {} (id {run_id}), {} actors + {} hardware + {} on other hosts, task {}", run.root.display(), cfg.env.actors, cfg.env.exec_actors.len(), cfg.remote.actors(), cfg.env.task);
-    let mut bar = StatusBar::new(budget, budget.total(&cfg), if budget == Budget::Updates { base.updates } else { base.env_steps }, tty);
+    let mut bar = StatusBar::new(budget, budget.total(&cfg), budget.pick(base.env_steps, base.updates), tty);
     let mut done_at: Option<Instant> = None;
     let mut readers = Vec::new();
     // A child that failed in a way no restart cures (crate::exit).

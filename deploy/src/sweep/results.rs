@@ -150,10 +150,7 @@ pub(super) fn row(index: usize, cell: &Cell, run: &Path) -> Result<Row> {
     let eval: FinalEval = toml::from_str(&std::fs::read_to_string(d.final_eval()).with_context(|| format!("read {}", d.final_eval().display()))?)
         .with_context(|| format!("parse {}", d.final_eval().display()))?;
     // An offline cell's budget is its learner updates (it has no env steps).
-    let steps = match crate::budget::Budget::of_config(&d.load_config()?) {
-        crate::budget::Budget::EnvSteps => progress.env_steps,
-        crate::budget::Budget::Updates => progress.updates,
-    };
+    let steps = crate::budget::Budget::of_config(&d.load_config()?).pick(progress.env_steps, progress.updates);
     let figures = Figures { env_steps: steps, wall_s: progress.wall_s, mean: eval.mean, std: eval.std, success: eval.success, first: first_at(run, &cell.task) };
     Ok(Row { index, cell: cell.clone(), figures })
 }
