@@ -10,7 +10,7 @@
 
 use crate::plan;
 use crate::serve;
-use crate::supervise::{actor_args, backoff, restart_actor_args, seed_stream, spawn, stop_child, Supervised};
+use crate::supervise::{actor_args, after_exit, backoff, failure, restart_actor_args, seed_stream, spawn, stop_child, AfterExit, Supervised};
 use anyhow::{anyhow, bail, Result};
 use proto::plan::Process;
 use proto::report::Report;
@@ -77,7 +77,9 @@ impl JoinCmd {
                 stop_child(&mut tunnel, Duration::from_secs(5));
                 return Ok(());
             }
-            keep_running(&mut tunnel, &logs, &tx, &mut readers)?;
+            if let Some(why) = keep_running(&mut tunnel, &logs, &tx, &mut readers)? {
+                bail!("host {host}: {why}");
+            }
             while let Ok((_, line)) = rx.try_recv() {
                 linked |= line.starts_with("link up");
             }
@@ -113,15 +115,18 @@ impl JoinCmd {
         let mut progress = HostProgress { actors: ids.clone().map(|i| (i as u32, ActorProgress { actor: i as u32, ..Default::default() })).collect(), base: HashMap::new() };
         let mut last_board = Instant::now() - BOARD_EVERY;
         let mut dropped_reports = 0u64;
-        while !stop.load(Ordering::Relaxed) {
-            keep_running(&mut tunnel, &logs, &tx, &mut readers)?;
+        // A child that failed in a way no restart cures (crate::exit): the
+        // others are stopped and this host leaves the run with its error.
+        let mut fatal: Option<String> = None;
+        while !stop.load(Ordering::Relaxed) && fatal.is_none() {
+            fatal = keep_running(&mut tunnel, &logs, &tx, &mut readers)?;
             if tunnel.child.is_none() || actors.iter().any(|a| a.child.is_none() && !a.finished) {
                 // What a killed process left in this host's shared memory
                 // (its ports would stall the others) goes before its restart.
                 t.cleanup_dead_nodes();
             }
             for a in actors.iter_mut() {
-                supervise_actor(a, &logs, &tx, &mut readers, &mut progress, run)?;
+                fatal = fatal.or(supervise_actor(a, &logs, &tx, &mut readers, &mut progress, run)?);
             }
             dropped_reports += progress.forward(&rx, &reports);
             if last_board.elapsed() >= BOARD_EVERY {
@@ -149,7 +154,10 @@ impl JoinCmd {
         if dropped_reports > 0 {
             eprintln!("tcl join: {dropped_reports} report lines could not be sent");
         }
-        Ok(())
+        match fatal {
+            Some(why) => bail!("host {host}: {why}"),
+            None => Ok(()),
+        }
     }
 }
 
@@ -187,8 +195,9 @@ impl HostProgress {
     }
 }
 
-/// Starts `p` when it is due, and restarts it with backoff when it exits.
-fn keep_running(p: &mut Supervised, logs: &std::path::Path, tx: &mpsc::Sender<(Process, String)>, readers: &mut Vec<std::thread::JoinHandle<()>>) -> Result<()> {
+/// Starts `p` when it is due, and restarts it with backoff when it exits;
+/// returns why not when a restart cannot cure its exit.
+fn keep_running(p: &mut Supervised, logs: &std::path::Path, tx: &mpsc::Sender<(Process, String)>, readers: &mut Vec<std::thread::JoinHandle<()>>) -> Result<Option<String>> {
     if p.child.is_none() && !p.finished && Instant::now() >= p.next_start {
         let (child, reader) = spawn(p.role, &p.args, logs, tx)?;
         p.child = Some(child);
@@ -197,16 +206,21 @@ fn keep_running(p: &mut Supervised, logs: &std::path::Path, tx: &mpsc::Sender<(P
     if let Some(c) = p.child.as_mut() {
         if let Some(st) = c.try_wait()? {
             p.child = None;
+            if after_exit(st, false) == AfterExit::Failed {
+                p.finished = true;
+                return Ok(Some(failure(p.role, logs)));
+            }
             p.restarts += 1;
             p.next_start = Instant::now() + backoff(p.restarts);
             eprintln!("tcl join: {} exited ({st}); restart {} in {:?}", p.role.name(), p.restarts, backoff(p.restarts));
         }
     }
-    Ok(())
+    Ok(None)
 }
 
 /// [`keep_running`] for an actor: one that exits cleanly has finished; a
-/// restarted one does only the steps it has left, on a new seed stream.
+/// restarted one does only the steps it has left, on a new seed stream;
+/// returns why not when a restart cannot cure its exit.
 fn supervise_actor(
     a: &mut Supervised,
     logs: &std::path::Path,
@@ -214,17 +228,24 @@ fn supervise_actor(
     readers: &mut Vec<std::thread::JoinHandle<()>>,
     progress: &mut HostProgress,
     run: RunControl,
-) -> Result<()> {
-    let Process::Actor(i) = a.role else { return Ok(()) };
+) -> Result<Option<String>> {
+    let Process::Actor(i) = a.role else { return Ok(None) };
     if let Some(c) = a.child.as_mut() {
         if let Some(st) = c.try_wait()? {
             a.child = None;
-            if st.success() {
-                a.finished = true;
-                if let Some(p) = progress.actors.get_mut(&i) {
-                    p.finished = true;
+            match after_exit(st, true) {
+                AfterExit::Finished => {
+                    a.finished = true;
+                    if let Some(p) = progress.actors.get_mut(&i) {
+                        p.finished = true;
+                    }
+                    return Ok(None);
                 }
-                return Ok(());
+                AfterExit::Failed => {
+                    a.finished = true;
+                    return Ok(Some(failure(a.role, logs)));
+                }
+                AfterExit::Restart => {}
             }
             let done = progress.actors.get(&i).map_or(0, |p| p.steps);
             progress.base.insert(i, done);
@@ -239,5 +260,5 @@ fn supervise_actor(
         a.child = Some(child);
         readers.push(reader);
     }
-    Ok(())
+    Ok(None)
 }

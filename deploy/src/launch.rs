@@ -9,7 +9,7 @@ use crate::progress::{Budget, StatusBar};
 use crate::rundir::{Progress, RunDir};
 use crate::tensorboard::EventWriter;
 use crate::serve;
-use crate::supervise::{actor_args, backoff, evaluator_args, restart_actor_args, restart_evaluator_args, seed_stream, spawn, stop_child, Supervised};
+use crate::supervise::{actor_args, after_exit, backoff, evaluator_args, failure, restart_actor_args, restart_evaluator_args, seed_stream, spawn, stop_child, AfterExit, Supervised};
 use anyhow::{bail, Context, Result};
 use proto::transport::{Sizing, Transport};
 use proto::metrics::{LaunchMetrics, RoleLabel};
@@ -390,12 +390,12 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             if let Some(c) = p.child.as_mut() {
                 if let Some(st) = c.try_wait()? {
                     p.child = None;
-                    let done_role = matches!(p.role, Process::Actor(_) | Process::Evaluator) || (p.role == Process::Learner && cfg.learner.max_updates > 0);
-                    if st.success() && done_role {
+                    let has_budget = matches!(p.role, Process::Actor(_) | Process::Evaluator) || (p.role == Process::Learner && cfg.learner.max_updates > 0);
+                    let after = after_exit(st, has_budget);
+                    if after == AfterExit::Finished {
                         p.finished = true;
-                    } else if crate::exit::is_permanent_code(st.code()) {
-                        let log = run.logs().join(format!("{}.log", p.role.name()));
-                        fatal = Some(format!("{} failed and a restart cannot cure it: {} (log: {})", p.role.name(), last_error(&log), log.display()));
+                    } else if after == AfterExit::Failed {
+                        fatal = Some(failure(p.role, &run.logs()));
                         p.finished = true;
                     } else {
                         p.restarts += 1;
@@ -520,12 +520,6 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         eprintln!("tcl launch: stopped; checkpoints in {}; continue with `tcl launch --resume {}`", run.checkpoints().display(), run.root.display());
     }
     Ok(run.root.clone())
-}
-
-/// The last `error: ...` line of a process log (or a note that there is none).
-fn last_error(log: &std::path::Path) -> String {
-    let text = std::fs::read_to_string(log).unwrap_or_default();
-    text.lines().rev().find(|l| l.starts_with("error:")).map(|l| l.trim_start_matches("error:").trim().to_string()).unwrap_or_else(|| "no error line in its log".into())
 }
 
 /// Random-phase steps of each native actor: `actor.start_steps`, less what

@@ -78,6 +78,43 @@ pub fn stop_child(s: &mut Supervised, grace: Duration) {
     }
 }
 
+/// What a supervisor does with a child that exited.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AfterExit {
+    /// It did its work (a clean exit of a child with a budget: actors, the
+    /// evaluator, a learner with `learner.max_updates`).
+    Finished,
+    /// It failed in a way no restart cures ([`crate::exit`]): stop the run.
+    Failed,
+    /// It crashed, was killed, or exited when it should not have: restart.
+    Restart,
+}
+
+/// Decides [`AfterExit`] from a child's exit status; `has_budget` says a
+/// clean exit means done (otherwise it is restarted).
+pub fn after_exit(status: std::process::ExitStatus, has_budget: bool) -> AfterExit {
+    if status.success() && has_budget {
+        AfterExit::Finished
+    } else if crate::exit::is_permanent_code(status.code()) {
+        AfterExit::Failed
+    } else {
+        AfterExit::Restart
+    }
+}
+
+/// The error line of a child that [`AfterExit::Failed`], from its log
+/// (`<logs>/<role>.log`).
+pub fn failure(role: Process, logs: &Path) -> String {
+    let log = logs.join(format!("{}.log", role.name()));
+    format!("{} failed and a restart cannot cure it: {} (log: {})", role.name(), last_error(&log), log.display())
+}
+
+/// The last `error:` line of a log.
+fn last_error(log: &Path) -> String {
+    let text = std::fs::read_to_string(log).unwrap_or_default();
+    text.lines().rev().find(|l| l.starts_with("error:")).map(|l| l.trim_start_matches("error:").trim().to_string()).unwrap_or_else(|| "no error line in its log".into())
+}
+
 /// The wait before restart number `restarts`: 0.5 s doubling, at most 30 s.
 pub fn backoff(restarts: u32) -> Duration {
     Duration::from_millis((500u64 << restarts.min(6)).min(30_000))
@@ -133,4 +170,39 @@ pub fn actor_args(common: &[String], actor: u32, max_steps: u64, start_steps: u6
     let mut a = common.to_vec();
     a.extend(["--actor".into(), actor.to_string(), "--max-steps".into(), max_steps.to_string(), "--start-steps".into(), start_steps.to_string(), "--stream".into(), stream.to_string()]);
     a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::process::ExitStatusExt;
+
+    fn exited(code: i32) -> std::process::ExitStatus {
+        std::process::ExitStatus::from_raw(code << 8)
+    }
+
+    #[test]
+    fn a_clean_exit_finishes_a_budgeted_child_a_permanent_code_stops_the_rest_restart() {
+        assert_eq!(after_exit(exited(0), true), AfterExit::Finished);
+        assert_eq!(after_exit(exited(0), false), AfterExit::Restart, "a service that exits is restarted");
+        for code in [crate::exit::PERMANENT, crate::exit::USAGE] {
+            assert_eq!(after_exit(exited(code), true), AfterExit::Failed);
+            assert_eq!(after_exit(exited(code), false), AfterExit::Failed);
+        }
+        assert_eq!(after_exit(exited(1), true), AfterExit::Restart, "a crash is restarted");
+        let killed = std::process::ExitStatus::from_raw(libc::SIGKILL);
+        assert_eq!(after_exit(killed, true), AfterExit::Restart, "a signal is restarted");
+    }
+
+    #[test]
+    fn a_failure_names_the_role_its_last_error_line_and_its_log() {
+        let dir = std::env::temp_dir().join(format!("tcl-supervise-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("actor-3.log"), "starting\nerror: old\nerror: env.name \"x\": unknown task\nbye\n").unwrap();
+        let why = failure(Process::Actor(3), &dir);
+        assert!(why.starts_with("actor-3 failed and a restart cannot cure it: env.name \"x\": unknown task (log: "), "{why}");
+        assert!(why.contains("actor-3.log"), "{why}");
+        assert!(failure(Process::Learner, &dir).contains("no error line in its log"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
