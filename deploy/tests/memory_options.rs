@@ -8,6 +8,7 @@
 //! learners stay at chance; from the stored acting state the window starts
 //! from a memory that holds it. The claim is that the stored-state learner
 //! then solves the task; today it does not (see the test's doc).
+//! `TASK=dense` rewards b * a_t at every step instead (a diagnostic).
 //!
 //! Acting is the actors' `ActingNet` from the learner's EMA snapshot with
 //! Gaussian noise; the store, the sampler and the learner are the ones a
@@ -36,6 +37,27 @@ const CAPACITY: usize = 200_000;
 
 fn spec() -> EnvSpec {
     EnvSpec { max_episode_steps: len() as u32, ..EnvSpec::boxed("memory-bit-far", 2, 1) }
+}
+
+/// `TASK=dense`: a reward b * a_t / LEN at every step, scored over the
+/// steps from `SCORE_FROM` (default `FRAMES`: those no window from t = 0
+/// reaches) on; else the sparse task, b * a at the last step only.
+fn dense() -> bool {
+    std::env::var("TASK").is_ok_and(|t| t == "dense")
+}
+
+/// The reward of action `a` at step `t < LEN` for bit `bit`, and what it
+/// adds to the score (best 1, chance 0).
+fn reward(bit: f32, a: f32, t: usize) -> (f32, f64) {
+    let n = len();
+    match (dense(), t + 1 == n) {
+        (true, _) => {
+            let from = std::env::var("SCORE_FROM").ok().and_then(|v| v.parse().ok()).unwrap_or(FRAMES).min(n - 1);
+            (bit * a / n as f32, if t >= from { (bit * a) as f64 / (n - from) as f64 } else { 0.0 })
+        }
+        (false, true) => (bit * a, (bit * a) as f64),
+        (false, false) => (0.0, 0.0),
+    }
 }
 
 fn observe(bit: f32, t: usize) -> [f32; 2] {
@@ -116,7 +138,8 @@ fn act_as(net: Option<&ActingNet>, envs: usize, noise: f32, episode: u64, store:
         taken.push(actions.clone());
         for e in 0..envs {
             let last = t + 1 == n;
-            let reward = if last { bits[e] * actions[e] } else { 0.0 };
+            let (reward, scored) = if t < n { reward(bits[e], actions[e], t) } else { (0.0, 0.0) };
+            ret += scored;
             let f = match t {
                 _ if t == n => flags::FINAL_OBS,
                 0 => flags::FIRST,
@@ -125,7 +148,6 @@ fn act_as(net: Option<&ActingNet>, envs: usize, noise: f32, episode: u64, store:
             };
             let h = TransitionHeader { episode, step: t as u64, env: e as u32, flags: f, obs_dim: 2, act_dim: 1, state_dim: state_len as u32, reward, ..Default::default() };
             store.insert_with_state(&h, &obs[2 * e..2 * e + 2], &actions[e..e + 1], &states[e * state_len..(e + 1) * state_len]);
-            ret += reward as f64;
         }
         prev = Tensor::from_slice(&actions).view([envs as i64, 1]);
     }
@@ -180,6 +202,9 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
             let b = Batch::from_view(&layout, layout.view(&payload).unwrap()).unwrap();
             let s = learner.update(&b).unwrap();
             assert!(s.critic_loss.is_finite(), "{initial:?} round {round}: {s:?}");
+            if std::env::var("TRACE").ok().and_then(|v| v.parse::<usize>().ok()).is_some_and(|m| round % m == 0) && s.actor_updated {
+                eprintln!("{initial:?} r{round} critic {:.4} nce {:.3} acc {:.3} reg {:.4} q {:.3} y {:.3} |g| enc {:.3} crit {:.3} act {:.3}", s.critic_loss, s.info_nce, s.info_nce_accuracy, s.regularizer, s.q1_mean, s.target_mean, s.grad_norm_encoder, s.grad_norm_critic, s.grad_norm_actor);
+            }
         }
     }
     net.load_flat(&learner.acting_snapshot(SnapshotSource::Ema)).unwrap();
@@ -188,39 +213,49 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
 }
 
 /// The learner issue's acceptance test of `initial_state = "stored"`. It
-/// fails today, and more than the task's reach explains. With `LEN=6`,
-/// where a zero-state window holds bit and reward, the zero-state learners
-/// solve the task (1.000 after 100 rounds on seeds 1-3) and the
-/// stored-state learner stays at chance (-0.05 to 0.01), although it
-/// reproduces acting's actions from the stored state (`stored_state.rs`).
-/// Fed the same windows with their stored state zeroed (`ZERO_STATES=all`),
-/// or only its h or only its c (`=h`, `=c`), it solves the task too: the
-/// whole acting state is what stops it learning. Every stored state
-/// recomputed by the online networks of the moment (`FRESH=1`) does not
-/// help either, so it is not their age; nor are the gradients wrong (the
-/// finite-difference check covers windows from a stored state). It is
-/// TCL's: td3-lstm, whose critics' LSTM starts from zero and only the
-/// actor's from the stored state, learns the 6-step task from stored
-/// states as from zero ones (1.000 both, seed 3); td3-tcl does too
-/// without its TCL loss, and not without its regulariser alone: InfoNCE
-/// over windows from stored states is what stops it (BENCHMARKS.md). Run with
-/// `LEN=6 ROUNDS=100 [SEED=s] [ZERO_STATES=..] [FRESH=1] cargo test
-/// --release -p deploy --test memory_options -- --ignored --nocapture`.
+/// fails today (BENCHMARKS.md, "The memory options on a task built to tell
+/// them apart", has every number):
+/// - `LEN=6` (a zero-state window from t = 0 holds bit and reward): the
+///   zero-state learners solve it (1.000, seeds 1-3), the stored-state one
+///   does not (-0.05 to 0.01). With a burn-in of 4 before its 4 + 4 frames
+///   (`STORED_BURN_IN=4`) it does (1.000, seeds 1 and 2).
+/// - InfoNCE's gradient into the query q = h(z, a), which the critic and
+///   actor read, is what stops it: with that gradient cut (a one-off change
+///   to the learner, not kept) the stored-state learner solves the 6-step
+///   task and the dense task (`TASK=dense`, 16 steps, scored from step 8 on)
+///   at 1.000; cut into the LSTM only, or scaled by 0.1, it does not. On the
+///   dense task the zero-state learner scores 0.358 over steps 1-15
+///   (`SCORE_FROM=1`) with InfoNCE and 1.000 without, so InfoNCE's shaping
+///   of q hurts this task from any start; from stored states it hurts more.
+/// - At the default 12 steps no learner leaves chance in 150 rounds, the
+///   stored-state one with or without a burn-in, with or without that cut:
+///   no window holds both the step that writes the bit and the reward that
+///   needs it, so the write is learnt only through a chain of bootstrapped
+///   values, which 2,400 updates do not build here.
+///
+/// Run with `ROUNDS=150 [LEN=n] [TASK=dense] [SEED=s] [ONLY=stored|burn-in|zero]
+/// [SCORE_FROM=t] [STORED_BURN_IN=b] [ZERO_STATES=all|h|c] [FRESH=1] [TRACE=k] cargo test
+/// --release -p deploy --test memory_options -- --ignored --nocapture`
+/// (`LEN` < 8 and `TASK=dense` are diagnostics and assert nothing; `TRACE=k`
+/// prints the update's losses every k rounds).
 #[test]
 #[ignore = "fails today: the stored-state learner does not learn the memory task (see its doc)"]
 fn only_the_stored_state_learner_remembers_past_its_window_and_burn_in() {
     let rounds: usize = std::env::var("ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(150);
     let start = std::time::Instant::now();
     let seed: u64 = std::env::var("SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
-    let stored = train(InitialState::Stored, 0, rounds, seed);
-    let burn_in = train(InitialState::Zero, BURN_IN, rounds, seed);
-    let zero = train(InitialState::Zero, 0, rounds, seed);
+    let only = std::env::var("ONLY").unwrap_or_default();
+    let run = |which: &str, initial, burn_in| if only.is_empty() || only == which { train(initial, burn_in, rounds, seed) } else { f64::NAN };
+    let stored_burn_in = std::env::var("STORED_BURN_IN").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
+    let stored = run("stored", InitialState::Stored, stored_burn_in);
+    let burn_in = run("burn-in", InitialState::Zero, BURN_IN);
+    let zero = run("zero", InitialState::Zero, 0);
     eprintln!("LEN {}, return after {rounds} rounds: stored {stored:.3}, zero + burn-in {BURN_IN} {burn_in:.3}, zero {zero:.3}; {:.1} s", len(), start.elapsed().as_secs_f64());
     // A window from a zero state relates the reward (at LEN - 1) to the bit
     // (at 0) only if both are in it and the reward's step has its next frame:
     // a shorter task is a diagnostic (every learner should solve it).
-    if len() < FRAMES {
-        eprintln!("LEN {} < {FRAMES}: zero-state windows reach t = 0; a diagnostic run, nothing asserted", len());
+    if len() < FRAMES || dense() {
+        eprintln!("LEN {}{}: a diagnostic run, nothing asserted", len(), if dense() { ", dense rewards" } else { " < FRAMES: zero-state windows reach t = 0" });
         return;
     }
     assert!(stored > 0.8, "stored state: return {stored}");
