@@ -27,8 +27,13 @@ use tch::{Device, Kind, Tensor};
 /// Steps of an episode (the bit at t = 0, the reward at t = LEN - 1):
 /// `LEN` in the environment, else 12.
 fn len() -> usize {
-    std::env::var("LEN").ok().and_then(|v| v.parse().ok()).unwrap_or(12)
+    env_or("LEN", 12)
 }
+/// The environment variable `name` parsed, else `default`.
+fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
+    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
 /// Frames of every learner's window (equal compute): L1 + L2 = 4 + 4, or
 /// a burn-in of 4 and L1 + L2 = 2 + 2.
 const FRAMES: usize = 8;
@@ -52,7 +57,7 @@ fn reward(bit: f32, a: f32, t: usize) -> (f32, f64) {
     let n = len();
     match (dense(), t + 1 == n) {
         (true, _) => {
-            let from = std::env::var("SCORE_FROM").ok().and_then(|v| v.parse().ok()).unwrap_or(FRAMES).min(n - 1);
+            let from = env_or("SCORE_FROM", FRAMES).min(n - 1);
             (bit * a / n as f32, if t >= from { (bit * a) as f64 / (n - from) as f64 } else { 0.0 })
         }
         (false, true) => (bit * a, (bit * a) as f64),
@@ -73,9 +78,10 @@ fn config(initial: InitialState, burn_in: usize) -> Config {
     l.initial_state = initial;
     (l.threads, l.precision) = (1, proto::config::Precision::F32);
     (l.batch_size, l.l1, l.l2) = (64, l1, l2);
-    (l.hidden, l.z_dim, l.lstm_hidden, l.d_q, l.d_k) = (64, 16, 32, 16, 16);
+    (l.hidden, l.z_dim, l.lstm_hidden, l.d_q, l.d_k) = (64, 16, 32, env_or("DQ", 16), 16);
     (l.critic_lr, l.actor_lr, l.encoder_lr) = (1e-3, 1e-3, 1e-3);
     (l.tau, l.encoder_tau, l.gamma) = (0.02, 0.02, 0.9);
+    l.tcl_weight = env_or("TCL_WEIGHT", 1.0);
     c
 }
 
@@ -202,7 +208,7 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
             let b = Batch::from_view(&layout, layout.view(&payload).unwrap()).unwrap();
             let s = learner.update(&b).unwrap();
             assert!(s.critic_loss.is_finite(), "{initial:?} round {round}: {s:?}");
-            if std::env::var("TRACE").ok().and_then(|v| v.parse::<usize>().ok()).is_some_and(|m| round % m == 0) && s.actor_updated {
+            if env_or("TRACE", 0usize) > 0 && round % env_or("TRACE", 1usize) == 0 && s.actor_updated {
                 eprintln!("{initial:?} r{round} critic {:.4} nce {:.3} acc {:.3} reg {:.4} q {:.3} y {:.3} |g| enc {:.3} crit {:.3} act {:.3}", s.critic_loss, s.info_nce, s.info_nce_accuracy, s.regularizer, s.q1_mean, s.target_mean, s.grad_norm_encoder, s.grad_norm_critic, s.grad_norm_actor);
             }
         }
@@ -217,36 +223,34 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
 /// them apart", has every number):
 /// - `LEN=6` (a zero-state window from t = 0 holds bit and reward): the
 ///   zero-state learners solve it (1.000, seeds 1-3), the stored-state one
-///   does not (-0.05 to 0.01). With a burn-in of 4 before its 4 + 4 frames
-///   (`STORED_BURN_IN=4`) it does (1.000, seeds 1 and 2).
-/// - InfoNCE's gradient into the query q = h(z, a), which the critic and
-///   actor read, is what stops it: with that gradient cut (a one-off change
-///   to the learner, not kept) the stored-state learner solves the 6-step
-///   task and the dense task (`TASK=dense`, 16 steps, scored from step 8 on)
-///   at 1.000; cut into the LSTM only, or scaled by 0.1, it does not. On the
-///   dense task the zero-state learner scores 0.358 over steps 1-15
-///   (`SCORE_FROM=1`) with InfoNCE and 1.000 without, so InfoNCE's shaping
-///   of q hurts this task from any start; from stored states it hurts more.
-/// - At the default 12 steps no learner leaves chance in 150 rounds, the
-///   stored-state one with or without a burn-in, with or without that cut:
-///   no window holds both the step that writes the bit and the reward that
-///   needs it, so the write is learnt only through a chain of bootstrapped
-///   values, which 2,400 updates do not build here.
+///   does not (-0.05 to 0.01), unless a burn-in of 4 comes before its
+///   4 + 4 frames (`STORED_BURN_IN=4`: 1.000, seeds 1 and 2).
+/// - What stops it is the balance of the gradients into the query q that
+///   critic and actor read: L_TCL's swamps the critic's. With
+///   `learner.tcl_weight` at 0.01 (`TCL_WEIGHT=0.01`) the stored-state
+///   learner solves the 6-step task and the dense one (`TASK=dense`,
+///   16 steps, scored from step 8 on) at 1.000 and 0.999.
+/// - At the default 12 steps no learner leaves chance in 150 rounds, at
+///   any weight, with or without a burn-in: no window holds both the step
+///   that writes the bit and the reward that needs it, so the write is
+///   learnt only through a chain of bootstrapped values, which 2,400
+///   updates do not build here.
 ///
-/// Run with `ROUNDS=150 [LEN=n] [TASK=dense] [SEED=s] [ONLY=stored|burn-in|zero]
-/// [SCORE_FROM=t] [STORED_BURN_IN=b] [ZERO_STATES=all|h|c] [FRESH=1] [TRACE=k] cargo test
-/// --release -p deploy --test memory_options -- --ignored --nocapture`
-/// (`LEN` < 8 and `TASK=dense` are diagnostics and assert nothing; `TRACE=k`
-/// prints the update's losses every k rounds).
+/// Run with `[ROUNDS=150] [LEN=12] [TASK=dense] [SCORE_FROM=8] [SEED=1]
+/// [ONLY=stored|burn-in|zero] [STORED_BURN_IN=0] [TCL_WEIGHT=1] [DQ=16]
+/// [ZERO_STATES=all|h|c] [FRESH=1] [TRACE=k] cargo test --release -p deploy
+/// --test memory_options -- --ignored --nocapture` (`LEN` < 8 and
+/// `TASK=dense` are diagnostics and assert nothing; `TRACE=k` prints the
+/// update's losses every k rounds).
 #[test]
 #[ignore = "fails today: the stored-state learner does not learn the memory task (see its doc)"]
 fn only_the_stored_state_learner_remembers_past_its_window_and_burn_in() {
-    let rounds: usize = std::env::var("ROUNDS").ok().and_then(|v| v.parse().ok()).unwrap_or(150);
+    let rounds: usize = env_or("ROUNDS", 150);
     let start = std::time::Instant::now();
-    let seed: u64 = std::env::var("SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+    let seed: u64 = env_or("SEED", 1);
     let only = std::env::var("ONLY").unwrap_or_default();
     let run = |which: &str, initial, burn_in| if only.is_empty() || only == which { train(initial, burn_in, rounds, seed) } else { f64::NAN };
-    let stored_burn_in = std::env::var("STORED_BURN_IN").ok().and_then(|v| v.parse().ok()).unwrap_or(0);
+    let stored_burn_in = env_or("STORED_BURN_IN", 0);
     let stored = run("stored", InitialState::Stored, stored_burn_in);
     let burn_in = run("burn-in", InitialState::Zero, BURN_IN);
     let zero = run("zero", InitialState::Zero, 0);

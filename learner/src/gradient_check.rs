@@ -160,6 +160,28 @@ fn tcl_gradients_match_finite_differences() {
     check_from("td3-tcl", 0, true, ACTOR, "actor/");
 }
 
+/// `learner.tcl_weight` scales L_TCL's gradient into the memory (h, f)
+/// and leaves W's and g's whole.
+#[test]
+fn tcl_weight_scales_the_contrastive_gradient_into_the_memory_only() {
+    let b = synthetic_batch(6, 6, OBS, ACT, 4, 11);
+    let grads_at = |weight: f64| {
+        let mut l = learner("td3-tcl", 0, false);
+        l.cfg.tcl_weight = weight;
+        let g = gradients(&mut l, &b, TCL);
+        let (_, _, enc) = g.into_iter().find(|(n, _, _)| n == "encoder").unwrap();
+        let part = |prefix: &str| &enc * mask(&l, "encoder", prefix);
+        [part("encoder/h."), part("encoder/f."), part("encoder/W"), part("encoder/g.")]
+    };
+    let (full, quarter) = (grads_at(1.0), grads_at(0.25));
+    let norm = |t: &Tensor| t.square().sum(Kind::Float).double_value(&[]).sqrt();
+    for (i, (name, ratio)) in [("h", 0.25), ("f", 0.25), ("W", 1.0), ("g", 1.0)].into_iter().enumerate() {
+        assert!(norm(&full[i]) > 1e-6, "{name}: no gradient");
+        let off = norm(&(&quarter[i] - &full[i] * ratio)) / norm(&full[i]);
+        assert!(off < 1e-4, "{name}: with tcl_weight 0.25 the gradient is not {ratio} x the full one (off by {off})");
+    }
+}
+
 #[test]
 fn lstm_and_fc_baseline_gradients_match_finite_differences() {
     for algo in ["td3-lstm", "sac-lstm"] {

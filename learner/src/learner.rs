@@ -455,8 +455,11 @@ impl Learner {
                 let valid = train(&batch.mask);
                 let l1 = self.cfg.l1 as i64;
                 let w = self.online.w.as_ref().expect("TCL has W");
-                let nce = losses::info_nce_loss(&t.q.narrow(1, 0, l1), w, &t.k, &valid, &train(&batch.first));
-                let reg = losses::regularizer_loss(&t.q, &t.q_t, &t.k, &t.k_t, &valid);
+                // learner.tcl_weight: L_TCL's gradient into q (so into h
+                // and f) at that weight; W and g get it whole.
+                let q = if self.cfg.tcl_weight == 1.0 { t.q.shallow_clone() } else { scale_grad(&t.q, self.cfg.tcl_weight) };
+                let nce = losses::info_nce_loss(&q.narrow(1, 0, l1), w, &t.k, &valid, &train(&batch.first));
+                let reg = losses::regularizer_loss(&q, &t.q_t, &t.k, &t.k_t, &valid);
                 let l = losses::tcl_loss(&nce.loss, &reg, self.cfg.alpha);
                 (Some(l), nce.loss.detach(), reg.detach(), nce.accuracy)
             }

@@ -313,6 +313,8 @@ section! {
         encoder_lr: f64 = 3e-4, Rule::Range(0.0, 1.0);
         /// alpha of (7): weight of the regulariser L_R.
         alpha: f64 = 1.0, Rule::Range(0.0, 1e3);
+        /// Weight of L_TCL (7) in the gradient into the query q = h(f(o), a) and so into h and f, the memory critic and actor read (W and g train on L_TCL itself); 1 = the paper, 0 = the critic alone shapes the memory. Below 1 when the contrastive gradient swamps the critic's (BENCHMARKS.md, the memory task).
+        tcl_weight: f64 = 1.0, Rule::Range(0.0, 1e3);
         /// Actor (3) and target updates every this many critic updates.
         policy_delay: usize = 2usize, Rule::Range(1.0, 1000.0);
         /// sigma of the target-policy smoothing noise in (2), fraction of the action half-range.
