@@ -231,7 +231,7 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
 ///   learner solves the 6-step task and the dense one (`TASK=dense`,
 ///   16 steps, scored from step 8 on) at 1.000 and 0.999.
 /// - At the default 12 steps no learner leaves chance in 150 rounds, at
-///   any weight, with or without a burn-in: no window holds both the step
+///   weight 1 or 0.01, with or without a burn-in: no window holds both the step
 ///   that writes the bit and the reward that needs it, so the write is
 ///   learnt only through a chain of bootstrapped values, which 2,400
 ///   updates do not build here.
