@@ -176,6 +176,8 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
     let mut payload = vec![0.0; layout.len()];
     net.load_flat(&learner.acting_snapshot(SnapshotSource::Ema)).unwrap();
     let fresh = std::env::var("FRESH").is_ok();
+    // A diagnostic: TRACE=k prints an update's losses every k rounds.
+    let trace: usize = env_or("TRACE", 0);
     let mut acted = vec![act_as(Some(&net), 128, 1.0, 0, &mut store, &mut rng, None)];
     for round in 0..rounds {
         net.load_flat(&learner.acting_snapshot(SnapshotSource::Ema)).unwrap();
@@ -208,7 +210,7 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
             let b = Batch::from_view(&layout, layout.view(&payload).unwrap()).unwrap();
             let s = learner.update(&b).unwrap();
             assert!(s.critic_loss.is_finite(), "{initial:?} round {round}: {s:?}");
-            if env_or("TRACE", 0usize) > 0 && round % env_or("TRACE", 1usize) == 0 && s.actor_updated {
+            if trace > 0 && round % trace == 0 && s.actor_updated {
                 eprintln!("{initial:?} r{round} critic {:.4} nce {:.3} acc {:.3} reg {:.4} q {:.3} y {:.3} |g| enc {:.3} crit {:.3} act {:.3}", s.critic_loss, s.info_nce, s.info_nce_accuracy, s.regularizer, s.q1_mean, s.target_mean, s.grad_norm_encoder, s.grad_norm_critic, s.grad_norm_actor);
             }
         }
