@@ -45,6 +45,7 @@ mod probe;
 mod progress;
 mod rundir;
 mod serve;
+mod shadow;
 mod supervise;
 mod sweep;
 mod tensorboard;

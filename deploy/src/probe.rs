@@ -4,9 +4,13 @@
 //! task (pen: object pose; pendulum: angle and velocity) from the policy's
 //! memory h_t, and, as the control, from the observation o_t alone. R² on
 //! the held-out rollouts says how much of the hidden state the memory holds
-//! beyond what the observation shows.
+//! beyond what the observation shows. A second control is the memory of
+//! the same networks at their initialisation reading the same rollouts
+//! ([`crate::shadow`]); beside each run, its policy's deterministic return
+//! and success rate (a probe of a policy that fails its task says little).
 
 use crate::eval::load_policy;
+use crate::shadow::Shadowed;
 use actor::acting::{visit_rollouts, Visit};
 use anyhow::{bail, Context, Result};
 use learner::latent_probe::{fit_probe, ProbeData, ProbeOptions, ProbeScore};
@@ -49,11 +53,17 @@ pub struct ProbeCmd {
     /// Components drawn per run in the plot (the first ones).
     #[arg(long, default_value_t = 6)]
     plot_components: usize,
+    /// Deterministic episodes of each run's policy for the table's return
+    /// and success columns.
+    #[arg(long, default_value_t = 20)]
+    eval_episodes: usize,
 }
 
-/// Pairs (memory -> privileged) and (observation -> privileged) of rollouts.
+/// Pairs (memory -> privileged), (untrained memory -> privileged) and
+/// (observation -> privileged) of rollouts.
 struct Collected {
     memory: ProbeData,
+    untrained: ProbeData,
     obs: ProbeData,
 }
 
@@ -64,9 +74,10 @@ fn collect(l: &mut crate::eval::Loaded, steps: u64, seed: u64, noise: f64) -> Re
         bail!("task {} reports no privileged state to probe for", l.task);
     }
     let mem_dim = l.cfg.learner.lstm_hidden;
-    let mut c = Collected { memory: ProbeData::new(mem_dim, y_dim), obs: ProbeData::new(spec.obs_dim(), y_dim) };
+    let mut c = Collected { memory: ProbeData::new(mem_dim, y_dim), untrained: ProbeData::new(mem_dim, y_dim), obs: ProbeData::new(spec.obs_dim(), y_dim) };
     let mut err: Option<anyhow::Error> = None;
-    visit_rollouts(&mut l.env, &mut l.policy, steps, seed, noise, |v: Visit<'_>| {
+    let mut policy = Shadowed::new(&mut l.policy, &l.cfg, &spec, l.cfg.run.seed)?;
+    visit_rollouts(&mut l.env, &mut policy, steps, seed, noise, |v: Visit<'_>| {
         if err.is_some() {
             return;
         }
@@ -74,7 +85,9 @@ fn collect(l: &mut crate::eval::Loaded, steps: u64, seed: u64, noise: f64) -> Re
             err = Some(anyhow::anyhow!("the {} policy has no learned memory to probe", l.cfg.learner.algo));
             return;
         };
-        let pushed = c.memory.push(&m, &v.info.privileged).and_then(|_| c.obs.push(v.obs, &v.info.privileged));
+        let (trained, untrained) = m.split_at(m.len() / 2);
+        let y = &v.info.privileged;
+        let pushed = c.memory.push(trained, y).and_then(|_| c.untrained.push(untrained, y)).and_then(|_| c.obs.push(v.obs, y));
         if let Err(e) = pushed {
             err = Some(e.into());
         }
@@ -85,13 +98,16 @@ fn collect(l: &mut crate::eval::Loaded, steps: u64, seed: u64, noise: f64) -> Re
     }
 }
 
-/// One run's scores: from the memory and from the observation.
+/// One run's scores: from the memory, from the untrained memory and from
+/// the observation; and its policy's deterministic evaluation.
 pub struct RunProbe {
     pub run: PathBuf,
     pub algo: String,
     pub fields: Vec<String>,
     pub memory: ProbeScore,
+    pub untrained: ProbeScore,
     pub obs: ProbeScore,
+    pub policy: actor::acting::EvalResult,
     /// The held-out privileged states, row-major (the targets of both).
     pub truth: Vec<f32>,
 }
@@ -106,8 +122,10 @@ pub fn probe_run(run: &std::path::Path, cmd: &ProbeCmd) -> Result<RunProbe> {
     let test = collect(&mut l, cmd.test_steps, cmd.seed.wrapping_add(1 << 32), noise)?;
     let opts = ProbeOptions { hidden: cmd.hidden, epochs: cmd.epochs, seed: cmd.seed as i64, ..Default::default() };
     let memory = fit_probe(&train.memory, &test.memory, &opts).context("probe from the memory")?;
+    let untrained = fit_probe(&train.untrained, &test.untrained, &opts).context("probe from the untrained memory")?;
     let obs = fit_probe(&train.obs, &test.obs, &opts).context("probe from the observation")?;
-    Ok(RunProbe { run: run.to_owned(), algo: l.cfg.learner.algo.to_string(), fields, memory, obs, truth: test.memory.y })
+    let policy = actor::acting::evaluate(&mut l.env, &mut l.policy, cmd.eval_episodes, cmd.seed)?;
+    Ok(RunProbe { run: run.to_owned(), algo: l.cfg.learner.algo.to_string(), fields, memory, untrained, obs, policy, truth: test.memory.y })
 }
 
 impl ProbeCmd {
@@ -124,14 +142,15 @@ impl ProbeCmd {
                 _ => fields = Some(p.fields.clone()),
             }
             if table.is_empty() {
-                writeln!(table, "| run | algo | input | {} | mean R² |", p.fields.iter().map(|f| format!("R² {f}")).collect::<Vec<_>>().join(" | "))?;
-                writeln!(table, "|---|---|---|{}---|", "---|".repeat(p.fields.len()))?;
-                writeln!(csv, "run,algo,input,{},mean_r2", p.fields.iter().map(|f| format!("r2_{f}")).collect::<Vec<_>>().join(","))?;
+                writeln!(table, "| run | algo | policy return | policy success | input | {} | mean R² |", p.fields.iter().map(|f| format!("R² {f}")).collect::<Vec<_>>().join(" | "))?;
+                writeln!(table, "|---|---|---|---|---|{}---|", "---|".repeat(p.fields.len()))?;
+                writeln!(csv, "run,algo,policy_return,policy_success,input,{},mean_r2", p.fields.iter().map(|f| format!("r2_{f}")).collect::<Vec<_>>().join(","))?;
             }
-            for (input, s) in [("memory h_t", &p.memory), ("observation o_t", &p.obs)] {
+            let (ret, success) = (format!("{:.1} ± {:.1}", p.policy.mean, p.policy.std), format!("{:.0}%", 100.0 * p.policy.success));
+            for (input, key, s) in [("memory h_t", "memory", &p.memory), ("untrained memory", "untrained", &p.untrained), ("observation o_t", "observation", &p.obs)] {
                 let cells: Vec<String> = s.r2.iter().map(|r| format!("{r:.3}")).collect();
-                writeln!(table, "| {} | {} | {input} | {} | {:.3} |", p.run.display(), p.algo, cells.join(" | "), s.mean_r2())?;
-                writeln!(csv, "{},{},{},{},{:.4}", p.run.display(), p.algo, input.split(' ').next().unwrap(), cells.join(","), s.mean_r2())?;
+                writeln!(table, "| {} | {} | {ret} | {success} | {input} | {} | {:.3} |", p.run.display(), p.algo, cells.join(" | "), s.mean_r2())?;
+                writeln!(csv, "{},{},{:.2},{:.3},{key},{},{:.4}", p.run.display(), p.algo, p.policy.mean, p.policy.success, cells.join(","), s.mean_r2())?;
             }
             probes.push(p);
         }

@@ -210,19 +210,23 @@ fn launch_trains_stops_on_sigint_and_resumes() {
     // The latent probe on the trained run: a row per input, R² per privileged component.
     let csv = dir.join("probe.csv");
     let out = Command::new(TCL)
-        .args(["probe", run.to_str().unwrap(), "--train-steps", "400", "--test-steps", "200", "--epochs", "2", "--hidden", "16", "--csv", csv.to_str().unwrap()])
+        .args(["probe", run.to_str().unwrap(), "--train-steps", "400", "--test-steps", "200", "--epochs", "2", "--hidden", "16", "--eval-episodes", "2", "--csv", csv.to_str().unwrap()])
         .arg("--plot")
         .arg(dir.join("probe.png"))
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "probe failed: {}", String::from_utf8_lossy(&out.stderr));
-    assert!(stdout.contains("R² theta_dot") && stdout.contains("memory h_t") && stdout.contains("observation o_t"), "{stdout}");
+    assert!(stdout.contains("R² theta_dot") && stdout.contains("memory h_t") && stdout.contains("untrained memory") && stdout.contains("observation o_t"), "{stdout}");
     assert!(std::fs::metadata(dir.join("probe.png")).is_ok_and(|m| m.len() > 1000), "no probe plot");
     let rows: Vec<String> = std::fs::read_to_string(&csv).unwrap().lines().skip(1).map(String::from).collect();
-    assert_eq!(rows.len(), 2, "{rows:?}");
+    let inputs: Vec<&str> = rows.iter().map(|r| r.split(',').nth(4).unwrap()).collect();
+    assert_eq!(inputs, ["memory", "untrained", "observation"], "{rows:?}");
     for r in &rows {
-        let r2: Vec<f64> = r.split(',').skip(3).map(|v| v.parse().unwrap()).collect();
+        // run, algo, the policy's return and success, input; R² of the 2 components, and their mean.
+        let success: f64 = r.split(',').nth(3).unwrap().parse().unwrap();
+        assert!((0.0..=1.0).contains(&success), "{r}");
+        let r2: Vec<f64> = r.split(',').skip(5).map(|v| v.parse().unwrap()).collect();
         assert!(r2.len() == 3 && r2.iter().all(|v| v.is_finite() && *v <= 1.0), "{r}");
     }
 
@@ -463,15 +467,17 @@ fn pen_touch_trains_end_to_end_and_its_memory_is_probed_for_the_pose() {
     assert!(progress(&run).is_some_and(|(s, v)| s >= 600 && v >= 1), "{:?}", progress(&run));
     let csv = dir.join("probe.csv");
     let out = Command::new(TCL)
-        .args(["probe", run.to_str().unwrap(), "--train-steps", "300", "--test-steps", "200", "--epochs", "2", "--hidden", "16", "--csv", csv.to_str().unwrap()])
+        .args(["probe", run.to_str().unwrap(), "--train-steps", "300", "--test-steps", "200", "--epochs", "2", "--hidden", "16", "--eval-episodes", "2", "--csv", csv.to_str().unwrap()])
         .output()
         .unwrap();
     assert!(out.status.success(), "probe failed: {}", String::from_utf8_lossy(&out.stderr));
     let text = std::fs::read_to_string(&csv).unwrap();
     let head = text.lines().next().unwrap();
     assert!(head.contains("r2_object_position") && head.contains("r2_object_quat"), "{head}");
-    // 16 pose and velocity components per row, and the mean.
-    assert!(text.lines().skip(1).all(|r| r.split(',').count() == 3 + 16 + 1), "{text}");
+    // Three rows (memory, untrained memory, observation) of 16 pose and
+    // velocity components each, and the mean.
+    assert_eq!(text.lines().count(), 1 + 3, "{text}");
+    assert!(text.lines().skip(1).all(|r| r.split(',').count() == 5 + 16 + 1), "{text}");
     // The unseen-object table: the trained pen first, then each object once.
     let out = Command::new(TCL).args(["eval", run.to_str().unwrap(), "--objects", "hammer,pen,cylinder-small", "--episodes", "2"]).output().unwrap();
     assert!(out.status.success(), "eval --objects failed: {}", String::from_utf8_lossy(&out.stderr));
