@@ -37,8 +37,14 @@ pub struct EvalCmd {
     seed: u64,
 }
 
-/// Config and snapshot path of a run directory or snapshot file.
+/// Config and snapshot path of a run directory, a sweep's kept cell
+/// (`curves/<cell>/`: config and policy side by side) or a snapshot file.
 fn locate(target: &Path, config: Option<&Path>) -> Result<(Config, PathBuf)> {
+    let kept = target.join(crate::kept::POLICY);
+    if target.is_dir() && kept.is_file() {
+        let cfg = Config::from_file(&config.map_or_else(|| target.join("config.toml"), Path::to_owned))?;
+        return Ok((cfg, kept));
+    }
     if target.is_dir() {
         let run = RunDir::open(target)?;
         let cfg = match config {

@@ -5,7 +5,10 @@
 //! while `runs/` (checkpoints, logs) does not. A cell is kept while it runs
 //! (every `EVERY`), when it stops and when it finishes: a sweep committed
 //! mid-run carries its partial curves, and `tcl plot SWEEP_DIR` draws its
-//! finished cells from a clone without their runs.
+//! finished cells from a clone without their runs. When it stops or
+//! finishes, its policy (the acting snapshot, 0.1-1.5 MB) is kept too, so
+//! `tcl eval`, `tcl probe` and `tcl collect` work on `curves/<cell>/` in a
+//! clone without the run.
 
 use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
@@ -13,6 +16,10 @@ use std::time::Duration;
 
 /// The files of a run directory a kept cell copies.
 const FILES: [&str; 4] = ["config.toml", "eval.csv", "progress.toml", "final_eval.toml"];
+
+/// The policy a stopped or finished cell keeps: the run's last acting
+/// snapshot, under the same name as in its checkpoints.
+pub const POLICY: &str = learner::server::ACTING_FILE;
 
 /// How often a running cell's copy is refreshed.
 pub const EVERY: Duration = Duration::from_secs(60);
@@ -22,15 +29,29 @@ pub fn dir_of(sweep: &Path, name: &str) -> PathBuf {
     sweep.join("curves").join(name)
 }
 
+/// What [`keep`] copies: the curve alone (a running cell), or the curve
+/// and the policy (a stopped or finished one).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Keep {
+    Curve,
+    CurveAndPolicy,
+}
+
 /// Copies the files of `run` into the kept copy of `name`, each replaced
 /// whole (a reader never sees half a file); one the run lacks (a run not
-/// yet evaluated at its end) is removed from the copy, so a rerun's copy
-/// never mixes with an older run's.
-pub fn keep(sweep: &Path, name: &str, run: &Path) -> Result<()> {
+/// yet evaluated at its end, or not yet checkpointed) is removed from the
+/// copy, so a rerun's copy never mixes with an older run's. A running
+/// cell's copy ([`Keep::Curve`]) leaves the policy kept before as it is.
+pub fn keep(sweep: &Path, name: &str, run: &Path, what: Keep) -> Result<()> {
     let to = dir_of(sweep, name);
     std::fs::create_dir_all(&to).with_context(|| format!("create {}", to.display()))?;
-    for f in FILES {
-        let (src, dst) = (run.join(f), to.join(f));
+    let policy = run.join("checkpoints").join(POLICY);
+    let files = FILES.iter().map(|f| (run.join(f), to.join(f)));
+    let files: Vec<(PathBuf, PathBuf)> = match what {
+        Keep::Curve => files.collect(),
+        Keep::CurveAndPolicy => files.chain([(policy, to.join(POLICY))]).collect(),
+    };
+    for (src, dst) in files {
         match std::fs::read(&src) {
             Ok(bytes) => proto::durable::write_atomic(&dst, &bytes).with_context(|| format!("write {}", dst.display()))?,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -45,8 +66,8 @@ pub fn keep(sweep: &Path, name: &str, run: &Path) -> Result<()> {
 }
 
 /// `keep`, an error said but not fatal: a sweep's runs go on without their copy.
-pub fn keep_or_say(sweep: &Path, name: &str, run: &Path) {
-    if let Err(e) = keep(sweep, name, run) {
+pub fn keep_or_say(sweep: &Path, name: &str, run: &Path, what: Keep) {
+    if let Err(e) = keep(sweep, name, run, what) {
         use std::io::Write;
         let _ = writeln!(std::io::stderr(), "tcl sweep: keeping the curve of {name}: {e:#}");
     }
@@ -78,18 +99,34 @@ mod tests {
         for (f, text) in [("config.toml", "a"), ("eval.csv", "b"), ("progress.toml", "c"), ("final_eval.toml", "d"), ("metrics.csv", "e")] {
             std::fs::write(run.join(f), text).unwrap();
         }
-        keep(&root, "c", &run).unwrap();
+        std::fs::write(run.join("checkpoints").join(POLICY), "p").unwrap();
+        std::fs::write(run.join("checkpoints").join("learner.ckpt"), "big").unwrap();
+        let names = |d: &Path| {
+            let mut n: Vec<String> = std::fs::read_dir(d).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+            n.sort();
+            n
+        };
+        // While it runs: the curve only.
+        keep(&root, "c", &run, Keep::Curve).unwrap();
         let kept = dir_of(&root, "c");
-        let mut names: Vec<String> = std::fs::read_dir(&kept).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect();
-        names.sort();
-        assert_eq!(names, ["config.toml", "eval.csv", "final_eval.toml", "progress.toml"], "only the small files; no checkpoints, no metrics.csv");
+        assert_eq!(names(&kept), ["config.toml", "eval.csv", "final_eval.toml", "progress.toml"], "only the small files; no checkpoints, no metrics.csv");
         assert_eq!(std::fs::read_to_string(kept.join("eval.csv")).unwrap(), "b");
-        // A rerun, not yet evaluated at its end: the old final eval must go.
+        // Stopped or finished: the policy too, and still no checkpoint.
+        keep(&root, "c", &run, Keep::CurveAndPolicy).unwrap();
+        assert_eq!(names(&kept), [POLICY, "config.toml", "eval.csv", "final_eval.toml", "progress.toml"]);
+        assert_eq!(std::fs::read_to_string(kept.join(POLICY)).unwrap(), "p");
+        // A rerun, not yet evaluated at its end: the old final eval must go;
+        // while it runs its old policy stays, once it stops without a
+        // snapshot of its own it goes.
         std::fs::remove_file(run.join("final_eval.toml")).unwrap();
+        std::fs::remove_file(run.join("checkpoints").join(POLICY)).unwrap();
         std::fs::write(run.join("eval.csv"), "b2").unwrap();
-        keep(&root, "c", &run).unwrap();
+        keep(&root, "c", &run, Keep::Curve).unwrap();
         assert!(!kept.join("final_eval.toml").exists());
+        assert!(kept.join(POLICY).exists());
         assert_eq!(std::fs::read_to_string(kept.join("eval.csv")).unwrap(), "b2");
+        keep(&root, "c", &run, Keep::CurveAndPolicy).unwrap();
+        assert!(!kept.join(POLICY).exists());
         assert_eq!(all(&root), vec![("c".to_string(), kept)]);
         std::fs::remove_dir_all(&root).unwrap();
     }

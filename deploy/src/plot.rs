@@ -361,9 +361,9 @@ mod tests {
         // Kept copies: a finished cell is drawn once, from its copy; a
         // stopped cell's copy is not drawn, nor its older run; a clone
         // without runs/ draws the copies.
-        crate::kept::keep(&dir, done_cell, &done).unwrap();
-        crate::kept::keep(&dir, again_cell, &rerun).unwrap();
-        crate::kept::keep(&dir, "pendulum-p-td3-seed2", &dropped).unwrap();
+        crate::kept::keep(&dir, done_cell, &done, crate::kept::Keep::Curve).unwrap();
+        crate::kept::keep(&dir, again_cell, &rerun, crate::kept::Keep::Curve).unwrap();
+        crate::kept::keep(&dir, "pendulum-p-td3-seed2", &dropped, crate::kept::Keep::Curve).unwrap();
         let kept_done = crate::kept::dir_of(&dir, done_cell);
         assert_eq!(expand(std::slice::from_ref(&dir)), vec![kept_done.clone()]);
         std::fs::remove_dir_all(dir.join("runs")).unwrap();

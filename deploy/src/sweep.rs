@@ -24,7 +24,7 @@
 
 mod results;
 
-use crate::kept;
+use crate::kept::{self, Keep};
 use results::{overrides, recorded, row, write_results, Row};
 use crate::rundir::{file_safe, RunDir};
 use crate::serve;
@@ -305,7 +305,7 @@ impl SweepCmd {
                     say!("[{}/{total}] {}: finished, skipped ({})", i + 1, c.name, run.display());
                     rows.push(row(i, c, &run)?);
                     if !self.dry_run {
-                        kept::keep_or_say(&dir, &c.name, &run);
+                        kept::keep_or_say(&dir, &c.name, &run, Keep::CurveAndPolicy);
                     }
                 }
                 // Its run is gone (a fresh clone keeps only the results).
@@ -364,7 +364,7 @@ impl SweepCmd {
         let keep_running = |running: &[Running]| {
             for r in running {
                 if let Some(run) = own_run(r) {
-                    kept::keep_or_say(&dir, &cells[r.index].name, &run);
+                    kept::keep_or_say(&dir, &cells[r.index].name, &run, Keep::Curve);
                 }
             }
         };
@@ -405,7 +405,7 @@ impl SweepCmd {
                     let c = &cells[i];
                     match st {
                         State::Finished(run) if status.success() => {
-                            kept::keep_or_say(&dir, &c.name, &run);
+                            kept::keep_or_say(&dir, &c.name, &run, Keep::CurveAndPolicy);
                             let r = row(i, c, &run)?;
                             say!("[{}/{total}] {}: done in {:.0} s, {} steps, final return {:.1} ± {:.1}", i + 1, c.name, t0.elapsed().as_secs_f64(), r.figures.env_steps, r.figures.mean, r.figures.std);
                             rows.push(r);
@@ -414,7 +414,7 @@ impl SweepCmd {
                         st => {
                             failed += 1;
                             if let State::Stopped(run) = st {
-                                kept::keep_or_say(&dir, &c.name, &run);
+                                kept::keep_or_say(&dir, &c.name, &run, Keep::CurveAndPolicy);
                             }
                             let log = dir.join("logs").join(format!("{}.log", c.name));
                             if status.success() {

@@ -549,11 +549,21 @@ fn a_sweep_runs_its_grid_writes_results_and_skips_finished_runs() {
         for f in ["config.toml", "eval.csv", "progress.toml", "final_eval.toml"] {
             assert_eq!(std::fs::read(kept.join(f)).unwrap(), std::fs::read(run.join(f)).unwrap(), "{algo}: {f}");
         }
+        // And its policy, the run's last acting snapshot.
+        assert_eq!(std::fs::read(kept.join("acting.bin")).unwrap(), std::fs::read(run.join("checkpoints/acting.bin")).unwrap(), "{algo}: acting.bin");
     }
+    let evaluated = |target: &Path| {
+        let out = Command::new(TCL).args(["eval", target.to_str().unwrap(), "--episodes", "2"]).output().unwrap();
+        assert!(out.status.success(), "eval {} failed: {}", target.display(), String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let from_run = evaluated(&run_dir(&out_dir.join("runs"), "pendulum-p-td3-tcl-seed3").unwrap());
     std::fs::remove_dir_all(out_dir.join("runs")).unwrap();
     let out = Command::new(TCL).args(["plot", out_dir.to_str().unwrap(), "--out", svg.to_str().unwrap()]).output().unwrap();
     assert!(out.status.success(), "plot without runs failed: {}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(std::fs::read_to_string(&svg).unwrap(), text, "the kept curves draw the same figure");
+    // The kept policy evaluates as its run did.
+    assert_eq!(evaluated(&out_dir.join("curves/pendulum-p-td3-tcl-seed3")), from_run, "the kept policy is not the run's");
     // The base config changes (both cells would run again) to one whose
     // dataset is not there: refused, with the results and curves kept.
     let base = std::fs::read_to_string(&cfg).unwrap();
