@@ -564,6 +564,30 @@ fn a_sweep_runs_its_grid_writes_results_and_skips_finished_runs() {
     assert_eq!(std::fs::read_to_string(&svg).unwrap(), text, "the kept curves draw the same figure");
     // The kept policy evaluates as its run did.
     assert_eq!(evaluated(&out_dir.join("curves/pendulum-p-td3-tcl-seed3")), from_run, "the kept policy is not the run's");
+    // An offline sweep from a dataset the kept policy collects; collected
+    // again under the same name, its finished cell runs again.
+    let data = dir.join("collected.tclr");
+    let collect = |noise: &str| {
+        let o = Command::new(TCL).args(["collect", out_dir.join("curves/pendulum-p-td3-tcl-seed3").to_str().unwrap(), "--steps", "300", "--noise", noise, "--out", data.to_str().unwrap()]).output().unwrap();
+        assert!(o.status.success(), "collect from the kept policy: {}", String::from_utf8_lossy(&o.stderr));
+    };
+    collect("0.1");
+    let offline = dir.join("offline-data.toml");
+    let sets = format!(r#"set = ["env.actors=0", "learner.max_updates=10", "replay.dataset=\"{}\""]"#, data.display());
+    std::fs::write(&offline, format!("name = \"offline\"\nalgos = [\"td3-bc\"]\nseeds = [3]\n{sets}\n[configs]\npendulum-p = \"{}\"\n", cfg.display())).unwrap();
+    let offline_sweep = || {
+        let o = Command::new(TCL).args(["sweep", offline.to_str().unwrap(), "--jobs", "1", "--out", dir.join("offline").to_str().unwrap()]).output().unwrap();
+        let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        assert!(o.status.success(), "offline sweep failed: {text}");
+        text
+    };
+    let first = offline_sweep();
+    assert!(first.contains("1 to do"), "{first}");
+    let same = offline_sweep();
+    assert!(same.contains("finished, skipped") && same.contains("0 to do"), "{same}");
+    collect("0.6");
+    let other = offline_sweep();
+    assert!(other.contains("contents of replay.dataset") && other.contains("runs again") && other.contains("1 to do"), "{other}");
     // The base config changes (both cells would run again) to one whose
     // dataset is not there: refused, with the results and curves kept.
     let base = std::fs::read_to_string(&cfg).unwrap();
