@@ -13,7 +13,8 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct CollectCmd {
-    /// The run whose policy acts (its checkpoints/acting.bin).
+    /// The run whose policy acts (its checkpoints/acting.bin), or a sweep
+    /// cell (curves/<cell>/ with a kept policy).
     run: PathBuf,
     /// Env steps to collect.
     #[arg(long)]

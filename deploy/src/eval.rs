@@ -8,9 +8,14 @@ use anyhow::{bail, Context, Result};
 use proto::Config;
 use std::path::{Path, PathBuf};
 
+/// The first episode seed of a deterministic evaluation (`tcl eval`, the
+/// launch's final one, the probe's), apart from the training episodes'.
+pub const EVAL_SEED: u64 = 1_000_000;
+
 #[derive(clap::Args)]
 pub struct EvalCmd {
-    /// A run directory, or an acting snapshot file (checkpoints/acting.bin).
+    /// A run directory, a sweep cell (curves/<cell>/ with a kept policy),
+    /// or an acting snapshot file (checkpoints/acting.bin).
     target: PathBuf,
     /// Episodes to run.
     #[arg(long, default_value_t = 10)]
@@ -33,7 +38,7 @@ pub struct EvalCmd {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Seed of the first episode.
-    #[arg(long, default_value_t = 1_000_000)]
+    #[arg(long, default_value_t = EVAL_SEED)]
     seed: u64,
 }
 
@@ -41,23 +46,22 @@ pub struct EvalCmd {
 /// (`curves/<cell>/`: config and policy side by side) or a snapshot file.
 fn locate(target: &Path, config: Option<&Path>) -> Result<(Config, PathBuf)> {
     let kept = target.join(crate::kept::POLICY);
-    if target.is_dir() && kept.is_file() {
-        let cfg = Config::from_file(&config.map_or_else(|| target.join("config.toml"), Path::to_owned))?;
-        return Ok((cfg, kept));
-    }
-    if target.is_dir() {
+    let (beside, snap) = if target.is_dir() && kept.is_file() {
+        (Some(target.join("config.toml")), kept)
+    } else if target.is_dir() && !target.join("checkpoints").is_dir() {
+        bail!("{}: neither a run directory nor a sweep cell with its policy (a cell keeps it once it stops or finishes)", target.display());
+    } else if target.is_dir() {
         let run = RunDir::open(target)?;
         let cfg = match config {
             Some(c) => Config::from_file(c)?,
             None => run.load_config()?,
         };
         return Ok((cfg, run.checkpoints().join(learner::server::ACTING_FILE)));
-    }
-    let cfg_path = match config {
-        Some(c) => c.to_owned(),
-        None => target.parent().and_then(Path::parent).map(|r| r.join("config.toml")).context("give --config for a snapshot outside its run directory")?,
+    } else {
+        (target.parent().and_then(Path::parent).map(|run| run.join("config.toml")), target.to_owned())
     };
-    Ok((Config::from_file(&cfg_path)?, target.to_owned()))
+    let cfg_path = config.map(Path::to_owned).or(beside).context("give --config for a snapshot outside its run directory")?;
+    Ok((Config::from_file(&cfg_path)?, snap))
 }
 
 /// A run's policy loaded from its acting snapshot, with an env to run it on.
@@ -66,6 +70,8 @@ pub struct Loaded {
     pub task: String,
     pub env: Box<dyn actor::Env>,
     pub policy: TorchPolicy,
+    /// The snapshot loaded into `policy`.
+    pub params: Vec<f32>,
     pub version: u64,
     pub updates: u64,
 }
@@ -93,7 +99,7 @@ pub fn load_policy(target: &Path, config: Option<&Path>, task: Option<&str>, obj
         );
     }
     policy.load_flat(&params);
-    Ok(Loaded { cfg, task, env, policy, version, updates })
+    Ok(Loaded { cfg, task, env, policy, params, version, updates })
 }
 
 /// Runs `episodes` deterministic episodes of the snapshot's policy.
@@ -210,7 +216,7 @@ pub fn finish(root: &Path) -> Result<()> {
         Err(e) => println!("curves: none ({e})"),
     }
     if run.checkpoints().join(learner::server::ACTING_FILE).exists() {
-        let (r, v, u) = evaluate(root, None, None, None, cfg.actor.eval_episodes.max(10), 1_000_000)?;
+        let (r, v, u) = evaluate(root, None, None, None, cfg.actor.eval_episodes.max(10), EVAL_SEED)?;
         println!("eval: {}", describe(&r, v, u));
         let fe = FinalEval { mean: r.mean, std: r.std, success: r.success, episodes: r.returns.len(), snapshot_version: v, updates: u, mean_length: mean_length(&r), time_limit: r.time_limit };
         let text = toml::to_string(&fe).context("final eval as TOML")?;

@@ -1,6 +1,7 @@
 //! A sweep's kept curves: `curves/<cell>/` in the sweep directory holds a
 //! copy of each cell's resolved config, evaluation curve and progress
-//! (`config.toml`, `eval.csv`, `progress.toml`, `final_eval.toml`): what the
+//! (`config.toml`, `eval.csv`, `progress.toml`, `final_eval.toml`, and an
+//! offline cell's `dataset.toml`): what the
 //! sweep's figures are drawn from, a few KiB a cell, so they go into git
 //! while `runs/` (checkpoints, logs) does not. A cell is kept while it runs
 //! (every `EVERY`), when it stops and when it finishes: a sweep committed
@@ -14,8 +15,9 @@ use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-/// The files of a run directory a kept cell copies.
-const FILES: [&str; 4] = ["config.toml", "eval.csv", "progress.toml", "final_eval.toml"];
+/// The files of a run directory a kept cell copies (an offline run's
+/// dataset fingerprint among them, [`crate::dataset_id`]).
+const FILES: [&str; 5] = ["config.toml", "eval.csv", "progress.toml", "final_eval.toml", crate::dataset_id::FILE];
 
 /// The policy a stopped or finished cell keeps: the run's last acting
 /// snapshot, under the same name as in its checkpoints.

@@ -548,11 +548,12 @@ fn csv_file(path: &std::path::Path, header: &str, fresh: bool) -> Result<std::fs
 
 /// What a fresh run reads before it starts is there and readable:
 /// `replay.dataset` (a missing or corrupt one would only fail the replay,
-/// again at each restart).
-pub fn check_inputs(cfg: &Config) -> Result<()> {
+/// again at each restart). Returns the dataset's fingerprint, which the
+/// run records ([`crate::dataset_id`]).
+pub fn check_inputs(cfg: &Config) -> Result<Option<crate::dataset_id::Fingerprint>> {
     let dataset = &cfg.replay.dataset;
     if dataset.is_empty() {
-        return Ok(());
+        return Ok(None);
     }
     let path = std::path::Path::new(dataset);
     if !path.exists() {
@@ -579,7 +580,7 @@ pub fn check_inputs(cfg: &Config) -> Result<()> {
             have + loaded.dropped
         );
     }
-    Ok(())
+    Ok(Some(crate::dataset_id::of(dataset).with_context(|| format!("replay.dataset = {dataset:?}"))?))
 }
 
 impl LaunchCmd {
@@ -600,8 +601,11 @@ impl LaunchCmd {
                     tags.push(format!("seed{seed}"));
                 }
                 cfg.apply_overrides(&sets).context("--set / --seed")?;
-                check_inputs(&cfg)?;
+                let dataset = check_inputs(&cfg)?;
                 let run = RunDir::create(&cfg, &tags)?;
+                if let Some(fp) = dataset {
+                    crate::dataset_id::record(&run.root, &fp)?;
+                }
                 (cfg, run, None)
             }
             (None, None) => bail!("give a config file or --resume RUN_DIR"),

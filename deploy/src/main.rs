@@ -27,6 +27,7 @@ mod bench_replay;
 mod bench_transport;
 mod cmd_actor;
 mod collect;
+mod dataset_id;
 mod cmd_config;
 mod cmd_env;
 mod cmd_learner;

@@ -10,7 +10,8 @@
 //! and success rate (a probe of a policy that fails its task says little).
 
 use crate::eval::load_policy;
-use crate::shadow::Shadowed;
+use crate::policy::TorchPolicy;
+use crate::shadow::{self, Shadowed};
 use actor::acting::{visit_rollouts, Visit};
 use anyhow::{bail, Context, Result};
 use learner::latent_probe::{fit_probe, ProbeData, ProbeOptions, ProbeScore};
@@ -19,7 +20,8 @@ use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct ProbeCmd {
-    /// Run directories (or acting snapshots) of td3-tcl or td3-lstm runs.
+    /// Run directories, sweep cells (curves/<cell>/ with a kept policy) or
+    /// acting snapshots of td3-tcl or td3-lstm runs.
     #[arg(required = true)]
     runs: Vec<PathBuf>,
     /// Env steps of training rollouts per run.
@@ -54,7 +56,7 @@ pub struct ProbeCmd {
     #[arg(long, default_value_t = 6)]
     plot_components: usize,
     /// Deterministic episodes of each run's policy for the table's return
-    /// and success columns.
+    /// and success columns (the episodes `tcl eval` runs by default).
     #[arg(long, default_value_t = 20)]
     eval_episodes: usize,
 }
@@ -67,7 +69,7 @@ struct Collected {
     obs: ProbeData,
 }
 
-fn collect(l: &mut crate::eval::Loaded, steps: u64, seed: u64, noise: f64) -> Result<Collected> {
+fn collect(l: &mut crate::eval::Loaded, untrained: &mut TorchPolicy, steps: u64, seed: u64, noise: f64) -> Result<Collected> {
     let spec = l.env.spec().clone();
     let y_dim = proto::spec::layout_dim(&spec.privileged);
     if y_dim == 0 {
@@ -76,7 +78,7 @@ fn collect(l: &mut crate::eval::Loaded, steps: u64, seed: u64, noise: f64) -> Re
     let mem_dim = l.cfg.learner.lstm_hidden;
     let mut c = Collected { memory: ProbeData::new(mem_dim, y_dim), untrained: ProbeData::new(mem_dim, y_dim), obs: ProbeData::new(spec.obs_dim(), y_dim) };
     let mut err: Option<anyhow::Error> = None;
-    let mut policy = Shadowed::new(&mut l.policy, &l.cfg, &spec, l.cfg.run.seed)?;
+    let mut policy = Shadowed::new(&mut l.policy, untrained, &spec);
     visit_rollouts(&mut l.env, &mut policy, steps, seed, noise, |v: Visit<'_>| {
         if err.is_some() {
             return;
@@ -117,14 +119,17 @@ pub fn probe_run(run: &std::path::Path, cmd: &ProbeCmd) -> Result<RunProbe> {
     let mut l = load_policy(run, None, None, None)?;
     let noise = cmd.noise.unwrap_or(l.cfg.actor.expl_noise);
     let fields = proto::spec::component_names(&l.env.spec().privileged);
-    let train = collect(&mut l, cmd.train_steps, cmd.seed, noise)?;
+    let mut untrained = shadow::untrained(&l.cfg, l.env.spec(), l.cfg.run.seed, &l.params)?;
+    // (Building a learner set torch's threads to the run's.)
+    tch::set_num_threads(cmd.threads);
+    let train = collect(&mut l, &mut untrained, cmd.train_steps, cmd.seed, noise)?;
     // Held-out episodes: seeds far from the training ones.
-    let test = collect(&mut l, cmd.test_steps, cmd.seed.wrapping_add(1 << 32), noise)?;
+    let test = collect(&mut l, &mut untrained, cmd.test_steps, cmd.seed.wrapping_add(1 << 32), noise)?;
     let opts = ProbeOptions { hidden: cmd.hidden, epochs: cmd.epochs, seed: cmd.seed as i64, ..Default::default() };
     let memory = fit_probe(&train.memory, &test.memory, &opts).context("probe from the memory")?;
     let untrained = fit_probe(&train.untrained, &test.untrained, &opts).context("probe from the untrained memory")?;
     let obs = fit_probe(&train.obs, &test.obs, &opts).context("probe from the observation")?;
-    let policy = actor::acting::evaluate(&mut l.env, &mut l.policy, cmd.eval_episodes, cmd.seed)?;
+    let policy = actor::acting::evaluate(&mut l.env, &mut l.policy, cmd.eval_episodes, crate::eval::EVAL_SEED)?;
     Ok(RunProbe { run: run.to_owned(), algo: l.cfg.learner.algo.to_string(), fields, memory, untrained, obs, policy, truth: test.memory.y })
 }
 

@@ -5,26 +5,49 @@
 
 use crate::policy::TorchPolicy;
 use actor::acting::Policy;
-use anyhow::Result;
+use anyhow::{ensure, Result};
 use proto::spec::EnvSpec;
 use proto::Config;
 
-/// The trained policy acting; beside it, `untrained` (the learner's own
-/// initial networks for `seed`) stepped on the same observations and
-/// previous actions. [`Policy::memory`] is the trained memory followed by
-/// the untrained one.
+/// Entries of an acting snapshot that are statistics fitted from data, not
+/// trained weights: the offline algorithms' observation normalisation and
+/// the scale of the memory's observation changes (`learner.memory_deltas`).
+fn is_statistic(name: &str) -> bool {
+    name.contains("obs_norm.") || name.contains("delta_norm.")
+}
+
+/// The learner's initial acting networks for `seed`, with the statistics of
+/// `trained` (the trained policy's snapshot), so that both memories read
+/// the same inputs.
+pub fn untrained(cfg: &Config, spec: &EnvSpec, seed: u64, trained: &[f32]) -> Result<TorchPolicy> {
+    let l = learner::Learner::new(cfg, spec, tch::Device::Cpu, seed)?;
+    let mut init = l.acting_snapshot(learner::SnapshotSource::Online);
+    ensure!(trained.len() == init.len(), "the trained snapshot holds {} floats, the run's networks {}", trained.len(), init.len());
+    let mut at = 0;
+    for (name, shape) in l.acting_layout() {
+        let n = shape.iter().product::<i64>() as usize;
+        if is_statistic(&name) {
+            init[at..at + n].copy_from_slice(&trained[at..at + n]);
+        }
+        at += n;
+    }
+    let mut p = TorchPolicy::new(cfg, spec, 1)?;
+    p.load_flat(&init);
+    Ok(p)
+}
+
+/// The trained policy acting; beside it, `untrained` ([`untrained`])
+/// stepped on the same observations and previous actions.
+/// [`Policy::memory`] is the trained memory followed by the untrained one.
 pub struct Shadowed<'a> {
-    trained: &'a mut TorchPolicy,
-    untrained: TorchPolicy,
+    pub trained: &'a mut TorchPolicy,
+    pub untrained: &'a mut TorchPolicy,
     scratch: Vec<f32>,
 }
 
 impl<'a> Shadowed<'a> {
-    pub fn new(trained: &'a mut TorchPolicy, cfg: &Config, spec: &EnvSpec, seed: u64) -> Result<Shadowed<'a>> {
-        let init = learner::Learner::new(cfg, spec, tch::Device::Cpu, seed)?.acting_snapshot(learner::SnapshotSource::Online);
-        let mut untrained = TorchPolicy::new(cfg, spec, 1)?;
-        untrained.load_flat(&init);
-        Ok(Shadowed { trained, untrained, scratch: vec![0.0; spec.action_dim] })
+    pub fn new(trained: &'a mut TorchPolicy, untrained: &'a mut TorchPolicy, spec: &EnvSpec) -> Shadowed<'a> {
+        Shadowed { trained, untrained, scratch: vec![0.0; spec.action_dim] }
     }
 }
 
@@ -84,7 +107,8 @@ mod tests {
         let mut trained = initial(&cfg, &spec, 7);
         let mut alone = initial(&cfg, &spec, 7);
         let mut untrained = initial(&cfg, &spec, 0);
-        let mut shadowed = Shadowed::new(&mut trained, &cfg, &spec, 0).unwrap();
+        let mut shadow = self::untrained(&cfg, &spec, 0, &learner::Learner::new(&cfg, &spec, tch::Device::Cpu, 7).unwrap().acting_snapshot(learner::SnapshotSource::Online)).unwrap();
+        let mut shadowed = Shadowed::new(&mut trained, &mut shadow, &spec);
         let (mut prev, mut a, mut b, mut c) = (vec![0.0; 2], vec![0.0; 2], vec![0.0; 2], vec![0.0; 2]);
         for t in 0..6 {
             if t == 3 {
@@ -107,5 +131,38 @@ mod tests {
             // The untrained memory reads the trained policy's actions.
             prev.copy_from_slice(&a);
         }
+    }
+
+    #[test]
+    fn the_untrained_control_keeps_the_trained_statistics_and_nothing_else() {
+        let (mut cfg, spec) = memory_task();
+        cfg.learner.memory_deltas = true;
+        let l = learner::Learner::new(&cfg, &spec, tch::Device::Cpu, 0).unwrap();
+        let init = l.acting_snapshot(learner::SnapshotSource::Online);
+        // "Trained": every entry moved, the statistics among them.
+        let trained: Vec<f32> = init.iter().map(|v| v + 0.5).collect();
+        // What the control must hold: init, with the statistics of trained.
+        let (mut want, mut at, mut statistics) = (init.clone(), 0, Vec::new());
+        for (name, shape) in l.acting_layout() {
+            let n = shape.iter().product::<i64>() as usize;
+            if is_statistic(&name) {
+                want[at..at + n].copy_from_slice(&trained[at..at + n]);
+                statistics.push(name);
+            }
+            at += n;
+        }
+        assert!(statistics.iter().any(|n| n.contains("delta_norm.scale")), "memory_deltas has a scale: {statistics:?}");
+        let mut got = untrained(&cfg, &spec, 0, &trained).unwrap();
+        let mut expected = TorchPolicy::new(&cfg, &spec, 1).unwrap();
+        expected.load_flat(&want);
+        let (mut a, mut b) = (vec![0.0; 2], vec![0.0; 2]);
+        for t in 0..3 {
+            let obs = [0.3 * t as f32, -0.2, 0.9];
+            got.act(&obs, &[0.1, -0.4], &mut a);
+            expected.act(&obs, &[0.1, -0.4], &mut b);
+            assert_eq!(a, b, "step {t}");
+            assert_eq!(got.memory(), expected.memory(), "step {t}");
+        }
+        assert!(untrained(&cfg, &spec, 0, &trained[1..]).is_err(), "a snapshot of another length is refused");
     }
 }

@@ -22,9 +22,9 @@
 //! lr1e-3 = ["learner.critic_lr=1e-3", "learner.actor_lr=1e-3"]
 //! ```
 
-mod dataset;
 mod results;
 
+use crate::dataset_id;
 use crate::kept::{self, Keep};
 use results::{overrides, recorded, row, write_results, Row};
 use crate::rundir::{file_safe, RunDir};
@@ -236,17 +236,23 @@ fn changed_keys(then: &Config, now: &Config) -> Vec<String> {
 /// keys that differ. What it ran with is its run's own `config.toml`, or,
 /// its run gone, its kept copy's, or the sweep's `configs/<name>.toml`
 /// (rewritten whenever the cell starts, so it alone can be newer than the run).
-/// Also stale: an offline cell whose dataset's contents are not those it
-/// recorded ([`dataset`]; `fingerprint` gives the dataset's now).
-fn stale(dir: &Path, cell: &Cell, run: Option<&Path>, fingerprint: &mut dyn FnMut(&str) -> Option<dataset::Fingerprint>) -> Option<Vec<String>> {
+fn stale(dir: &Path, cell: &Cell, run: Option<&Path>) -> Option<Vec<String>> {
     let sources = run.map(|r| r.join("config.toml")).into_iter().chain([kept::dir_of(dir, &cell.name).join("config.toml"), dir.join("configs").join(format!("{}.toml", cell.name))]);
-    let then = sources.filter(|p| p.exists()).find_map(|p| Config::from_file(&p).ok());
-    let mut keys = then.map(|t| changed_keys(&t, &cell.config)).unwrap_or_default();
+    let then = sources.filter(|p| p.exists()).find_map(|p| Config::from_file(&p).ok())?;
+    Some(changed_keys(&then, &cell.config)).filter(|k| !k.is_empty())
+}
+
+/// Why an offline cell must run again though its config is the same: its
+/// dataset's contents are not those its run (or, the run gone, its kept
+/// copy) recorded ([`dataset_id`]; `now` gives the dataset's).
+fn dataset_stale(dir: &Path, cell: &Cell, run: Option<&Path>, now: &mut dyn FnMut(&str) -> Result<dataset_id::Fingerprint, String>) -> Result<Option<String>, String> {
     let data = &cell.config.replay.dataset;
-    if !data.is_empty() && !keys.iter().any(|k| k == "replay.dataset") {
-        keys.extend(dataset::changed(&kept::dir_of(dir, &cell.name), data, fingerprint));
+    if data.is_empty() {
+        return Ok(None);
     }
-    Some(keys).filter(|k| !k.is_empty())
+    let kept = kept::dir_of(dir, &cell.name);
+    let dirs: Vec<&Path> = run.into_iter().chain([kept.as_path()]).collect();
+    dataset_id::changed(&dirs, data, now)
 }
 
 /// The run directory a cell's state names, if any.
@@ -296,13 +302,21 @@ impl SweepCmd {
         // Stale cells, whose kept curves go once the sweep starts.
         let mut rerun = Vec::new();
         let earlier = recorded(&dir);
-        let mut fingerprints: BTreeMap<String, Option<dataset::Fingerprint>> = BTreeMap::new();
-        let mut fingerprint = |p: &str| fingerprints.entry(p.to_string()).or_insert_with(|| dataset::of(p).ok()).clone();
+        let mut fingerprints: BTreeMap<String, Result<dataset_id::Fingerprint, String>> = BTreeMap::new();
+        let mut fingerprint = |p: &str| fingerprints.entry(p.to_string()).or_insert_with(|| dataset_id::of(p).map_err(|e| format!("{e:#}"))).clone();
         for (i, c) in cells.iter().enumerate() {
             let record = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed)).filter(|r| r.overrides == overrides(&spec, c));
             let st = state(c, &runs_dir);
             let ran = record.is_some() || st != State::Fresh;
-            if let Some(keys) = stale(&dir, c, run_in(&st), &mut fingerprint).filter(|_| ran) {
+            let mut why = stale(&dir, c, run_in(&st)).unwrap_or_default();
+            if ran && !why.iter().any(|k| k == "replay.dataset") {
+                match dataset_stale(&dir, c, run_in(&st), &mut fingerprint) {
+                    Ok(changed) => why.extend(changed),
+                    // Refused below, before anything starts, if the cell must run.
+                    Err(e) => say!("[{}/{total}] {}: its dataset cannot be read to compare ({e}); taken as unchanged", i + 1, c.name),
+                }
+            }
+            if let Some(keys) = Some(why).filter(|k| !k.is_empty() && ran) {
                 // Its base config changed since it ran: neither its result nor
                 // its checkpoints hold for the config it has now, nor its curve.
                 say!("[{}/{total}] {}: its config or dataset changed since it ran ({}); runs again", i + 1, c.name, keys.join(", "));
@@ -371,10 +385,10 @@ impl SweepCmd {
         let mut kept_at = Instant::now();
         // A launch's own run, once it has made it.
         let own_run = |r: &Running| run_of(&runs_dir, &cells[r.index].name).filter(|run| Some(run) != r.before.as_ref());
-        let keep_running = |running: &[Running]| {
+        let keep_running = |running: &[Running], what: Keep| {
             for r in running {
                 if let Some(run) = own_run(r) {
-                    kept::keep_or_say(&dir, &cells[r.index].name, &run, Keep::Curve);
+                    kept::keep_or_say(&dir, &cells[r.index].name, &run, what);
                 }
             }
         };
@@ -388,11 +402,6 @@ impl SweepCmd {
                 if st == State::Fresh {
                     // A rerun's copy must not show the old run's curve.
                     let _ = std::fs::remove_dir_all(kept::dir_of(&dir, &c.name));
-                    let data = &c.config.replay.dataset;
-                    if !data.is_empty() {
-                        let fp = fingerprint(data).with_context(|| format!("{}: replay.dataset = {data:?} is not readable", c.name))?;
-                        dataset::record(&kept::dir_of(&dir, &c.name), &fp)?;
-                    }
                 }
                 say!("[{}/{total}] {}: {what}", i + 1, c.name);
                 let log = dir.join("logs").join(format!("{}.log", c.name));
@@ -408,7 +417,8 @@ impl SweepCmd {
                 for r in running.iter_mut() {
                     let _ = r.child.wait();
                 }
-                keep_running(&running);
+                // Stopped: each keeps the policy its shutdown saved.
+                keep_running(&running, Keep::CurveAndPolicy);
                 say!("tcl sweep: stopped; run it again to resume");
                 return Ok(());
             }
@@ -445,7 +455,7 @@ impl SweepCmd {
                 }
             }
             if kept_at.elapsed() >= kept::EVERY {
-                keep_running(&running);
+                keep_running(&running, Keep::Curve);
                 kept_at = Instant::now();
             }
             std::thread::sleep(Duration::from_millis(200));
@@ -506,26 +516,26 @@ mod tests {
         now.learner.memory_deltas = true;
         now.run.runs_dir = "elsewhere/runs".into();
         let cell = Cell { task: "pendulum-p".into(), algo: "td3-tcl".into(), variant: String::new(), seed: 0, name: "c".into(), config: now.clone() };
-        assert_eq!(stale(&dir, &cell, None, &mut |_| None), None, "never started: nothing to compare");
+        assert_eq!(stale(&dir, &cell, None), None, "never started: nothing to compare");
         let mut then = Config::default();
         then.metrics.base_port = 0;
         then.learner.threads = 7;
         std::fs::write(dir.join("configs/c.toml"), then.to_documented_toml()).unwrap();
-        assert_eq!(stale(&dir, &cell, None, &mut |_| None), Some(vec!["learner.memory_deltas".to_string()]), "runs_dir, ports and threads are not compared");
+        assert_eq!(stale(&dir, &cell, None), Some(vec!["learner.memory_deltas".to_string()]), "runs_dir, ports and threads are not compared");
         // configs/ is rewritten when a cell starts: a run's own config says
         // what it ran with (a rerun that stopped before making its run).
         let run = dir.join("runs/c-20261221-000000");
         std::fs::create_dir_all(&run).unwrap();
         std::fs::write(run.join("config.toml"), then.to_documented_toml()).unwrap();
         std::fs::write(dir.join("configs/c.toml"), now.to_documented_toml()).unwrap();
-        assert_eq!(stale(&dir, &cell, Some(&run), &mut |_| None), Some(vec!["learner.memory_deltas".to_string()]));
-        assert_eq!(stale(&dir, &cell, None, &mut |_| None), None);
+        assert_eq!(stale(&dir, &cell, Some(&run)), Some(vec!["learner.memory_deltas".to_string()]));
+        assert_eq!(stale(&dir, &cell, None), None);
         // A config written before a key existed reads it as its default.
         let old_text: String = now.to_documented_toml().lines().filter(|l| !l.starts_with("memory_deltas")).map(|l| format!("{l}\n")).collect();
         std::fs::write(dir.join("configs/c.toml"), old_text).unwrap();
         let mut plain = cell.clone();
         plain.config.learner.memory_deltas = false;
-        assert_eq!(stale(&dir, &plain, None, &mut |_| None), None);
+        assert_eq!(stale(&dir, &plain, None), None);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

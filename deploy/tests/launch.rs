@@ -564,6 +564,15 @@ fn a_sweep_runs_its_grid_writes_results_and_skips_finished_runs() {
     assert_eq!(std::fs::read_to_string(&svg).unwrap(), text, "the kept curves draw the same figure");
     // The kept policy evaluates as its run did.
     assert_eq!(evaluated(&out_dir.join("curves/pendulum-p-td3-tcl-seed3")), from_run, "the kept policy is not the run's");
+    // A cell without its policy (kept before policies were) is refused, saying so.
+    let bare = dir.join("bare-cell");
+    std::fs::create_dir_all(&bare).unwrap();
+    for f in ["config.toml", "progress.toml"] {
+        std::fs::copy(out_dir.join("curves/pendulum-p-td3-seed3").join(f), bare.join(f)).unwrap();
+    }
+    let out = Command::new(TCL).args(["eval", bare.to_str().unwrap()]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("sweep cell with its policy"), "{err}");
     // An offline sweep from a dataset the kept policy collects; collected
     // again under the same name, its finished cell runs again.
     let data = dir.join("collected.tclr");

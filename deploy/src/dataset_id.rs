@@ -1,6 +1,7 @@
-//! Which dataset an offline cell trained on. A cell records, when it starts
-//! afresh, the size and SHA-256 of its `replay.dataset` (a file, or a
-//! Minari directory's file names and contents in path order) in `curves/<cell>/dataset.toml`; a
+//! Which dataset an offline run trained on. A fresh launch records the
+//! size and SHA-256 of its `replay.dataset` (a file, or a Minari
+//! directory's file names and contents in path order) in
+//! `runs/<run>/dataset.toml`, which a sweep keeps with the cell's curve; a
 //! later sweep that finds other contents under the same path runs the cell
 //! again, so one figure never mixes runs of two datasets (a dataset
 //! collected again from another policy keeps its name).
@@ -30,20 +31,20 @@ impl std::fmt::Display for Fingerprint {
 }
 
 /// The files of a dataset: itself, or every file under a directory, in
-/// path order.
+/// path order (links are not followed, so a loop cannot trap it).
 fn files(path: &Path) -> Result<Vec<PathBuf>> {
-    if !path.is_dir() {
+    if !std::fs::symlink_metadata(path).with_context(|| format!("read {}", path.display()))?.is_dir() {
         return Ok(vec![path.to_owned()]);
     }
     let mut out = Vec::new();
     let mut dirs = vec![path.to_owned()];
     while let Some(d) = dirs.pop() {
         for e in std::fs::read_dir(&d).with_context(|| format!("read {}", d.display()))? {
-            let p = e?.path();
-            if p.is_dir() {
-                dirs.push(p);
+            let e = e.with_context(|| format!("read {}", d.display()))?;
+            if e.file_type().with_context(|| format!("read {}", e.path().display()))?.is_dir() {
+                dirs.push(e.path());
             } else {
-                out.push(p);
+                out.push(e.path());
             }
         }
     }
@@ -58,8 +59,10 @@ pub fn of(path: &str) -> Result<Fingerprint> {
     let mut bytes = 0;
     let mut buf = vec![0u8; 1 << 20];
     for f in files(Path::new(path))? {
-        // A directory's file names are part of it.
-        h.update(f.strip_prefix(path).unwrap_or(&f).to_string_lossy().as_bytes());
+        // A directory's file names are part of it, each with its length.
+        let name = f.strip_prefix(path).unwrap_or(&f).to_string_lossy().into_owned();
+        h.update((name.len() as u64).to_le_bytes());
+        h.update(name.as_bytes());
         let mut r = std::fs::File::open(&f).with_context(|| format!("open {}", f.display()))?;
         loop {
             let n = r.read(&mut buf).with_context(|| format!("read {}", f.display()))?;
@@ -74,25 +77,25 @@ pub fn of(path: &str) -> Result<Fingerprint> {
     Ok(Fingerprint { path: path.to_string(), bytes, sha256 })
 }
 
-/// Records `fp` in kept cell `dir`.
+/// Records `fp` in run directory (or kept cell) `dir`.
 pub fn record(dir: &Path, fp: &Fingerprint) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
     let text = toml::to_string(fp).context("dataset fingerprint as TOML")?;
     proto::durable::write_atomic(&dir.join(FILE), text.as_bytes()).with_context(|| format!("write {}", dir.join(FILE).display()))
 }
 
-/// What kept cell `dir` recorded, if it did (cells that ran before this
-/// was recorded did not).
-pub fn recorded(dir: &Path) -> Option<Fingerprint> {
-    toml::from_str(&std::fs::read_to_string(dir.join(FILE)).ok()?).ok()
+/// What the first of `dirs` (the run, then its kept cell) that recorded a
+/// fingerprint recorded (runs launched before fingerprints recorded none).
+pub fn recorded(dirs: &[&Path]) -> Option<Fingerprint> {
+    dirs.iter().find_map(|d| toml::from_str(&std::fs::read_to_string(d.join(FILE)).ok()?).ok())
 }
 
-/// Why the cell kept in `dir` must run again: its dataset's contents are
-/// not those it trained on; `now` memoises fingerprints by path.
-pub fn changed(dir: &Path, dataset: &str, now: &mut dyn FnMut(&str) -> Option<Fingerprint>) -> Option<String> {
-    let then = recorded(dir)?;
+/// Why a run recorded in `dirs` must run again: its dataset's contents
+/// now (`now`, memoised by path: an error if the dataset cannot be read)
+/// are not those it trained on.
+pub fn changed(dirs: &[&Path], dataset: &str, now: &mut dyn FnMut(&str) -> Result<Fingerprint, String>) -> Result<Option<String>, String> {
+    let Some(then) = recorded(dirs) else { return Ok(None) };
     let now = now(dataset)?;
-    (then != now).then(|| format!("the contents of replay.dataset ({then} when it ran, {now} now)"))
+    Ok((then != now).then(|| format!("the contents of replay.dataset ({then} when it ran, {now} now)")))
 }
 
 #[cfg(test)]
@@ -107,21 +110,31 @@ mod tests {
         let file = root.join("d.tclr");
         std::fs::write(&file, b"transitions of one policy").unwrap();
         let file = file.to_str().unwrap();
-        let cell = root.join("curves/c");
-        record(&cell, &of(file).unwrap()).unwrap();
-        assert_eq!(recorded(&cell).unwrap(), of(file).unwrap());
-        let mut fresh = |p: &str| of(p).ok();
-        assert_eq!(changed(&cell, file, &mut fresh), None, "the same dataset");
+        let (run, cell) = (root.join("runs/r"), root.join("curves/c"));
+        std::fs::create_dir_all(&run).unwrap();
+        std::fs::create_dir_all(&cell).unwrap();
+        record(&run, &of(file).unwrap()).unwrap();
+        assert_eq!(recorded(&[&run, &cell]).unwrap(), of(file).unwrap());
+        let mut fresh = |p: &str| of(p).map_err(|e| format!("{e:#}"));
+        assert_eq!(changed(&[&run, &cell], file, &mut fresh), Ok(None), "the same dataset");
         // Collected again: same name and size, other bytes, and (like a
         // .tclr) ending in its own CRC-32, so the whole file's CRC is the same.
         let with_crc = |body: &[u8]| [body, &crc32fast::hash(body).to_le_bytes()].concat();
         std::fs::write(file, with_crc(b"transitions of one policy")).unwrap();
-        record(&cell, &of(file).unwrap()).unwrap();
+        record(&run, &of(file).unwrap()).unwrap();
         std::fs::write(file, with_crc(b"transitions of another p.")).unwrap();
-        let why = changed(&cell, file, &mut fresh).expect("another dataset under the same name");
+        let why = changed(&[&run, &cell], file, &mut fresh).unwrap().expect("another dataset under the same name");
         assert!(why.contains("replay.dataset") && why.contains("when it ran"), "{why}");
-        // A cell that recorded nothing (it ran before fingerprints) is not judged.
-        assert_eq!(changed(&root.join("curves/old"), file, &mut fresh), None);
+        // The run's record comes first: a kept cell's copy from before a
+        // rerun that has not finished does not hide the change.
+        record(&cell, &of(file).unwrap()).unwrap();
+        assert!(changed(&[&run, &cell], file, &mut fresh).unwrap().is_some());
+        // Its run gone (a fresh clone), the kept copy speaks for it.
+        assert_eq!(changed(&[&root.join("runs/gone"), &cell], file, &mut fresh), Ok(None));
+        // A run that recorded nothing (launched before fingerprints) is not judged.
+        assert_eq!(changed(&[&root.join("runs/old")], file, &mut fresh), Ok(None));
+        // A dataset that cannot be read is an error, not "unchanged".
+        assert!(changed(&[&run], root.join("gone.tclr").to_str().unwrap(), &mut fresh).is_err());
         // A Minari directory: its files and their names count.
         let dir = root.join("minari");
         std::fs::write(dir.join("data/main_data.hdf5"), b"abc").unwrap();
