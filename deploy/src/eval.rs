@@ -48,7 +48,7 @@ fn locate(target: &Path, config: Option<&Path>) -> Result<(Config, PathBuf)> {
     let kept = target.join(crate::kept::POLICY);
     let (beside, snap) = if target.is_dir() && kept.is_file() {
         (Some(target.join("config.toml")), kept)
-    } else if target.is_dir() && !target.join("checkpoints").is_dir() {
+    } else if target.is_dir() && !(RunDir { root: target.to_owned() }).checkpoints().is_dir() {
         bail!("{}: neither a run directory nor a sweep cell with its policy (a cell keeps it once it stops or finishes)", target.display());
     } else if target.is_dir() {
         let run = RunDir::open(target)?;

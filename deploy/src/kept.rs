@@ -11,6 +11,7 @@
 //! `tcl eval`, `tcl probe` and `tcl collect` work on `curves/<cell>/` in a
 //! clone without the run.
 
+use crate::rundir::RunDir;
 use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -47,13 +48,8 @@ pub enum Keep {
 pub fn keep(sweep: &Path, name: &str, run: &Path, what: Keep) -> Result<()> {
     let to = dir_of(sweep, name);
     std::fs::create_dir_all(&to).with_context(|| format!("create {}", to.display()))?;
-    let policy = run.join("checkpoints").join(POLICY);
-    let files = FILES.iter().map(|f| (run.join(f), to.join(f)));
-    let files: Vec<(PathBuf, PathBuf)> = match what {
-        Keep::Curve => files.collect(),
-        Keep::CurveAndPolicy => files.chain([(policy, to.join(POLICY))]).collect(),
-    };
-    for (src, dst) in files {
+    let policy = (what == Keep::CurveAndPolicy).then(|| (RunDir { root: run.to_owned() }.checkpoints().join(POLICY), to.join(POLICY)));
+    for (src, dst) in FILES.iter().map(|f| (run.join(f), to.join(f))).chain(policy) {
         match std::fs::read(&src) {
             Ok(bytes) => proto::durable::write_atomic(&dst, &bytes).with_context(|| format!("write {}", dst.display()))?,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {

@@ -40,8 +40,8 @@ pub fn untrained(cfg: &Config, spec: &EnvSpec, seed: u64, trained: &[f32]) -> Re
 /// stepped on the same observations and previous actions.
 /// [`Policy::memory`] is the trained memory followed by the untrained one.
 pub struct Shadowed<'a> {
-    pub trained: &'a mut TorchPolicy,
-    pub untrained: &'a mut TorchPolicy,
+    trained: &'a mut TorchPolicy,
+    untrained: &'a mut TorchPolicy,
     scratch: Vec<f32>,
 }
 

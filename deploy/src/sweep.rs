@@ -316,10 +316,10 @@ impl SweepCmd {
                     Err(e) => say!("[{}/{total}] {}: its dataset cannot be read to compare ({e}); taken as unchanged", i + 1, c.name),
                 }
             }
-            if let Some(keys) = Some(why).filter(|k| !k.is_empty() && ran) {
-                // Its base config changed since it ran: neither its result nor
-                // its checkpoints hold for the config it has now, nor its curve.
-                say!("[{}/{total}] {}: its config or dataset changed since it ran ({}); runs again", i + 1, c.name, keys.join(", "));
+            if ran && !why.is_empty() {
+                // Its base config or dataset changed since it ran: neither its
+                // result nor its checkpoints hold for what it has now, nor its curve.
+                say!("[{}/{total}] {}: its config or dataset changed since it ran ({}); runs again", i + 1, c.name, why.join(", "));
                 rerun.push(i);
                 queue.push((i, State::Fresh));
                 continue;
