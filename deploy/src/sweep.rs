@@ -61,6 +61,11 @@ pub struct SweepCmd {
     /// nothing; like the sweep, refuse with the cells whose inputs are missing.
     #[arg(long)]
     pub dry_run: bool,
+    /// Run only the cells matching one of these (a cell's name, task,
+    /// algorithm, variant or `seedS`; comma-separated or repeated); the
+    /// others keep their runs, curves and rows as they are.
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<String>,
 }
 
 /// A sweep spec as written.
@@ -90,6 +95,19 @@ pub struct Cell {
     /// Its name: the run's name and the prefix of its directory.
     pub name: String,
     pub config: Config,
+}
+
+/// Which of `cells` `--only` picks (all when it is empty); a value that
+/// matches no cell is refused, with what it can match.
+fn chosen(cells: &[Cell], only: &[String]) -> Result<Vec<bool>> {
+    let matches = |c: &Cell, v: &str| [&c.name, &c.task, &c.algo, &c.variant, &format!("seed{}", c.seed)].iter().any(|k| !k.is_empty() && k.as_str() == v);
+    if let Some(v) = only.iter().find(|v| !cells.iter().any(|c| matches(c, v))) {
+        let mut allowed: Vec<String> = cells.iter().flat_map(|c| [c.task.clone(), c.algo.clone(), c.variant.clone(), format!("seed{}", c.seed)]).filter(|k| !k.is_empty()).collect();
+        allowed.sort();
+        allowed.dedup();
+        bail!("--only {v:?} matches no cell of the sweep (allowed: a cell name or one of {})", allowed.join(", "));
+    }
+    Ok(cells.iter().map(|c| only.is_empty() || only.iter().any(|v| matches(c, v))).collect())
 }
 
 /// A cell's name: `task-algo[-variant]-seedS`, file-safe.
@@ -292,6 +310,7 @@ impl SweepCmd {
         let dir = self.out.clone().unwrap_or_else(|| Path::new("sweeps").join(&spec.name));
         let runs_dir = dir.join("runs");
         let cells = cells(&spec, &runs_dir)?;
+        let chosen = chosen(&cells, &self.only)?;
         let threads = cells.iter().map(|c| c.config.learner.threads).max().unwrap_or(1).max(1);
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
         let jobs = self.jobs.unwrap_or((cores / threads).max(1)).max(1);
@@ -308,6 +327,15 @@ impl SweepCmd {
             let record = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed)).filter(|r| r.overrides == overrides(&spec, c));
             let st = state(c, &runs_dir);
             let ran = record.is_some() || st != State::Fresh;
+            if !chosen[i] {
+                match (&st, record) {
+                    (State::Finished(run), _) => rows.push(row(i, c, run)?),
+                    (State::Fresh, Some(r)) => rows.push(Row { index: i, cell: c.clone(), figures: r.figures.clone() }),
+                    _ => {}
+                }
+                say!("[{}/{total}] {}: not in --only, left as it is", i + 1, c.name);
+                continue;
+            }
             let mut why = stale(&dir, c, run_in(&st)).unwrap_or_default();
             if ran && !why.iter().any(|k| k == "replay.dataset") {
                 match dataset_stale(&dir, c, run_in(&st), &mut fingerprint) {
@@ -537,6 +565,28 @@ mod tests {
         plain.config.learner.memory_deltas = false;
         assert_eq!(stale(&dir, &plain, None), None);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn only_picks_cells_by_name_task_algo_variant_or_seed_and_refuses_what_matches_none() {
+        let cell = |algo: &str, variant: &str, seed: u64| Cell {
+            task: "pen-touch".into(),
+            algo: algo.into(),
+            variant: variant.into(),
+            seed,
+            name: cell_name("pen-touch", algo, variant, seed),
+            config: Config::default(),
+        };
+        let cells = [cell("td3-tcl", "", 0), cell("td3", "", 0), cell("sac-lstm", "", 1), cell("td3", "", 1)];
+        let pick = |only: &[&str]| chosen(&cells, &only.iter().map(|s| s.to_string()).collect::<Vec<_>>()).unwrap();
+        assert_eq!(pick(&[]), [true; 4]);
+        assert_eq!(pick(&["td3"]), [false, true, false, true], "td3 is not a prefix match of td3-tcl");
+        assert_eq!(pick(&["td3", "sac-lstm"]), [false, true, true, true]);
+        assert_eq!(pick(&["seed0"]), [true, true, false, false]);
+        assert_eq!(pick(&["pen-touch-td3-tcl-seed0"]), [true, false, false, false]);
+        assert_eq!(pick(&["pen-touch"]), [true; 4]);
+        let e = format!("{:#}", chosen(&cells, &["sac".to_string()]).unwrap_err());
+        assert!(e.contains("\"sac\"") && e.contains("sac-lstm") && e.contains("seed1"), "{e}");
     }
 
     fn cells_err(spec: &Spec) -> anyhow::Error {
