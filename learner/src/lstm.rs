@@ -60,12 +60,18 @@ pub struct LstmGrads {
 
 impl Lstm {
     /// Declares `{name}.w_ih`, `{name}.w_hh`, `{name}.b` (uniform in
-    /// ±1/sqrt(H), as PyTorch initialises its LSTM).
-    pub fn new(b: &mut GroupBuilder, name: &str, input: i64, hidden: i64) -> Self {
+    /// ±1/sqrt(H), as PyTorch initialises its LSTM), with `forget_bias`
+    /// added to the forget gate's bias.
+    pub fn new(b: &mut GroupBuilder, name: &str, input: i64, hidden: i64, forget_bias: f64) -> Self {
         let bound = 1.0 / (hidden as f64).sqrt();
         let w_ih = b.param(&format!("{name}.w_ih"), &[input, 4 * hidden], Init::Uniform(bound));
         let w_hh = b.param(&format!("{name}.w_hh"), &[hidden, 4 * hidden], Init::Uniform(bound));
         let bias = b.param(&format!("{name}.b"), &[4 * hidden], Init::Uniform(bound));
+        if forget_bias != 0.0 {
+            // Gate order [i, f, o, g]: the forget gate is the second block.
+            let mut f = bias.narrow(0, hidden, hidden);
+            f += forget_bias;
+        }
         Self { w_ih, w_hh, b: bias, input, hidden }
     }
 
@@ -286,7 +292,7 @@ mod tests {
     fn check_against_autograd(from_state: bool) {
         tch::manual_seed(3);
         let mut b = GroupBuilder::new("t", Device::Cpu, 3);
-        let l = Lstm::new(&mut b, "lstm", 5, 7);
+        let l = Lstm::new(&mut b, "lstm", 5, 7, 0.0);
         let _g = b.finish();
         let (n, t_len, stop) = (4, 9, 2);
         let x = Tensor::randn([n, t_len, 5], (Kind::Float, Device::Cpu)).set_requires_grad(true);
@@ -328,7 +334,7 @@ mod tests {
     fn a_window_from_the_state_its_predecessor_ended_in_continues_the_stream() {
         tch::manual_seed(5);
         let mut b = GroupBuilder::new("t", Device::Cpu, 5);
-        let l = Lstm::new(&mut b, "lstm", 3, 6);
+        let l = Lstm::new(&mut b, "lstm", 3, 6, 0.0);
         let _g = b.finish();
         let x = Tensor::randn([2, 10, 3], (Kind::Float, Device::Cpu));
         let ones = |t: i64| Tensor::ones([2, t], (Kind::Float, Device::Cpu));
@@ -352,7 +358,7 @@ mod tests {
     fn step_matches_the_window_forward() {
         tch::manual_seed(4);
         let mut b = GroupBuilder::new("t", Device::Cpu, 4);
-        let l = Lstm::new(&mut b, "lstm", 3, 6);
+        let l = Lstm::new(&mut b, "lstm", 3, 6, 0.0);
         let _g = b.finish();
         let x = Tensor::randn([2, 5, 3], (Kind::Float, Device::Cpu));
         let keep = Tensor::ones([2, 5], (Kind::Float, Device::Cpu));
@@ -365,5 +371,19 @@ mod tests {
                 assert!(max_abs_diff(&h, &out.select(1, t)) < 1e-6);
             }
         });
+    }
+
+    #[test]
+    fn the_forget_bias_is_added_to_the_forget_gate_only() {
+        let bias = |fb: f64| {
+            let mut b = GroupBuilder::new("t", Device::Cpu, 5);
+            let _l = Lstm::new(&mut b, "lstm", 3, 6, fb);
+            let g = b.finish();
+            g.tensors()[g.index_of("lstm.b").unwrap()].copy()
+        };
+        let d = bias(2.0) - bias(0.0);
+        // Gates [i, f, o, g] of 6 each: 2 on f, 0 elsewhere.
+        let want: Vec<f32> = (0..24).map(|j| if (6..12).contains(&j) { 2.0 } else { 0.0 }).collect();
+        assert!(max_abs_diff(&d, &Tensor::from_slice(&want)) < 1e-6, "{d}");
     }
 }

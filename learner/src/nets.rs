@@ -48,7 +48,7 @@ pub const FRAME_STACK: i64 = 3;
 pub use proto::choices::{Algo, Arch};
 
 /// Network sizes, from the config and the env spec.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Dims {
     pub obs: i64,
     pub act: i64,
@@ -63,6 +63,8 @@ pub struct Dims {
     /// `learner.memory_deltas`: the memory LSTMs also read d_t
     /// ([`DeltaNorm`]).
     pub deltas: bool,
+    /// `learner.lstm_forget_bias`: added to every LSTM's initial forget-gate bias.
+    pub forget_bias: f64,
 }
 
 impl Dims {
@@ -93,6 +95,7 @@ impl Dims {
             d_k: cfg.d_k as i64,
             image,
             deltas: cfg.memory_deltas,
+            forget_bias: cfg.lstm_forget_bias,
         })
     }
 
@@ -275,7 +278,7 @@ impl EncodedLstm {
     pub fn new(b: &mut GroupBuilder, side: &'static str, d: &Dims) -> EncodedLstm {
         EncodedLstm {
             f: ObsEncoder::new(b, &format!("{side}_f"), d.image, d.obs, d.hidden, d.z),
-            rnn: Lstm::new(b, &format!("{side}_rnn"), d.memory_input(), d.lstm),
+            rnn: Lstm::new(b, &format!("{side}_rnn"), d.memory_input(), d.lstm, d.forget_bias),
             side,
         }
     }
@@ -354,7 +357,7 @@ impl Trunk {
             Arch::Tcl => Trunk::Tcl {
                 f: ObsEncoder::new(b, "f", d.image, d.obs, d.hidden, d.z),
                 h: QueryNet {
-                    lstm: Lstm::new(b, "h.lstm", d.memory_input(), d.lstm),
+                    lstm: Lstm::new(b, "h.lstm", d.memory_input(), d.lstm, d.forget_bias),
                     head: Mlp::new(b, "h.head", &[d.lstm, d.lstm, d.d_q]),
                 },
             },

@@ -315,6 +315,8 @@ section! {
         alpha: f64 = 1.0, Rule::Range(0.0, 1e3);
         /// Weight of L_TCL (7) in the gradient into the query q = h(f(o), a) and so into h and f, the memory critic and actor read (W and g train on L_TCL itself); 1 = the paper, 0 = the critic alone shapes the memory. Below 1 when the contrastive gradient swamps the critic's (BENCHMARKS.md, the memory task).
         tcl_weight: f64 = 1.0, Rule::Range(0.0, 1e3);
+        /// Added to the initial forget-gate bias of every LSTM the learner builds (0 = PyTorch's uniform initialisation; 1 = Jozefowicz et al. 2015, Keras's unit_forget_bias). A forget gate open from the start keeps what the memory saw for longer, which windows from a stored state need to learn to read it (BENCHMARKS.md, the memory task).
+        lstm_forget_bias: f64 = 0.0, Rule::Range(-10.0, 10.0);
         /// Actor (3) and target updates every this many critic updates.
         policy_delay: usize = 2usize, Rule::Range(1.0, 1000.0);
         /// sigma of the target-policy smoothing noise in (2), fraction of the action half-range.
