@@ -328,9 +328,11 @@ impl SweepCmd {
             let st = state(c, &runs_dir);
             let ran = record.is_some() || st != State::Fresh;
             if !chosen[i] {
-                match (&st, record) {
+                // Its row as it stands: its finished run's, else the one recorded.
+                let recorded = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed));
+                match (&st, recorded) {
                     (State::Finished(run), _) => rows.push(row(i, c, run)?),
-                    (State::Fresh, Some(r)) => rows.push(Row { index: i, cell: c.clone(), figures: r.figures.clone() }),
+                    (_, Some(r)) => rows.push(Row { index: i, cell: c.clone(), figures: r.figures.clone() }),
                     _ => {}
                 }
                 say!("[{}/{total}] {}: not in --only, left as it is", i + 1, c.name);
@@ -378,6 +380,14 @@ impl SweepCmd {
         if !missing.is_empty() {
             bail!("nothing started:\n  {}", missing.join("\n  "));
         }
+        // One sweep a directory at a time: each rewrites results.csv from
+        // what it knows (held until this function returns).
+        let _lock = if self.dry_run {
+            None
+        } else {
+            std::fs::create_dir_all(&dir).with_context(|| format!("create {}", dir.display()))?;
+            Some(proto::transport::RoleLock::at(&dir.join(".sweep.lock"), &format!("sweep directory {}", dir.display()))?)
+        };
         if !self.dry_run {
             for sub in [&dir, &runs_dir, &dir.join("configs"), &dir.join("logs")] {
                 std::fs::create_dir_all(sub).with_context(|| format!("create {}", sub.display()))?;

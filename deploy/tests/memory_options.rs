@@ -7,7 +7,7 @@
 //! burn-in, no window that holds the reward sees the bit, so those
 //! learners stay at chance; from the stored acting state the window starts
 //! from a memory that holds it. The claim is that the stored-state learner
-//! then solves the task; today it does not (see the test's doc).
+//! then solves the task; it does on 2 of 3 seeds (see the test's doc).
 //! `TASK=dense` rewards b * a_t at every step instead (a diagnostic).
 //!
 //! Acting is the actors' `ActingNet` from the learner's EMA snapshot with
@@ -265,7 +265,9 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
     }
     net.load_flat(&learner.acting_snapshot(SnapshotSource::Ema)).unwrap();
     if std::env::var("PROBE").is_ok() && state_len > 0 {
-        eprintln!("{initial:?}: the bit read from the stored state after {rounds} rounds (step, R²): {:.3?}", probe_bit(&net, state_len, &mut rng));
+        // Its own stream: probing leaves the evaluation below as it is.
+        let mut probe_rng = SplitMix64::new(seed, 79);
+        eprintln!("{initial:?}: the bit read from the stored state after {rounds} rounds (step, R²): {:.3?}", probe_bit(&net, state_len, &mut probe_rng));
     }
     let mut eval = SequenceStore::with_state(100_000, Dims { obs: 2, act: 1 }, state_len);
     act(Some(&net), 500, 0.0, 0, &mut eval, &mut rng)
@@ -279,17 +281,19 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
 /// stay at chance on all of them (no window that holds the reward sees
 /// the bit). What it took:
 /// - `learner.tcl_weight` 0.01: at the paper's 1, L_TCL's gradient into
-///   the query q that critic and actor read swamps the critic's and no
-///   learner learns the bit, not even on 6-step episodes.
+///   the query q that critic and actor read swamps the critic's and the
+///   stored-state learner does not learn the bit, not even on 6-step
+///   episodes (which the zero-state learners solve).
 /// - `learner.lstm_forget_bias` 3: from PyTorch's initialisation the
 ///   stored state still holds the bit at step 5 (a probe reads it with
-///   R² 0.998) but only ~0.01 in size, ~0.57x a step, and no learner
-///   picked it up in 32,000 updates. With the forget gate open from the
+///   R² 0.998) but only ~0.015 in size, ~0.57x a step, and the
+///   stored-state learner (weight 0.01) did not pick it up in 32,000 updates. With the forget gate open from the
 ///   start the first window that holds the reward (from step 5) starts
 ///   from a state in which the bit is large enough to learn to read.
 /// - It is seed-dependent: at 600 rounds, 2 of 3 seeds solve it at forget
 ///   bias 2 and at 3; a seed that fails has let the memory fade before the
-///   read was learnt, and more rounds did not bring it back.
+///   read was learnt, and more rounds did not bring it back. The assert
+///   sits at what was measured: other numerics (BLAS, CPU) may move a seed.
 ///
 /// Run with `[ROUNDS=600] [SEEDS=1,2,3 or SEED=s] [LEN=12] [TASK=dense]
 /// [SCORE_FROM=8] [ONLY=stored|burn-in|zero] [STORED_BURN_IN=0]
@@ -297,8 +301,9 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
 /// [FRESH=1] [TRACE=k] [PROBE=1] cargo test --release -p deploy --test
 /// memory_options -- --ignored --nocapture` (`LEN` < 8 and `TASK=dense` are
 /// diagnostics and assert nothing; `TRACE=k` prints the update's losses
-/// every k rounds, `PROBE=1` how well the stored state holds the bit).
-/// The seeds train at once, one thread each.
+/// every k rounds, `PROBE=1` how well the stored state holds the bit:
+/// its R² are not reproducible run to run, as the probe seeds torch's
+/// global generator while the seeds train at once, one thread each).
 #[test]
 #[ignore = "long: 9 trainings of 9,600 updates, three at once (646 s on 2 cores beside other runs)"]
 fn only_the_stored_state_learner_remembers_past_its_window_and_burn_in() {
@@ -325,7 +330,8 @@ fn only_the_stored_state_learner_remembers_past_its_window_and_burn_in() {
         return;
     }
     let solved = results.iter().filter(|r| r[0] > 0.8).count();
-    assert!(3 * solved >= 2 * seeds.len(), "stored state: solved on {solved} of {} seeds ({results:?})", seeds.len());
+    let stored_ran = results.iter().any(|r| !r[0].is_nan());
+    assert!(!stored_ran || 3 * solved >= 2 * seeds.len(), "stored state: solved on {solved} of {} seeds ({results:?})", seeds.len());
     for (seed, r) in seeds.iter().zip(&results) {
         assert!(r[1].is_nan() || r[1].abs() < 0.25, "seed {seed}, zero state + burn-in: return {}: no window with the reward sees the bit", r[1]);
         assert!(r[2].is_nan() || r[2].abs() < 0.25, "seed {seed}, zero state: return {}", r[2]);

@@ -582,6 +582,13 @@ impl Config {
                 return refuse("zero for an offline run (a dataset carries no acting state)".into());
             }
         }
+        if self.learner.lstm_forget_bias != 0.0 && self.learner.algo.arch() == Arch::Fc {
+            return Err(ConfigError::Invalid {
+                key: "learner.lstm_forget_bias".into(),
+                value: self.learner.lstm_forget_bias.to_string(),
+                allowed: format!("0 for learner.algo = {} (a frame stack has no LSTM)", self.learner.algo),
+            });
+        }
         if self.learner.memory_deltas && self.learner.algo.arch() == Arch::Fc {
             return Err(ConfigError::Invalid {
                 key: "learner.memory_deltas".into(),
@@ -817,6 +824,18 @@ mod tests {
         for algo in ["td3", "sac"] {
             let e = parse(&format!("[learner]\nalgo = \"{algo}\"\nmemory_deltas = true\n")).unwrap_err().to_string();
             assert!(e.contains("learner.memory_deltas") && e.contains("frame stack"), "{algo}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_forget_bias_needs_an_lstm() {
+        for algo in ["td3-tcl", "td3-lstm", "sac-lstm"] {
+            parse(&format!("[learner]\nalgo = \"{algo}\"\nlstm_forget_bias = 1.0\n")).unwrap();
+        }
+        for algo in ["td3", "sac"] {
+            parse(&format!("[learner]\nalgo = \"{algo}\"\nlstm_forget_bias = 0.0\n")).unwrap();
+            let e = parse(&format!("[learner]\nalgo = \"{algo}\"\nlstm_forget_bias = 1.0\n")).unwrap_err().to_string();
+            assert!(e.contains("learner.lstm_forget_bias") && e.contains("no LSTM"), "{algo}: {e}");
         }
     }
 
