@@ -641,6 +641,17 @@ fn two_sweeps_at_once_do_not_collide_and_a_stopped_sweep_finishes_what_it_left()
     let done_b = b.wait().unwrap();
     assert!(done_b.success(), "sweep b, without its stdout, beside sweep a: {done_b}");
     assert_eq!(std::fs::read_to_string(dir.join("b/results.csv")).unwrap().lines().count(), 2);
+    // A second sweep of a directory another holds is refused before it
+    // touches anything.
+    {
+        let _held = proto::transport::RoleLock::at(&dir.join("a/.sweep.lock"), "a test").unwrap();
+        let csv_before = std::fs::read(dir.join("a/results.csv")).unwrap();
+        let out = sweep(&spec_a, "a").output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains("sweep directory"), "{err}");
+        assert_eq!(std::fs::read(dir.join("a/results.csv")).unwrap(), csv_before);
+        assert_eq!(run_dirs(&runs_a, "pendulum-p-td3-tcl-seed2"), vec![second.clone()], "nothing started");
+    }
     // Run again: the finished cell is skipped, the stopped one resumed in
     // its own run directory, and both end recorded with their curves.
     let out = sweep(&spec_a, "a").output().unwrap();
