@@ -116,7 +116,7 @@ fn actors_on_another_host_run_the_whole_run_over_the_link_and_lose_nothing() {
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && e.contains("the run's config differs"), "{e}");
     // One asking for a run id the far side does not have: linked, no run.
-    let text = std::fs::read_to_string(r.run.join("config.toml")).unwrap().replace("join_timeout_s = 20.0", "join_timeout_s = 3.0");
+    let text = std::fs::read_to_string(r.run.join("config.toml")).unwrap().replace("join_timeout_s = 20.0", "join_timeout_s = 10.0");
     std::fs::write(&bad, text).unwrap();
     let out = std::process::Command::new("ip")
         .args(["netns", "exec", &r.hosts.ns[1], "env", &format!("TCL_DOMAIN=n{}", std::process::id() % 100_000), common::TCL, "join", "--config", bad.to_str().unwrap()])
