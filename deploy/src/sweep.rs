@@ -100,9 +100,11 @@ pub struct Cell {
 /// Which of `cells` `--only` picks (all when it is empty); a value that
 /// matches no cell is refused, with what it can match.
 fn chosen(cells: &[Cell], only: &[String]) -> Result<Vec<bool>> {
-    let matches = |c: &Cell, v: &str| [&c.name, &c.task, &c.algo, &c.variant, &format!("seed{}", c.seed)].iter().any(|k| !k.is_empty() && k.as_str() == v);
+    // What a value can name (a variant only where the grid has them).
+    let keys = |c: &Cell| [c.task.clone(), c.algo.clone(), c.variant.clone(), format!("seed{}", c.seed)].into_iter().filter(|k| !k.is_empty());
+    let matches = |c: &Cell, v: &str| c.name == v || keys(c).any(|k| k == v);
     if let Some(v) = only.iter().find(|v| !cells.iter().any(|c| matches(c, v))) {
-        let mut allowed: Vec<String> = cells.iter().flat_map(|c| [c.task.clone(), c.algo.clone(), c.variant.clone(), format!("seed{}", c.seed)]).filter(|k| !k.is_empty()).collect();
+        let mut allowed: Vec<String> = cells.iter().flat_map(keys).collect();
         allowed.sort();
         allowed.dedup();
         bail!("--only {v:?} matches no cell of the sweep (allowed: a cell name or one of {})", allowed.join(", "));
@@ -324,12 +326,12 @@ impl SweepCmd {
         let mut fingerprints: BTreeMap<String, Result<dataset_id::Fingerprint, String>> = BTreeMap::new();
         let mut fingerprint = |p: &str| fingerprints.entry(p.to_string()).or_insert_with(|| dataset_id::of(p).map_err(|e| format!("{e:#}"))).clone();
         for (i, c) in cells.iter().enumerate() {
-            let record = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed)).filter(|r| r.overrides == overrides(&spec, c));
+            let recorded = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed));
+            let record = recorded.filter(|r| r.overrides == overrides(&spec, c));
             let st = state(c, &runs_dir);
             let ran = record.is_some() || st != State::Fresh;
             if !chosen[i] {
                 // Its row as it stands: its finished run's, else the one recorded.
-                let recorded = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed));
                 match (&st, recorded) {
                     (State::Finished(run), _) => rows.push(row(i, c, run)?),
                     (_, Some(r)) => rows.push(Row { index: i, cell: c.clone(), figures: r.figures.clone() }),
@@ -389,7 +391,7 @@ impl SweepCmd {
             Some(proto::transport::RoleLock::at(&dir.join(".sweep.lock"), &format!("sweep directory {}", dir.display()))?)
         };
         if !self.dry_run {
-            for sub in [&dir, &runs_dir, &dir.join("configs"), &dir.join("logs")] {
+            for sub in [&runs_dir, &dir.join("configs"), &dir.join("logs")] {
                 std::fs::create_dir_all(sub).with_context(|| format!("create {}", sub.display()))?;
             }
             std::fs::write(dir.join("spec.toml"), &text)?;

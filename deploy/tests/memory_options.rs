@@ -174,22 +174,9 @@ fn probe_bit(net: &ActingNet, state_len: usize, rng: &mut SplitMix64) -> Vec<(us
     let acted = act_as(Some(net), envs, 0.3, 0, &mut store, rng, None);
     let mut out = Vec::new();
     for t in [1usize, 3, 5, 8, 11].into_iter().filter(|t| *t < len()) {
-        // Recompute the states at step t: replay the episodes' actions.
-        let mut state = net.initial_state(envs as i64);
-        let mut prev = Tensor::zeros([envs as i64, 1], (Kind::Float, Device::Cpu));
-        let mut states = vec![0.0; envs * state_len];
-        for k in 0..=t {
-            let obs: Vec<f32> = acted.bits.iter().flat_map(|b| observe(*b, k)).collect();
-            let o = Tensor::from_slice(&obs).view([envs as i64, 2]);
-            let first = vec![k == 0; envs];
-            if k == t {
-                net.recurrent_states(&state, &o, &first, &mut states);
-                break;
-            }
-            let (_, next) = net.act_step(&o, &prev, &first, &state).unwrap();
-            state = next;
-            prev = Tensor::from_slice(&acted.actions[k]).view([envs as i64, 1]);
-        }
+        // The states act_as stored: a fresh store fills slot t * envs + e.
+        let slots = (t * envs..(t + 1) * envs).inspect(|&s| assert_eq!(store.obs_at(s), observe(acted.bits[s - t * envs], t)));
+        let states: Vec<f32> = slots.flat_map(|s| store.state_at(s).to_vec()).collect();
         let (mut train, mut test) = (learner::latent_probe::ProbeData::new(state_len, 1), learner::latent_probe::ProbeData::new(state_len, 1));
         for e in 0..envs {
             let d = if e % 4 == 0 { &mut test } else { &mut train };
@@ -200,7 +187,8 @@ fn probe_bit(net: &ActingNet, state_len: usize, rng: &mut SplitMix64) -> Vec<(us
         // mean state of b = 1 and b = -1, against the states' mean std.
         let x = Tensor::from_slice(&states).view([envs as i64, state_len as i64]);
         let b = Tensor::from_slice(&acted.bits).view([envs as i64, 1]);
-        let gap = ((&x * b.gt(0.0)).sum_dim_intlist(0, false, Kind::Float) / b.gt(0.0).sum(Kind::Float) - (&x * b.lt(0.0)).sum_dim_intlist(0, false, Kind::Float) / b.lt(0.0).sum(Kind::Float)).abs().max().double_value(&[]);
+        let mean_where = |m: Tensor| (&x * &m).sum_dim_intlist(0, false, Kind::Float) / m.sum(Kind::Float);
+        let gap = (mean_where(b.gt(0.0)) - mean_where(b.lt(0.0))).abs().max().double_value(&[]);
         let sd = x.std_dim(0, false, false).mean(Kind::Float).double_value(&[]);
         eprintln!("  step {t}: R² {:.3}, largest mean gap {gap:.2e}, mean std {sd:.2e}", score.mean_r2());
         out.push((t, score.mean_r2()));
@@ -287,9 +275,10 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
 /// - `learner.lstm_forget_bias` 3: from PyTorch's initialisation the
 ///   stored state still holds the bit at step 5 (a probe reads it with
 ///   R² 0.998) but only ~0.015 in size, ~0.57x a step, and the
-///   stored-state learner (weight 0.01) did not pick it up in 32,000 updates. With the forget gate open from the
-///   start the first window that holds the reward (from step 5) starts
-///   from a state in which the bit is large enough to learn to read.
+///   stored-state learner (weight 0.01) did not pick it up in 32,000
+///   updates. With the forget gate open from the start the first window
+///   that holds the reward (from step 5) starts from a state in which the
+///   bit is large enough to learn to read.
 /// - It is seed-dependent: at 600 rounds, 2 of 3 seeds solve it at forget
 ///   bias 2 and at 3; a seed that fails has let the memory fade before the
 ///   read was learnt, and more rounds did not bring it back. The assert
