@@ -326,8 +326,9 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     }
     // An offline run has no actor to evaluate: an evaluator does, every
     // actor.eval_every updates.
+    let evaluated_before = run.last_evaluated();
     if budget == Budget::Updates && cfg.actor.eval_every > 0 {
-        procs.push(Supervised::new(Process::Evaluator, [evaluator_args(&common("actor"), base.updates), port_of(Process::Evaluator)?].concat()));
+        procs.push(Supervised::new(Process::Evaluator, [evaluator_args(&common("actor"), evaluated_before), port_of(Process::Evaluator)?].concat()));
     }
     // Hardware actors (PLUGIN.md) take the ids after the native ones.
     for (k, cmd) in cfg.env.exec_actors.iter().enumerate() {
@@ -403,7 +404,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
                         p.next_start = Instant::now() + backoff(p.restarts);
                         bar.println(&format!("tcl launch: {} exited ({st}); restart {} in {:?} (log: {})", p.role.name(), p.restarts, backoff(p.restarts), run.logs().join(format!("{}.log", p.role.name())).display()));
                         if p.role == Process::Evaluator {
-                            let evaluated_to = status.last_eval.map_or(base.updates, |e| e.0);
+                            let evaluated_to = status.last_eval.map_or(evaluated_before, |e| e.0);
                             restart_evaluator_args(&mut p.args, evaluated_to);
                         }
                         if let Process::Actor(i) = p.role {

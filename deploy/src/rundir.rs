@@ -196,6 +196,20 @@ impl RunDir {
         let path = self.progress();
         proto::durable::write_atomic(&path, toml::to_string(p)?.as_bytes()).with_context(|| format!("write {}", path.display()))
     }
+
+    /// The budget position (eval.csv's second column) of the last
+    /// evaluation eval.csv holds; 0 without one. A resumed evaluator goes on
+    /// from here, not from where the run stopped: an evaluation cut short
+    /// by the stop is then made by the first snapshot after the resume.
+    /// A torn last line (a kill mid-write) does not count.
+    pub fn last_evaluated(&self) -> u64 {
+        let text = std::fs::read_to_string(self.eval_csv()).unwrap_or_default();
+        let row = |l: &str| {
+            let f: Vec<&str> = l.split(',').collect();
+            if f.len() == 7 { f[1].parse::<u64>().ok() } else { None }
+        };
+        text.lines().skip(1).filter_map(row).last().unwrap_or(0)
+    }
 }
 
 #[cfg(test)]
@@ -221,6 +235,23 @@ mod tests {
         std::fs::write(d.replay_checkpoint(), b"x").unwrap();
         let e = format!("{:#}", d.resume_progress().unwrap_err());
         assert!(e.contains("progress.toml is missing") && e.contains("checkpoints"), "{e}");
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    #[test]
+    fn a_resumed_evaluator_goes_on_from_the_last_evaluation_in_eval_csv() {
+        let root = std::env::temp_dir().join(format!("tcl-rundir-evals-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(&root).unwrap();
+        let d = RunDir { root: root.clone() };
+        assert_eq!(d.last_evaluated(), 0, "no eval.csv");
+        let head = "time_s,updates,version,mean_return,std_return,success,episodes\n";
+        std::fs::write(d.eval_csv(), head).unwrap();
+        assert_eq!(d.last_evaluated(), 0, "no evaluation yet");
+        std::fs::write(d.eval_csv(), format!("{head}10.0,5000,50,-900.1,10.0,0,5\n20.0,10000,100,-300.0,5.0,0,5\n")).unwrap();
+        assert_eq!(d.last_evaluated(), 10_000);
+        std::fs::write(d.eval_csv(), format!("{head}10.0,5000,50,-900.1,10.0,0,5\n20.0,10000,100,-300.0,5.0,0,5\n30.0,150")).unwrap();
+        assert_eq!(d.last_evaluated(), 10_000, "a torn last row is not an evaluation");
         std::fs::remove_dir_all(&root).unwrap();
     }
 
