@@ -73,9 +73,11 @@ impl Status {
             self.recent.iter().sum::<f64>() / self.recent.len() as f64
         }
     }
-    fn lag(&self) -> u64 {
-        let min = self.actor_version.values().copied().min().unwrap_or(0);
-        self.version().saturating_sub(min)
+    /// Newest snapshot version minus the oldest an actor acts with; none
+    /// before an actor reports one (an offline run has no actor).
+    fn lag(&self) -> Option<u64> {
+        let min = self.actor_version.values().copied().min()?;
+        Some(self.version().saturating_sub(min))
     }
     /// The learner's updates, newest snapshot version and rate, from its last report.
     /// Until the learner reports (a restored one counts from its
@@ -158,8 +160,10 @@ fn tb_scalars(tb: &mut EventWriter, x: u64, steps_per_s: f64, s: &Status, base: 
         ("run/episode_return", s.mean_return()),
         ("learner/updates", s.updates() as f64),
         ("learner/updates_per_s", s.updates_rate()),
-        ("learner/policy_lag", s.lag() as f64),
     ];
+    if let Some(lag) = s.lag() {
+        v.push(("learner/policy_lag", lag as f64));
+    }
     if let Some(u) = &s.learner {
         v.extend([
             ("learner/critic_loss", u.critic),
@@ -208,7 +212,7 @@ fn record_eval(e: &EvalRow, m: &LaunchMetrics, tb: &mut EventWriter, csv: &mut s
 
 /// One row of metrics.csv.
 fn write_row(csv: &mut std::fs::File, t: f64, steps: u64, s: &Status, base: &Progress) -> Result<()> {
-    let row = format!("{t:.1},{steps},{},{:.3},{},{:.2},{},{}\n", s.episodes + base.episodes, s.mean_return(), s.updates(), s.updates_rate(), s.version(), s.lag());
+    let row = format!("{t:.1},{steps},{},{:.3},{},{:.2},{},{}\n", s.episodes + base.episodes, s.mean_return(), s.updates(), s.updates_rate(), s.version(), s.lag().map_or("NaN".into(), |l| l.to_string()));
     csv.write_all(row.as_bytes())?;
     Ok(())
 }
@@ -444,7 +448,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             m.episodes.inner().fetch_max(status.episodes + base.episodes, Ordering::Relaxed);
             m.updates.inner().fetch_max(status.updates(), Ordering::Relaxed);
             m.mean_return.set(status.mean_return());
-            m.policy_lag.set(status.lag() as i64);
+            m.policy_lag.set(status.lag().unwrap_or(0) as i64);
             if last_tb.0.elapsed() >= TB_EVERY {
                 let rate = steps.saturating_sub(last_tb.1) as f64 / last_tb.0.elapsed().as_secs_f64();
                 last_tb = (Instant::now(), steps);
@@ -460,7 +464,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             status.updates(),
             status.updates_rate(),
             status.version(),
-            status.lag(),
+            status.lag().map_or("-".into(), |l| l.to_string()),
             status.last_eval.map(|e| format!("{:.1}", e.1)).unwrap_or_else(|| "-".into())
         );
         bar.update(budget_position(budget, steps, &status), &line);
@@ -632,5 +636,16 @@ mod tests {
         assert_eq!(start_steps_per_native_actor(&cfg, 5000), 0);
         cfg.env.actors = 0;
         assert_eq!(start_steps_per_native_actor(&cfg, 0), 0, "hardware actors only: no random phase");
+    }
+
+    #[test]
+    fn policy_lag_is_unknown_until_an_actor_acts() {
+        let line = "update v=3 updates=1016 version=121 updates_per_s=2.2 critic=1.0e0 actor=NaN info_nce=NaN nce_acc=NaN reg=NaN q=1.0e0 q2=1.0e0 target=1.0e0 tcl=NaN bc_lambda=1.0e0 temperature=NaN entropy=NaN approx_kl=NaN clip_fraction=NaN grad_encoder=NaN grad_critic=1.0e0 grad_actor=NaN";
+        let Ok(Report::Update(u)) = line.parse::<Report>() else { panic!("not an update line") };
+        let mut s = Status { learner: Some(u), ..Status::default() };
+        assert_eq!(s.lag(), None, "an offline run's snapshots are not lagging: nothing acts with them");
+        s.actor_version.insert(0, 118);
+        s.actor_version.insert(1, 120);
+        assert_eq!(s.lag(), Some(3), "the oldest adopted snapshot counts");
     }
 }
