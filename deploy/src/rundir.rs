@@ -216,12 +216,17 @@ impl RunDir {
 mod tests {
     use super::*;
 
-    #[test]
-    fn resuming_never_silently_restarts_the_counts() {
-        let root = std::env::temp_dir().join(format!("tcl-rundir-progress-{}", std::process::id()));
+    /// A fresh, empty run directory under the temp dir, unique to this test process.
+    fn empty_run_dir(name: &str) -> (PathBuf, RunDir) {
+        let root = std::env::temp_dir().join(format!("tcl-rundir-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
         std::fs::create_dir_all(&root).unwrap();
-        let d = RunDir { root: root.clone() };
+        (root.clone(), RunDir { root })
+    }
+
+    #[test]
+    fn resuming_never_silently_restarts_the_counts() {
+        let (root, d) = empty_run_dir("progress");
         // Stopped before its first progress: zero.
         assert_eq!(d.resume_progress().unwrap().env_steps, 0);
         let p = Progress { env_steps: 1234, episodes: 6, ..Default::default() };
@@ -240,10 +245,7 @@ mod tests {
 
     #[test]
     fn a_resumed_evaluator_goes_on_from_the_last_evaluation_in_eval_csv() {
-        let root = std::env::temp_dir().join(format!("tcl-rundir-evals-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
-        std::fs::create_dir_all(&root).unwrap();
-        let d = RunDir { root: root.clone() };
+        let (root, d) = empty_run_dir("evals");
         assert_eq!(d.last_evaluated(), 0, "no eval.csv");
         let head = "time_s,updates,version,mean_return,std_return,success,episodes\n";
         std::fs::write(d.eval_csv(), head).unwrap();
