@@ -257,9 +257,25 @@ fn changed_keys(then: &Config, now: &Config) -> Vec<String> {
 /// its run gone, its kept copy's, or the sweep's `configs/<name>.toml`
 /// (rewritten whenever the cell starts, so it alone can be newer than the run).
 fn stale(dir: &Path, cell: &Cell, run: Option<&Path>) -> Option<Vec<String>> {
-    let sources = run.map(|r| r.join("config.toml")).into_iter().chain([kept::dir_of(dir, &cell.name).join("config.toml"), dir.join("configs").join(format!("{}.toml", cell.name))]);
-    let then = sources.filter(|p| p.exists()).find_map(|p| Config::from_file(&p).ok())?;
+    let then = run_config(dir, cell, run).or_else(|| Config::from_file(&dir.join("configs").join(format!("{}.toml", cell.name))).ok())?;
     Some(changed_keys(&then, &cell.config)).filter(|k| !k.is_empty())
+}
+
+/// The config a run of the cell wrote: its run's own, or, the run gone, its
+/// kept copy's.
+fn run_config(dir: &Path, cell: &Cell, run: Option<&Path>) -> Option<Config> {
+    let sources = run.map(|r| r.join("config.toml")).into_iter().chain([kept::dir_of(dir, &cell.name).join("config.toml")]);
+    sources.filter(|p| p.exists()).find_map(|p| Config::from_file(&p).ok())
+}
+
+/// Whether a cell's row in results.csv, recorded with the overrides
+/// `then_overrides`, is the cell's result now: its overrides are the same,
+/// or they are written otherwise (a variant now naming a default it kept)
+/// and the config its run wrote, `then`, resolves to the cell's config now.
+/// Without that config only the overrides can tell (`configs/` is no
+/// witness: it is rewritten when a cell starts, before it has a result).
+fn record_holds(then_overrides: &str, now_overrides: &str, then: Option<&Config>, now: &Config) -> bool {
+    then_overrides == now_overrides || then.is_some_and(|t| changed_keys(t, now).is_empty())
 }
 
 /// Why an offline cell must run again though its config is the same: its
@@ -327,8 +343,9 @@ impl SweepCmd {
         let mut fingerprint = |p: &str| fingerprints.entry(p.to_string()).or_insert_with(|| dataset_id::of(p).map_err(|e| format!("{e:#}"))).clone();
         for (i, c) in cells.iter().enumerate() {
             let recorded = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed));
-            let record = recorded.filter(|r| r.overrides == overrides(&spec, c));
             let st = state(c, &runs_dir);
+            let then = run_config(&dir, c, run_in(&st));
+            let record = recorded.filter(|r| record_holds(&r.overrides, &overrides(&spec, c), then.as_ref(), &c.config));
             let ran = record.is_some() || st != State::Fresh;
             if !chosen[i] {
                 // Its row as it stands: its finished run's, else the one recorded.
@@ -577,6 +594,22 @@ mod tests {
         plain.config.learner.memory_deltas = false;
         assert_eq!(stale(&dir, &plain, None), None);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_recorded_row_holds_when_its_overrides_or_its_resolved_config_are_the_cells() {
+        let now = Config::default();
+        let mut other = Config::default();
+        other.replay.burn_in = 16;
+        let mut threads = Config::default();
+        threads.learner.threads = 3;
+        let (was, is) = ("replay.burn_in=16", "learner.initial_state=zero replay.burn_in=16");
+        assert!(record_holds(is, is, None, &now), "the same overrides: no config needed");
+        assert!(record_holds(is, is, Some(&other), &now), "a changed base config is the staleness check's to catch");
+        assert!(record_holds(was, is, Some(&now), &now), "written otherwise, resolved the same");
+        assert!(record_holds(was, is, Some(&threads), &now), "threads do not change what is learned");
+        assert!(!record_holds(was, is, Some(&other), &now), "written otherwise and resolved otherwise");
+        assert!(!record_holds(was, is, None, &now), "no copy of what it ran with: only the overrides tell");
     }
 
     #[test]
