@@ -223,10 +223,11 @@ fn state(cell: &Cell, runs_dir: &Path) -> State {
     }
 }
 
-/// Keys a cell's result does not depend on: where the sweep keeps its
-/// runs, their ids and ports, and the threads of learner and actors (the
-/// same updates and actions, in other time).
-const NOT_COMPARED: [&str; 5] = ["run.runs_dir", "run.run_id", "metrics.base_port", "learner.threads", "actor.threads"];
+/// Keys a cell's result does not depend on: the run's name (the cell's own,
+/// or, for a run made by another sweep's cell, that cell's), where the
+/// sweep keeps its runs, their ids and ports, and the threads of learner and
+/// actors (the same updates and actions, in other time).
+const NOT_COMPARED: [&str; 6] = ["run.name", "run.runs_dir", "run.run_id", "metrics.base_port", "learner.threads", "actor.threads"];
 
 /// Keys whose value differs between a cell's config when it ran and now
 /// (`section.key`), its base config having changed since; those of
@@ -577,8 +578,9 @@ mod tests {
         let mut then = Config::default();
         then.metrics.base_port = 0;
         then.learner.threads = 7;
+        then.run.name = "another-sweeps-cell".into();
         std::fs::write(dir.join("configs/c.toml"), then.to_documented_toml()).unwrap();
-        assert_eq!(stale(&dir, &cell, None), Some(vec!["learner.memory_deltas".to_string()]), "runs_dir, ports and threads are not compared");
+        assert_eq!(stale(&dir, &cell, None), Some(vec!["learner.memory_deltas".to_string()]), "name, runs_dir, ports and threads are not compared");
         // configs/ is rewritten when a cell starts: a run's own config says
         // what it ran with (a rerun that stopped before making its run).
         let run = dir.join("runs/c-20261221-000000");
