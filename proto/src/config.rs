@@ -285,7 +285,7 @@ section! {
 section! {
     /// The learner: TD3+TCL (Algorithms 1-2, equations (1)-(7)) and baselines.
     Learner = "learner" {
-        /// Algorithm: td3-tcl (ours), td3-lstm, td3 (fc, frame stack), sac, sac-lstm, and the offline variants (td3-bc-tcl, td3-bc-lstm, td3-bc, sac-bc, sac-bc-lstm).
+        /// Algorithm: td3-tcl (ours), td3-lstm, td3 (fc, frame stack), sac, sac-lstm, ppo, ppo-lstm (on-policy), and the offline variants (td3-bc-tcl, td3-bc-lstm, td3-bc, sac-bc, sac-bc-lstm).
         algo: Algo = Algo::Td3Tcl, Rule::OneOf(Algo::NAMES);
         /// Device for updates.
         device: Device = Device::Cpu, Rule::OneOf(Device::NAMES);
