@@ -83,6 +83,11 @@ pub struct EnvOptions {
     /// (`exec:` tasks only, ignored by the others; default 30 s for the
     /// hello, 60 s for a reset).
     pub reset_timeout: Option<std::time::Duration>,
+    /// End an episode, terminated, when the object falls below the drop
+    /// height (the `pen` tasks only; default off): the rule of Adroit's Pen
+    /// v0 (mj_envs, D4RL), which the paper trains on. Off, the tasks are
+    /// gymnasium-robotics v1, which never terminates.
+    pub end_on_drop: bool,
 }
 
 impl EnvOptions {
@@ -92,6 +97,7 @@ impl EnvOptions {
             max_episode_steps: (env.max_episode_steps > 0).then_some(env.max_episode_steps),
             object: (!env.object.is_empty()).then(|| env.object.clone()),
             action_repeat: (env.action_repeat > 0).then_some(env.action_repeat),
+            end_on_drop: env.end_on_drop,
             ..Default::default()
         }
     }
@@ -259,16 +265,19 @@ pub enum TaskOption {
     Object,
     /// [`EnvOptions::action_repeat`].
     ActionRepeat,
+    /// [`EnvOptions::end_on_drop`].
+    EndOnDrop,
 }
 
 impl TaskOption {
-    pub const ALL: [TaskOption; 2] = [TaskOption::Object, TaskOption::ActionRepeat];
+    pub const ALL: [TaskOption; 3] = [TaskOption::Object, TaskOption::ActionRepeat, TaskOption::EndOnDrop];
 
     /// The option's name (as in [`EnvError::BadOption`] and the config).
     pub fn name(self) -> &'static str {
         match self {
             TaskOption::Object => "object",
             TaskOption::ActionRepeat => "action_repeat",
+            TaskOption::EndOnDrop => "end_on_drop",
         }
     }
 
@@ -276,6 +285,7 @@ impl TaskOption {
         match self {
             TaskOption::Object => o.object.is_some(),
             TaskOption::ActionRepeat => o.action_repeat.is_some(),
+            TaskOption::EndOnDrop => o.end_on_drop,
         }
     }
 }

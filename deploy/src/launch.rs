@@ -551,11 +551,13 @@ fn csv_file(path: &std::path::Path, header: &str, fresh: bool) -> Result<std::fs
     Ok(f)
 }
 
-/// What a fresh run reads before it starts is there and readable:
-/// `replay.dataset` (a missing or corrupt one would only fail the replay,
-/// again at each restart). Returns the dataset's fingerprint, which the
-/// run records ([`crate::dataset_id`]).
+/// What a fresh run reads before it starts is there and readable: its
+/// task takes the `[env]` options it is given (an option it does not take
+/// would fail every actor, again at each restart), and `replay.dataset`
+/// (a missing or corrupt one would only fail the replay). Returns the
+/// dataset's fingerprint, which the run records ([`crate::dataset_id`]).
 pub fn check_inputs(cfg: &Config) -> Result<Option<crate::dataset_id::Fingerprint>> {
+    let plan = crate::plan::of(cfg.clone())?;
     let dataset = &cfg.replay.dataset;
     if dataset.is_empty() {
         return Ok(None);
@@ -570,7 +572,6 @@ pub fn check_inputs(cfg: &Config) -> Result<Option<crate::dataset_id::Fingerprin
             "replay.dataset = {dataset:?}: no such file or directory{from}; make one with `tcl collect RUN_DIR --steps N --out {dataset}` or `tcl replay export`, or name a Minari dataset directory"
         );
     }
-    let plan = crate::plan::of(cfg.clone())?;
     let dims = replay::store::Dims { obs: plan.spec.obs_dim(), act: plan.spec.action_dim };
     let loaded = replay::server::load_dataset(path, dims, cfg.replay.capacity)?;
     let have = loaded.store.len();

@@ -10,7 +10,7 @@ use std::path::Path;
 /// The plan of a validated config.
 pub fn of(config: Config) -> Result<Plan> {
     let spec = actor::task_spec(config.env.task.name(), &actor::EnvOptions::from_config(&config.env))
-        .with_context(|| format!("the spec of env.task = {:?}", config.env.task))?;
+        .with_context(|| format!("the spec of env.task = {} with its [env] options", config.env.task))?;
     Ok(Plan::new(config, spec)?)
 }
 

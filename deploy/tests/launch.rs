@@ -20,6 +20,11 @@ fn two_launches_at_once_with_free_ports_do_not_collide() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("learner.batch_sise") && err.contains("batch_size"), "{err}");
     assert!(run_dirs(&dir, "twin").is_empty(), "a refused launch made a run directory");
+    // So is an env option the task does not take (it would fail every actor).
+    let out = Command::new(TCL).args(["launch", cfg.to_str().unwrap(), "--set", "env.end_on_drop=true", "--quiet"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("end_on_drop") && err.contains("pen, pen-touch"), "{err}");
+    assert!(run_dirs(&dir, "twin").is_empty(), "a launch with an option its task does not take made a run directory");
     // So is an offline run whose dataset is not there, naming the key and how to make one.
     let offline = ["--set", "env.actors=0", "--set", "learner.algo=\"td3-bc\"", "--set", "learner.max_updates=10", "--set", "replay.dataset=\"no-such.tclr\""];
     let out = Command::new(TCL).args([&["launch", cfg.to_str().unwrap(), "--quiet"][..], &offline].concat()).output().unwrap();

@@ -233,6 +233,8 @@ section! {
         action_repeat: u32 = 0u32, Rule::Range(0.0, 100.0);
         /// Episode limit override; 0 = the task's own.
         max_episode_steps: u32 = 0u32, Rule::Range(0.0, 1e9);
+        /// Pen tasks: end an episode (terminated) when the object drops below 0.075 m, as Adroit's Pen v0 (mj_envs, D4RL; the paper's) does; false = gymnasium-robotics v1, which never terminates.
+        end_on_drop: bool = false, Rule::Any;
     }
 }
 

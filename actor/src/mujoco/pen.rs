@@ -26,6 +26,9 @@
 //!   terminates (its `step` returns `terminated = False`; the commented-out
 //!   rule and the docstring's "terminated when ..." are not what it does),
 //!   so neither does this env: success is an info scalar.
+//!   [`EnvOptions::end_on_drop`] (`env.end_on_drop`) adds Adroit Pen v0's
+//!   rule, which the paper trains on: the episode ends, terminated, at the
+//!   first step the pen is dropped (that step's reward keeps its -5).
 //!
 //! **Episode length: 100 steps.** That is the paper's Pen-v0 (D4RL /
 //! mj_envs `pen-v0`, 100 steps) and what this project uses; note that
@@ -306,7 +309,7 @@ fn hand_field() -> ObsField {
 }
 
 /// The options the pen tasks take.
-pub const OPTIONS: &[TaskOption] = &[TaskOption::Object];
+pub const OPTIONS: &[TaskOption] = &[TaskOption::Object, TaskOption::EndOnDrop];
 
 /// The spec of a pen task with `options` (checked: a known object, no
 /// option the pen tasks do not take). Pure: no model is loaded.
@@ -415,6 +418,8 @@ pub struct Pen {
     target_length: f64,
     initial: Vec<f64>,
     clock: EpisodeClock,
+    /// [`EnvOptions::end_on_drop`].
+    end_on_drop: bool,
 }
 
 impl std::fmt::Debug for Pen {
@@ -443,6 +448,7 @@ impl Pen {
             target_length: 1.0,
             initial: Vec::new(),
             clock,
+            end_on_drop: options.end_on_drop,
         })
     }
 
@@ -567,8 +573,9 @@ impl Env for Pen {
         // (v1 runs on after a divergence; so does this conformant env.)
         let _ = super::step_physics(&mut self.sim, FRAME_SKIP);
         let g = self.goal();
-        let truncated = self.clock.tick(false);
-        Ok(Step { obs: self.observation(&g), reward: g.reward() as f32, terminated: false, truncated, info: self.info(&g), cut: false })
+        let terminated = self.end_on_drop && g.dropped();
+        let truncated = self.clock.tick(terminated);
+        Ok(Step { obs: self.observation(&g), reward: g.reward() as f32, terminated, truncated, info: self.info(&g), cut: false })
     }
 
     /// v1's `initial_state_dict`: `[qpos (30), qvel (30), goal quaternion
