@@ -1,8 +1,55 @@
 //! What a run's budget counts: env steps of all actors online, learner
 //! updates offline (no actor steps an env for the replay). The progress
-//! bar, eval.csv's x column and the figures' x axis follow it.
+//! bar, eval.csv's x column and the figures' x axis follow it. A run's
+//! budget may be raised after it stopped or finished: it goes on from its
+//! checkpoints (`tcl launch --resume RUN --set KEY=N`; a sweep whose budget
+//! grew does the same for its cells' runs).
 
+use anyhow::{bail, Context, Result};
 use proto::Config;
+
+/// The keys a resumed run may change: how long it trains, not how.
+pub const KEYS: [&str; 2] = ["actor.total_env_steps", "learner.max_updates"];
+
+/// The value of budget key `key` (one of [`KEYS`]) in `cfg`.
+pub fn value(cfg: &Config, key: &str) -> u64 {
+    match key {
+        "actor.total_env_steps" => cfg.actor.total_env_steps,
+        _ => cfg.learner.max_updates,
+    }
+}
+
+/// Whether budget `b` is budget `a` or more (0 = until stopped, more than any).
+fn not_lower(a: u64, b: u64) -> bool {
+    b == 0 || (a != 0 && b >= a)
+}
+
+/// The config a run of `cfg` goes on with: `sets` (`section.key=value`)
+/// applied, each a budget key ([`KEYS`]) that it does not lower. Errors
+/// name the key and what is allowed.
+pub fn raise(cfg: &Config, sets: &[String]) -> Result<Config> {
+    for s in sets {
+        let key = s.split_once('=').map_or(s.as_str(), |(k, _)| k.trim());
+        if !KEYS.contains(&key) {
+            bail!("--set {s} with --resume: a resumed run changes only its budget ({}); start a new run to change {key}", KEYS.join(", "));
+        }
+    }
+    let mut out = cfg.clone();
+    out.apply_overrides(sets).context("--set with --resume")?;
+    for key in KEYS {
+        let (was, now) = (value(cfg, key), value(&out, key));
+        if !not_lower(was, now) {
+            bail!("--set {key}={now} with --resume: the run's budget is {was}; a resumed run's budget may only be raised (to {was} or more, or 0 for no limit)");
+        }
+    }
+    Ok(out)
+}
+
+/// Whether `now` differs from `then` in the keys `changed` only by budgets
+/// it raises: a run of `then` can go on to `now` ([`raise`]).
+pub fn only_raised(changed: &[String], then: &Config, now: &Config) -> bool {
+    !changed.is_empty() && changed.iter().all(|k| KEYS.contains(&k.as_str()) && not_lower(value(then, k), value(now, k)))
+}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Budget {
@@ -67,7 +114,34 @@ impl Budget {
 
 #[cfg(test)]
 mod tests {
-    use super::Budget;
+    use super::*;
+
+    #[test]
+    fn a_resumed_runs_budget_may_be_raised_and_nothing_else_changed() {
+        let mut cfg = Config::default();
+        cfg.actor.total_env_steps = 30_000;
+        let sets = |s: &[&str]| s.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+        let up = raise(&cfg, &sets(&["actor.total_env_steps=60000"])).unwrap();
+        assert_eq!(up.actor.total_env_steps, 60_000);
+        assert_eq!(raise(&cfg, &sets(&["actor.total_env_steps=30000"])).unwrap(), cfg, "the same budget: nothing changes");
+        assert_eq!(raise(&cfg, &sets(&["actor.total_env_steps=0"])).unwrap().actor.total_env_steps, 0, "0: until stopped");
+        let e = format!("{:#}", raise(&cfg, &sets(&["actor.total_env_steps=20000"])).unwrap_err());
+        assert!(e.contains("actor.total_env_steps=20000") && e.contains("30000") && e.contains("only be raised"), "{e}");
+        let e = format!("{:#}", raise(&cfg, &sets(&["learner.batch_size=64"])).unwrap_err());
+        assert!(e.contains("learner.batch_size") && e.contains("actor.total_env_steps, learner.max_updates"), "{e}");
+        let e = format!("{:#}", raise(&cfg, &sets(&["actor.total_env_steps=-1"])).unwrap_err());
+        assert!(e.contains("actor.total_env_steps"), "{e}");
+        // A sweep's cell: its config now against its run's.
+        let mut unlimited = cfg.clone();
+        unlimited.actor.total_env_steps = 0;
+        let keys = |k: &[&str]| k.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+        assert!(only_raised(&keys(&["actor.total_env_steps"]), &cfg, &up));
+        assert!(only_raised(&keys(&["actor.total_env_steps"]), &cfg, &unlimited));
+        assert!(!only_raised(&keys(&["actor.total_env_steps"]), &up, &cfg), "lowered");
+        assert!(!only_raised(&keys(&["actor.total_env_steps"]), &unlimited, &cfg), "from no limit to one");
+        assert!(!only_raised(&keys(&["actor.total_env_steps", "learner.batch_size"]), &cfg, &up), "and another key");
+        assert!(!only_raised(&[], &cfg, &cfg), "nothing changed: nothing to raise");
+    }
 
     #[test]
     fn an_offline_run_is_measured_in_updates() {

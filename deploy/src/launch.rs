@@ -32,7 +32,9 @@ pub struct LaunchCmd {
     seed: Option<u64>,
     /// Overrides a key: `--set section.key=value`, checked as in the file
     /// (repeatable; written into the run's config.toml and its directory name).
-    #[arg(long = "set", value_name = "SECTION.KEY=VALUE", conflicts_with = "resume")]
+    /// With --resume only a budget (actor.total_env_steps, learner.max_updates),
+    /// raised: the run goes on from its checkpoints to the new budget.
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     overrides: Vec<String>,
     /// Continue the run in this directory (its config, checkpoints and progress).
     #[arg(long, conflicts_with = "config")]
@@ -594,8 +596,17 @@ impl LaunchCmd {
         let (cfg, run, resumed) = match (&self.config, &self.resume) {
             (_, Some(dir)) => {
                 let run = RunDir::open(dir)?;
-                let cfg = run.load_config()?;
+                let mut cfg = run.load_config()?;
                 let p = run.resume_progress()?;
+                if !self.overrides.is_empty() {
+                    let raised = crate::budget::raise(&cfg, &self.overrides)?;
+                    if raised != cfg {
+                        // Every process of the run reads its budget from here.
+                        proto::durable::write_atomic(&run.config(), raised.to_documented_toml().as_bytes())
+                            .with_context(|| format!("write {}", run.config().display()))?;
+                        cfg = raised;
+                    }
+                }
                 (cfg, run, Some(p))
             }
             (Some(c), None) => {

@@ -315,7 +315,8 @@ fn start(cell: &Cell, st: &State, config: &Path, log: &Path) -> Result<Child> {
     // sweep only, which stops each run once; runs die with the sweep.
     let mut cmd = serve::child_tcl()?;
     match st {
-        State::Stopped(run) => cmd.args(["launch", "--resume"]).arg(run),
+        // With the cell's budget, which may have been raised since it ran.
+        State::Stopped(run) => cmd.args(["launch", "--resume"]).arg(run).args(crate::budget::KEYS.iter().flat_map(|k| ["--set".to_string(), format!("{k}={}", crate::budget::value(&cell.config, k))])),
         _ => cmd.arg("launch").arg(config),
     };
     cmd.arg("--quiet").stdin(Stdio::null()).stdout(out.try_clone()?).stderr(out);
@@ -364,6 +365,15 @@ impl SweepCmd {
                     Ok(changed) => why.extend(changed),
                     // Refused below, before anything starts, if the cell must run.
                     Err(e) => say!("[{}/{total}] {}: its dataset cannot be read to compare ({e}); taken as unchanged", i + 1, c.name),
+                }
+            }
+            if let (Some(run), Some(then)) = (run_in(&st), &then) {
+                if crate::budget::only_raised(&why, then, &c.config) {
+                    // Only its budget grew: its run goes on from its checkpoints.
+                    let from_to: Vec<String> = why.iter().map(|k| format!("{k} {} -> {}", crate::budget::value(then, k), crate::budget::value(&c.config, k))).collect();
+                    say!("[{}/{total}] {}: its budget was raised ({}); goes on from its run", i + 1, c.name, from_to.join(", "));
+                    queue.push((i, State::Stopped(run.to_path_buf())));
+                    continue;
                 }
             }
             if ran && !why.is_empty() {

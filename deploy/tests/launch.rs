@@ -212,6 +212,23 @@ fn launch_trains_stops_on_sigint_and_resumes() {
         assert_eq!(tb["hparams"]["learner.batch_size"], 8.0, "{out}");
     }
 
+    // A finished run's budget, raised: it goes on from its checkpoints to the
+    // new one. A lower budget or another key is refused, changing nothing.
+    let config_before = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    for (set, says) in [("actor.total_env_steps=2000", "may only be raised"), ("learner.batch_size=4", "changes only its budget")] {
+        let out = Command::new(TCL).args(["launch", "--resume", run.to_str().unwrap(), "--set", set, "--quiet"]).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(set) && err.contains(says), "{set}: {err}");
+    }
+    assert_eq!(std::fs::read_to_string(run.join("config.toml")).unwrap(), config_before, "a refused raise changed config.toml");
+    let evals_before = std::fs::read_to_string(run.join("eval.csv")).unwrap().lines().count();
+    let out = Command::new(TCL).args(["launch", "--resume", run.to_str().unwrap(), "--set", "actor.total_env_steps=3800", "--quiet"]).output().unwrap();
+    assert!(out.status.success(), "the raised resume failed: {}", String::from_utf8_lossy(&out.stderr));
+    let (raised, _) = progress(&run).unwrap();
+    assert!(raised >= 3800, "the raised run ended at {raised}");
+    assert!(std::fs::read_to_string(run.join("config.toml")).unwrap().contains("total_env_steps = 3800"));
+    assert!(std::fs::read_to_string(run.join("eval.csv")).unwrap().lines().count() > evals_before, "no evaluation on the way to the raised budget");
+
     // The latent probe on the trained run: a row per input, R² per privileged component.
     let csv = dir.join("probe.csv");
     let out = Command::new(TCL)
@@ -671,6 +688,20 @@ fn two_sweeps_at_once_do_not_collide_and_a_stopped_sweep_finishes_what_it_left()
         let kept = std::fs::read_to_string(dir.join("a/curves").join(cell).join("progress.toml")).unwrap();
         assert!(kept.contains("finished = true"), "{cell}: {kept}");
     }
+    // Sweep b with its budget raised: its finished cell goes on from its run
+    // to the new budget, in the same run directory, and its row follows.
+    let raised = dir.join("b-raised.toml");
+    std::fs::write(&raised, std::fs::read_to_string(&spec_b).unwrap().replace("seeds = [1]\n", "seeds = [1]\nset = [\"actor.total_env_steps=3000\"]\n")).unwrap();
+    let out = sweep(&raised, "b").output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("its budget was raised (actor.total_env_steps 2500 -> 3000); goes on from its run") && stdout.contains("resumed"), "{stdout}");
+    let runs_b = run_dirs(&dir.join("b/runs"), "pendulum-p");
+    assert_eq!(runs_b.len(), 1, "went on in its run, not a new one: {runs_b:?}");
+    assert!(progress(&runs_b[0]).is_some_and(|(s, _)| s >= 3000), "the raised cell reached its new budget");
+    let row = std::fs::read_to_string(dir.join("b/results.csv")).unwrap().lines().nth(1).unwrap().to_string();
+    let steps: u64 = row.split(',').nth(5).unwrap().parse().unwrap();
+    assert!(steps >= 3000 && row.contains("actor.total_env_steps=3000"), "{row}");
     // The two sweeps' runs: each its own directory and shared-memory namespace.
     let mut ids: Vec<String> = run_dirs(&runs_a, "pendulum-p").iter().chain(&run_dirs(&dir.join("b/runs"), "pendulum-p")).map(|r| run_id_of(r)).collect();
     assert_eq!(ids.len(), 3);
