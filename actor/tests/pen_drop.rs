@@ -46,7 +46,8 @@ fn with_end_on_drop_an_episode_ends_terminated_at_the_first_drop_and_is_v1_until
         let short = episode(v0.as_mut(), seed);
         assert_eq!(short.len(), first + 1, "{task}: ends at the first dropped step");
         let last = short.last().unwrap();
-        assert!(last.terminated && !last.truncated && dropped(last), "{task}: a drop ends it as terminated");
+        assert!(last.terminated && dropped(last), "{task}: a drop ends it as terminated");
+        assert_eq!(last.truncated, short.len() == 100, "{task}: truncated only by the time limit");
         for (a, b) in short.iter().zip(&long) {
             assert_eq!((a.reward, &a.obs), (b.reward, &b.obs), "{task}: the same steps as v1 until the drop, its -5 included");
         }

@@ -25,13 +25,17 @@ fn not_lower(a: u64, b: u64) -> bool {
 }
 
 /// The config a run of `cfg` goes on with: `sets` (`section.key=value`)
-/// applied, each a budget key ([`KEYS`]) that it does not lower. Errors
-/// name the key and what is allowed.
+/// applied, each the key of the budget the run counts ([`Budget::key`])
+/// and not lowering it. Errors name the key and what is allowed.
 pub fn raise(cfg: &Config, sets: &[String]) -> Result<Config> {
+    let own = Budget::of_config(cfg).key();
     for s in sets {
         let key = s.split_once('=').map_or(s.as_str(), |(k, _)| k.trim());
         if !KEYS.contains(&key) {
             bail!("--set {s} with --resume: a resumed run changes only its budget ({}); start a new run to change {key}", KEYS.join(", "));
+        }
+        if key != own {
+            bail!("--set {s} with --resume: this run counts its budget in {} ({own}); {key} does not end it", Budget::of_config(cfg).unit());
         }
     }
     let mut out = cfg.clone();
@@ -45,10 +49,12 @@ pub fn raise(cfg: &Config, sets: &[String]) -> Result<Config> {
     Ok(out)
 }
 
-/// Whether `now` differs from `then` in the keys `changed` only by budgets
-/// it raises: a run of `then` can go on to `now` ([`raise`]).
+/// Whether `now` differs from `then`, in the keys `changed`, only by
+/// raising the budget a run of `then` counts: such a run can go on to
+/// `now` ([`raise`]).
 pub fn only_raised(changed: &[String], then: &Config, now: &Config) -> bool {
-    !changed.is_empty() && changed.iter().all(|k| KEYS.contains(&k.as_str()) && not_lower(value(then, k), value(now, k)))
+    let own = Budget::of_config(then).key();
+    changed.len() == 1 && changed[0] == own && Budget::of_config(now) == Budget::of_config(then) && not_lower(value(then, own), value(now, own))
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -141,6 +147,22 @@ mod tests {
         assert!(!only_raised(&keys(&["actor.total_env_steps"]), &unlimited, &cfg), "from no limit to one");
         assert!(!only_raised(&keys(&["actor.total_env_steps", "learner.batch_size"]), &cfg, &up), "and another key");
         assert!(!only_raised(&[], &cfg, &cfg), "nothing changed: nothing to raise");
+        // An offline run counts updates: actor.total_env_steps does not end it.
+        let mut offline = Config::default();
+        offline.env.actors = 0;
+        offline.replay.dataset = "d.tclr".into();
+        offline.learner.algo = "td3-bc".parse().unwrap();
+        offline.learner.max_updates = 20_000;
+        let more = raise(&offline, &sets(&["learner.max_updates=50000"])).unwrap();
+        assert_eq!(more.learner.max_updates, 50_000);
+        assert!(only_raised(&keys(&["learner.max_updates"]), &offline, &more));
+        let e = format!("{:#}", raise(&offline, &sets(&["actor.total_env_steps=90000"])).unwrap_err());
+        assert!(e.contains("counts its budget in updates (learner.max_updates)"), "{e}");
+        let mut steps = offline.clone();
+        steps.actor.total_env_steps = 90_000;
+        assert!(!only_raised(&keys(&["actor.total_env_steps"]), &offline, &steps), "not the budget it counts");
+        let e = format!("{:#}", raise(&cfg, &sets(&["learner.max_updates=10"])).unwrap_err());
+        assert!(e.contains("counts its budget in env steps (actor.total_env_steps)"), "{e}");
     }
 
     #[test]

@@ -293,6 +293,9 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
             return Err(e.into());
         }
     };
+    if resumed.is_some() {
+        go_on(&run, &base, &cfg)?;
+    }
     // Leftovers of crashed processes from earlier runs go first.
     Transport::open(&run_id, "launcher-start", Sizing::from_config(&cfg))?.cleanup_dead_nodes();
     let config = run.config().to_string_lossy().into_owned();
@@ -553,6 +556,24 @@ fn csv_file(path: &std::path::Path, header: &str, fresh: bool) -> Result<std::fs
     Ok(f)
 }
 
+/// A resumed run, held by this launcher, made ready to go on: no longer
+/// finished, without the last launch's final evaluation (a sweep would take
+/// it for this one's), and with `cfg`'s budget in config.toml, which every
+/// process of the run reads, if `cfg` raised it.
+fn go_on(run: &RunDir, base: &Progress, cfg: &Config) -> Result<()> {
+    if base.finished {
+        run.save_progress(&Progress { finished: false, ..base.clone() })?;
+    }
+    match std::fs::remove_file(run.final_eval()) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e).with_context(|| format!("remove {}", run.final_eval().display())),
+        _ => {}
+    }
+    if run.load_config()? != *cfg {
+        proto::durable::write_atomic(&run.config(), cfg.to_documented_toml().as_bytes()).with_context(|| format!("write {}", run.config().display()))?;
+    }
+    Ok(())
+}
+
 /// What a fresh run reads before it starts is there and readable: its
 /// task takes the `[env]` options it is given (an option it does not take
 /// would fail every actor, again at each restart), and `replay.dataset`
@@ -560,6 +581,10 @@ fn csv_file(path: &std::path::Path, header: &str, fresh: bool) -> Result<std::fs
 /// dataset's fingerprint, which the run records ([`crate::dataset_id`]).
 pub fn check_inputs(cfg: &Config) -> Result<Option<crate::dataset_id::Fingerprint>> {
     let plan = crate::plan::of(cfg.clone())?;
+    if !cfg.env.exec_actors.is_empty() {
+        actor::exec::ExecOptions::from_env_options("exec:", &actor::EnvOptions::from_config(&cfg.env))
+            .context("env.exec_actors: a hardware actor takes none of the simulated tasks' [env] options")?;
+    }
     let dataset = &cfg.replay.dataset;
     if dataset.is_empty() {
         return Ok(None);
@@ -596,17 +621,10 @@ impl LaunchCmd {
         let (cfg, run, resumed) = match (&self.config, &self.resume) {
             (_, Some(dir)) => {
                 let run = RunDir::open(dir)?;
-                let mut cfg = run.load_config()?;
+                // A raised budget is written into config.toml by `launch`,
+                // once it holds the run.
+                let cfg = crate::budget::raise(&run.load_config()?, &self.overrides)?;
                 let p = run.resume_progress()?;
-                if !self.overrides.is_empty() {
-                    let raised = crate::budget::raise(&cfg, &self.overrides)?;
-                    if raised != cfg {
-                        // Every process of the run reads its budget from here.
-                        proto::durable::write_atomic(&run.config(), raised.to_documented_toml().as_bytes())
-                            .with_context(|| format!("write {}", run.config().display()))?;
-                        cfg = raised;
-                    }
-                }
                 (cfg, run, Some(p))
             }
             (Some(c), None) => {

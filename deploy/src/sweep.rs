@@ -316,7 +316,10 @@ fn start(cell: &Cell, st: &State, config: &Path, log: &Path) -> Result<Child> {
     let mut cmd = serve::child_tcl()?;
     match st {
         // With the cell's budget, which may have been raised since it ran.
-        State::Stopped(run) => cmd.args(["launch", "--resume"]).arg(run).args(crate::budget::KEYS.iter().flat_map(|k| ["--set".to_string(), format!("{k}={}", crate::budget::value(&cell.config, k))])),
+        State::Stopped(run) => {
+            let key = crate::budget::Budget::of_config(&cell.config).key();
+            cmd.args(["launch", "--resume"]).arg(run).arg("--set").arg(format!("{key}={}", crate::budget::value(&cell.config, key)))
+        }
         _ => cmd.arg("launch").arg(config),
     };
     cmd.arg("--quiet").stdin(Stdio::null()).stdout(out.try_clone()?).stderr(out);

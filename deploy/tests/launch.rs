@@ -25,6 +25,12 @@ fn two_launches_at_once_with_free_ports_do_not_collide() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("end_on_drop") && err.contains("pen, pen-touch"), "{err}");
     assert!(run_dirs(&dir, "twin").is_empty(), "a launch with an option its task does not take made a run directory");
+    // Or one a hardware actor beside it does not take.
+    let pen = small_config_of(&dir, "twin-pen", 800, "pen-touch");
+    let out = Command::new(TCL).args(["launch", pen.to_str().unwrap(), "--set", "env.end_on_drop=true", "--set", "env.exec_actors=[\"python3 robot.py\"]", "--quiet"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("env.exec_actors") && err.contains("end_on_drop"), "{err}");
+    assert!(run_dirs(&dir, "twin-pen").is_empty(), "a refused launch made a run directory");
     // So is an offline run whose dataset is not there, naming the key and how to make one.
     let offline = ["--set", "env.actors=0", "--set", "learner.algo=\"td3-bc\"", "--set", "learner.max_updates=10", "--set", "replay.dataset=\"no-such.tclr\""];
     let out = Command::new(TCL).args([&["launch", cfg.to_str().unwrap(), "--quiet"][..], &offline].concat()).output().unwrap();
@@ -172,6 +178,11 @@ fn launch_trains_stops_on_sigint_and_resumes() {
     });
     let run_id = run_id_of(&run);
     assert!(proto::transport::Transport::run_nodes(&run_id) >= 2, "run nodes not visible");
+    // Raising the budget of the live run is refused, its config.toml as it was.
+    let config_live = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    let out = Command::new(TCL).args(["launch", "--resume", run.to_str().unwrap(), "--set", "actor.total_env_steps=5000", "--quiet"]).output().unwrap();
+    assert!(!out.status.success(), "a second launcher of a live run");
+    assert_eq!(std::fs::read_to_string(run.join("config.toml")).unwrap(), config_live, "a refused resume raised the live run's budget");
     // SIGINT: every child gone, checkpoints written, no shared memory left.
     kill(l.0.id() as i32, libc::SIGINT);
     let st = l.0.wait().unwrap();
