@@ -65,15 +65,15 @@ pub fn forced() -> bool {
 /// supervisor already gone by then is told by a SIGTERM of its own.
 pub fn child_tcl() -> Result<std::process::Command> {
     use std::os::unix::process::CommandExt;
-    let exe = std::env::current_exe().context("locate the tcl binary")?;
-    // Rebuilt while a launcher or sweep runs, the binary's file is replaced
-    // and the kernel names the running one "<path> (deleted)": start the
-    // new one at the same path.
-    let exe = match exe.to_str().and_then(|s| s.strip_suffix(" (deleted)")) {
-        Some(path) => std::path::PathBuf::from(path),
-        None => exe,
-    };
-    let mut cmd = std::process::Command::new(exe);
+    // The running build itself, also once its file has been replaced (a
+    // rebuild while a launcher or sweep runs): a supervisor and its children
+    // are one build, so none reads a config.toml with keys it does not know.
+    let path = std::env::current_exe().context("locate the tcl binary")?;
+    let own = std::path::Path::new("/proc/self/exe");
+    let mut cmd = std::process::Command::new(if own.exists() { own } else { path.as_path() });
+    // Named as the binary's path in process listings.
+    let shown = path.to_string_lossy();
+    cmd.arg0(shown.strip_suffix(" (deleted)").unwrap_or(&shown));
     cmd.process_group(0);
     let supervisor = std::process::id() as libc::pid_t;
     let set = stop_signals();

@@ -722,6 +722,35 @@ fn two_sweeps_at_once_do_not_collide_and_a_stopped_sweep_finishes_what_it_left()
 }
 
 #[test]
+fn a_sweep_whose_binary_is_replaced_while_it_runs_goes_on_with_its_own_build() {
+    let dir = temp_dir("rebuilt");
+    let cfg = small_config(&dir, "base", 400);
+    let spec = dir.join("spec.toml");
+    std::fs::write(&spec, format!("name = \"rebuilt\"\nalgos = [\"td3\"]\nseeds = [1, 2]\n[configs]\npendulum-p = \"{}\"\n", cfg.display())).unwrap();
+    // A copy of the binary, whose file the test replaces as a rebuild does.
+    let exe = dir.join("tcl");
+    std::fs::copy(TCL, &exe).unwrap();
+    let out_dir = dir.join("out");
+    let sweep = Command::new(&exe)
+        .args(["sweep", spec.to_str().unwrap(), "--jobs", "1", "--out", out_dir.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_some("the first cell's run", Duration::from_secs(60), || run_dir(&out_dir.join("runs"), "pendulum-p-td3-seed1"));
+    // The rebuild: another file at the path (the old one unlinked), here one
+    // that fails. The second cell, and any process started after, must not run it.
+    let next = dir.join("tcl.next");
+    std::fs::write(&next, "#!/bin/sh\nexit 3\n").unwrap();
+    std::fs::set_permissions(&next, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    std::fs::rename(&next, &exe).unwrap();
+    let out = sweep.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && stdout.contains("2 of 2 runs finished"), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::read_to_string(out_dir.join("results.csv")).unwrap().lines().count(), 3);
+}
+
+#[test]
 fn a_robot_log_exports_without_its_cut_steps_and_trains_offline() {
     // A simulated hook-pull-tab robot behind the plug-in boundary whose
     // driver faults on every 37th step: the actor cuts each episode there
