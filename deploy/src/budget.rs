@@ -11,14 +11,6 @@ use proto::Config;
 /// The keys a resumed run may change: how long it trains, not how.
 pub const KEYS: [&str; 2] = ["actor.total_env_steps", "learner.max_updates"];
 
-/// The value of budget key `key` (one of [`KEYS`]) in `cfg`.
-pub fn value(cfg: &Config, key: &str) -> u64 {
-    match key {
-        "actor.total_env_steps" => cfg.actor.total_env_steps,
-        _ => cfg.learner.max_updates,
-    }
-}
-
 /// Whether budget `b` is budget `a` or more (0 = until stopped, more than any).
 fn not_lower(a: u64, b: u64) -> bool {
     b == 0 || (a != 0 && b >= a)
@@ -40,11 +32,10 @@ pub fn raise(cfg: &Config, sets: &[String]) -> Result<Config> {
     }
     let mut out = cfg.clone();
     out.apply_overrides(sets).context("--set with --resume")?;
-    for key in KEYS {
-        let (was, now) = (value(cfg, key), value(&out, key));
-        if !not_lower(was, now) {
-            bail!("--set {key}={now} with --resume: the run's budget is {was}; a resumed run's budget may only be raised (to {was} or more, or 0 for no limit)");
-        }
+    let budget = Budget::of_config(cfg);
+    let (was, now) = (budget.total(cfg), budget.total(&out));
+    if !not_lower(was, now) {
+        bail!("--set {own}={now} with --resume: the run's budget is {was}; a resumed run's budget may only be raised (to {was} or more, or 0 for no limit)");
     }
     Ok(out)
 }
@@ -53,8 +44,8 @@ pub fn raise(cfg: &Config, sets: &[String]) -> Result<Config> {
 /// raising the budget a run of `then` counts: such a run can go on to
 /// `now` ([`raise`]).
 pub fn only_raised(changed: &[String], then: &Config, now: &Config) -> bool {
-    let own = Budget::of_config(then).key();
-    changed.len() == 1 && changed[0] == own && Budget::of_config(now) == Budget::of_config(then) && not_lower(value(then, own), value(now, own))
+    let budget = Budget::of_config(then);
+    changed.len() == 1 && changed[0] == budget.key() && Budget::of_config(now) == budget && not_lower(budget.total(then), budget.total(now))
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -317,8 +317,8 @@ fn start(cell: &Cell, st: &State, config: &Path, log: &Path) -> Result<Child> {
     match st {
         // With the cell's budget, which may have been raised since it ran.
         State::Stopped(run) => {
-            let key = crate::budget::Budget::of_config(&cell.config).key();
-            cmd.args(["launch", "--resume"]).arg(run).arg("--set").arg(format!("{key}={}", crate::budget::value(&cell.config, key)))
+            let budget = crate::budget::Budget::of_config(&cell.config);
+            cmd.args(["launch", "--resume"]).arg(run).arg("--set").arg(format!("{}={}", budget.key(), budget.total(&cell.config)))
         }
         _ => cmd.arg("launch").arg(config),
     };
@@ -373,8 +373,8 @@ impl SweepCmd {
             if let (Some(run), Some(then)) = (run_in(&st), &then) {
                 if crate::budget::only_raised(&why, then, &c.config) {
                     // Only its budget grew: its run goes on from its checkpoints.
-                    let from_to: Vec<String> = why.iter().map(|k| format!("{k} {} -> {}", crate::budget::value(then, k), crate::budget::value(&c.config, k))).collect();
-                    say!("[{}/{total}] {}: its budget was raised ({}); goes on from its run", i + 1, c.name, from_to.join(", "));
+                    let budget = crate::budget::Budget::of_config(then);
+                    say!("[{}/{total}] {}: its budget was raised ({} {} -> {}); goes on from its run", i + 1, c.name, budget.key(), budget.total(then), budget.total(&c.config));
                     queue.push((i, State::Stopped(run.to_path_buf())));
                     continue;
                 }
