@@ -219,14 +219,38 @@ pub fn plot(runs: &[PathBuf], out: &Path, train: bool) -> Result<()> {
     let mut tasks: Vec<String> = groups.iter().map(|g| g.task.clone()).collect();
     tasks.sort();
     tasks.dedup();
-    let size = (900 * tasks.len().min(2) as u32, 560 * tasks.len().div_ceil(2) as u32);
-    crate::figure::save(out, size, |root| draw(root, &tasks, &groups, train))
+    let most = tasks.iter().map(|t| groups.iter().filter(|g| &g.task == t).count()).max().unwrap_or(0);
+    let strip = legend_height(most);
+    let size = (900 * tasks.len().min(2) as u32, (560 + strip) * tasks.len().div_ceil(2) as u32);
+    crate::figure::save(out, size, |root| draw(root, &tasks, &groups, train, strip))
 }
 
-fn draw(root: &crate::figure::Area<'_>, tasks: &[String], groups: &[Group], train: bool) -> Result<()> {
+/// Pixels a legend row takes.
+const LEGEND_ROW: u32 = 22;
+
+/// Pixels of the legend strip under a panel of `entries` curves, two a row.
+fn legend_height(entries: usize) -> u32 {
+    LEGEND_ROW * entries.div_ceil(2) as u32 + 12
+}
+
+/// The legend of a panel in its own strip under the chart, two entries a
+/// row, so it never hides a curve.
+fn draw_legend(strip: &crate::figure::Area<'_>, entries: &[(String, RGBAColor)]) -> Result<()> {
+    let (w, _) = strip.dim_in_pixel();
+    let col = (w as i32 - 80) / 2;
+    for (i, (label, color)) in entries.iter().enumerate() {
+        let (x, y) = (72 + (i as i32 % 2) * col, 4 + (i as i32 / 2) * LEGEND_ROW as i32);
+        strip.draw(&PathElement::new(vec![(x, y + 8), (x + 24, y + 8)], color.stroke_width(2))).map_err(|e| anyhow::anyhow!("{e}"))?;
+        strip.draw(&Text::new(label.clone(), (x + 32, y), ("sans-serif", 14))).map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    Ok(())
+}
+
+fn draw(root: &crate::figure::Area<'_>, tasks: &[String], groups: &[Group], train: bool, strip: u32) -> Result<()> {
     root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
     let panels = root.split_evenly((tasks.len().div_ceil(2), tasks.len().min(2)));
-    for (task, area) in tasks.iter().zip(panels.iter()) {
+    for (task, panel) in tasks.iter().zip(panels.iter()) {
+        let (area, legend) = panel.split_vertically(panel.dim_in_pixel().1 - strip);
         let gs: Vec<&Group> = groups.iter().filter(|g| &g.task == task).collect();
         let names = labels(&gs);
         // (label, runs, points of (x, mean, std)).
@@ -248,9 +272,10 @@ fn draw(root: &crate::figure::Area<'_>, tasks: &[String], groups: &[Group], trai
         // Integer ticks, unless the curves span so little that they would repeat.
         let decimals = tick_decimals(y_max - y_min + 2.0 * pad);
         let what = if train { "training episode return" } else { "evaluation return" };
-        let mut chart = ChartBuilder::on(area)
+        let mut chart = ChartBuilder::on(&area)
             .caption(format!("{task}: {what}, {budget} {unit}"), ("sans-serif", 20))
             .margin(12)
+            .margin_right(36)
             .x_label_area_size(40)
             .y_label_area_size(60)
             .build_cartesian_2d(0.0..x_max, (y_min - pad)..(y_max + pad))
@@ -264,6 +289,7 @@ fn draw(root: &crate::figure::Area<'_>, tasks: &[String], groups: &[Group], trai
             .label_style(("sans-serif", 14))
             .draw()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut entries = Vec::with_capacity(series.len());
         for (i, (name, n, pts)) in series.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
             if *n > 1 {
@@ -271,19 +297,10 @@ fn draw(root: &crate::figure::Area<'_>, tasks: &[String], groups: &[Group], trai
                 chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.2).filled()))).map_err(|e| anyhow::anyhow!("{e}"))?;
             }
             let label = if *n > 1 { format!("{name} (mean ± std, {n} seeds)") } else { name.clone() };
-            chart
-                .draw_series(LineSeries::new(pts.iter().map(|p| (p.0, p.1)), color.stroke_width(2)))
-                .map_err(|e| anyhow::anyhow!("{e}"))?
-                .label(label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            chart.draw_series(LineSeries::new(pts.iter().map(|p| (p.0, p.1)), color.stroke_width(2))).map_err(|e| anyhow::anyhow!("{e}"))?;
+            entries.push((label, color));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        draw_legend(&legend, &entries)?;
     }
     root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
@@ -396,7 +413,23 @@ mod tests {
         plot(&runs, &out, false).unwrap();
         let svg = std::fs::read_to_string(&out).unwrap();
         assert!(svg.contains("pendulum-p: evaluation return") && svg.contains("lunar-lander-p: evaluation return"), "one panel per task");
+        // The legend lies under the x axis's title, off the curves.
+        let axis = text_y(&svg, "env steps");
+        for label in ["td3-tcl (critic_lr=0.0003) (mean ± std, 2 seeds)", "td3-lstm", "td3-tcl (critic_lr=0.01)"] {
+            assert!(text_y(&svg, label) > axis, "{label}: legend at y {} above the axis title at {axis}", text_y(&svg, label));
+        }
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The y of the first SVG text whose content is `content`.
+    fn text_y(svg: &str, content: &str) -> f64 {
+        let found = svg.split("<text").skip(1).find_map(|t| {
+            let (attrs, rest) = t.split_once('>')?;
+            (rest.split("</text>").next()?.trim() == content).then_some(attrs)
+        });
+        let attrs = found.unwrap_or_else(|| panic!("no text {content:?}"));
+        let y = &attrs[attrs.find(" y=\"").expect("a y") + 4..];
+        y[..y.find('"').unwrap()].parse().unwrap()
     }
 
     #[test]
