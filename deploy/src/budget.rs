@@ -20,19 +20,19 @@ fn not_lower(a: u64, b: u64) -> bool {
 /// applied, each the key of the budget the run counts ([`Budget::key`])
 /// and not lowering it. Errors name the key and what is allowed.
 pub fn raise(cfg: &Config, sets: &[String]) -> Result<Config> {
-    let own = Budget::of_config(cfg).key();
+    let budget = Budget::of_config(cfg);
+    let own = budget.key();
     for s in sets {
         let key = s.split_once('=').map_or(s.as_str(), |(k, _)| k.trim());
         if !KEYS.contains(&key) {
             bail!("--set {s} with --resume: a resumed run changes only its budget ({}); start a new run to change {key}", KEYS.join(", "));
         }
         if key != own {
-            bail!("--set {s} with --resume: this run counts its budget in {} ({own}); {key} does not end it", Budget::of_config(cfg).unit());
+            bail!("--set {s} with --resume: this run counts its budget in {} ({own}); {key} does not end it", budget.unit());
         }
     }
     let mut out = cfg.clone();
     out.apply_overrides(sets).context("--set with --resume")?;
-    let budget = Budget::of_config(cfg);
     let (was, now) = (budget.total(cfg), budget.total(&out));
     if !not_lower(was, now) {
         bail!("--set {own}={now} with --resume: the run's budget is {was}; a resumed run's budget may only be raised (to {was} or more, or 0 for no limit)");

@@ -227,6 +227,10 @@ pub fn plot(runs: &[PathBuf], out: &Path, train: bool) -> Result<()> {
 
 /// Pixels a legend row takes.
 const LEGEND_ROW: u32 = 22;
+/// Pixels around a chart, and of its y axis's labels: the legend's
+/// entries start where the plotting area does.
+const MARGIN: i32 = 12;
+const Y_LABELS: i32 = 60;
 
 /// Pixels of the legend strip under a panel of `entries` curves, two a row.
 fn legend_height(entries: usize) -> u32 {
@@ -237,11 +241,12 @@ fn legend_height(entries: usize) -> u32 {
 /// row, so it never hides a curve.
 fn draw_legend(strip: &crate::figure::Area<'_>, entries: &[(String, RGBAColor)]) -> Result<()> {
     let (w, _) = strip.dim_in_pixel();
-    let col = (w as i32 - 80) / 2;
+    let left = MARGIN + Y_LABELS;
+    let col = (w as i32 - left - 8) / 2;
     for (i, (label, color)) in entries.iter().enumerate() {
-        let (x, y) = (72 + (i as i32 % 2) * col, 4 + (i as i32 / 2) * LEGEND_ROW as i32);
+        let (x, y) = (left + (i as i32 % 2) * col, 4 + (i as i32 / 2) * LEGEND_ROW as i32);
         strip.draw(&PathElement::new(vec![(x, y + 8), (x + 24, y + 8)], color.stroke_width(2))).map_err(|e| anyhow::anyhow!("{e}"))?;
-        strip.draw(&Text::new(label.clone(), (x + 32, y), ("sans-serif", 14))).map_err(|e| anyhow::anyhow!("{e}"))?;
+        strip.draw(&Text::new(label.as_str(), (x + 32, y), ("sans-serif", 14))).map_err(|e| anyhow::anyhow!("{e}"))?;
     }
     Ok(())
 }
@@ -274,10 +279,10 @@ fn draw(root: &crate::figure::Area<'_>, tasks: &[String], groups: &[Group], trai
         let what = if train { "training episode return" } else { "evaluation return" };
         let mut chart = ChartBuilder::on(&area)
             .caption(format!("{task}: {what}, {budget} {unit}"), ("sans-serif", 20))
-            .margin(12)
+            .margin(MARGIN as u32)
             .margin_right(36)
             .x_label_area_size(40)
-            .y_label_area_size(60)
+            .y_label_area_size(Y_LABELS as u32)
             .build_cartesian_2d(0.0..x_max, (y_min - pad)..(y_max + pad))
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         chart
