@@ -630,11 +630,10 @@ impl LaunchCmd {
             (Some(c), None) => {
                 let mut cfg = Config::from_file(c)?;
                 let mut sets = self.overrides.clone();
-                let mut tags = self.overrides.clone();
                 if let Some(seed) = self.seed {
                     sets.push(format!("run.seed={seed}"));
-                    tags.push(format!("seed{seed}"));
                 }
+                let tags = crate::rundir::name_tags(&self.overrides, self.seed);
                 cfg.apply_overrides(&sets).context("--set / --seed")?;
                 let dataset = check_inputs(&cfg)?;
                 let run = RunDir::create(&cfg, &tags)?;

@@ -63,6 +63,20 @@ pub fn dir_stem(name: &str, tags: &[String]) -> String {
     format!("{}{hash}", &stem[..MAX_STEM - hash.len()])
 }
 
+/// Keys a run's result does not depend on: its name, where runs are kept,
+/// its shared-memory id and ports, and the threads of learner and actors
+/// (the same updates and actions, in other time).
+pub const RESULT_FREE: [&str; 6] = ["run.name", "run.runs_dir", "run.run_id", "metrics.base_port", "learner.threads", "actor.threads"];
+
+/// The tags of a run directory's name: the command line's overrides of keys
+/// the result depends on (the others are in the run's config.toml only),
+/// then the seed.
+pub fn name_tags(overrides: &[String], seed: Option<u64>) -> Vec<String> {
+    let key = |o: &String| o.split('=').next().unwrap_or_default().trim().to_string();
+    let kept = overrides.iter().filter(|o| !RESULT_FREE.contains(&key(o).as_str())).cloned();
+    kept.chain(seed.map(|s| format!("seed{s}"))).collect()
+}
+
 /// A shared-memory namespace for a launch of the run in `root`, unique even
 /// for launches in the same second on one machine: the directory name's
 /// tail and 32 random bits, 64 characters of `[A-Za-z0-9-]` at most.
@@ -274,6 +288,14 @@ mod tests {
         let d = super::RunDir::create(&cfg, &tags).unwrap();
         assert!(d.root.exists());
         std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    #[test]
+    fn names_carry_the_overrides_that_change_the_result_and_the_seed_only() {
+        let sets: Vec<String> = ["learner.max_updates=30000", "learner.threads=1", " metrics.base_port = 0", "run.runs_dir=/tmp/diag", "learner.bc_alpha=0", "actor.threads=2", "run.name=x", "run.run_id=y"].map(String::from).to_vec();
+        assert_eq!(super::name_tags(&sets, Some(3)), ["learner.max_updates=30000", "learner.bc_alpha=0", "seed3"]);
+        assert_eq!(super::name_tags(&[], None), Vec::<String>::new());
+        assert_eq!(super::dir_stem("pendulum-p-td3-bc", &super::name_tags(&sets, None)), "pendulum-p-td3-bc-learner.max_updates=30000-learner.bc_alpha=0");
     }
 
     #[test]

@@ -223,11 +223,9 @@ fn state(cell: &Cell, runs_dir: &Path) -> State {
     }
 }
 
-/// Keys a cell's result does not depend on: the run's name (the cell's own,
-/// or, for a run made by another sweep's cell, that cell's), where the
-/// sweep keeps its runs, their ids and ports, and the threads of learner and
-/// actors (the same updates and actions, in other time).
-const NOT_COMPARED: [&str; 6] = ["run.name", "run.runs_dir", "run.run_id", "metrics.base_port", "learner.threads", "actor.threads"];
+/// Keys a cell's result does not depend on ([`crate::rundir::RESULT_FREE`]);
+/// a run made by another sweep's cell differs in its name only.
+const NOT_COMPARED: [&str; 6] = crate::rundir::RESULT_FREE;
 
 /// Keys whose value differs between a cell's config when it ran and now
 /// (`section.key`), its base config having changed since; those of
