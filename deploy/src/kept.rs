@@ -71,6 +71,15 @@ pub fn keep_or_say(sweep: &Path, name: &str, run: &Path, what: Keep) {
     }
 }
 
+/// How far the stopped run behind the kept copy of `name` had got, if its
+/// copy says it was stopped part way (env steps, or updates where it had no
+/// actors): what starting the cell afresh gives up.
+pub fn stopped_at(sweep: &Path, name: &str) -> Option<u64> {
+    let p = RunDir { root: dir_of(sweep, name) }.load_progress().ok()?;
+    let at = if p.env_steps > 0 { p.env_steps } else { p.updates };
+    (!p.finished && at > 0).then_some(at)
+}
+
 /// The kept copies in sweep directory `sweep`, by cell name.
 pub fn all(sweep: &Path) -> Vec<(String, PathBuf)> {
     let mut v: Vec<(String, PathBuf)> = std::fs::read_dir(sweep.join("curves"))
@@ -87,6 +96,25 @@ pub fn all(sweep: &Path) -> Vec<(String, PathBuf)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_copy_of_a_run_stopped_part_way_says_how_far_it_got() {
+        let sweep = std::env::temp_dir().join(format!("tcl-kept-stopped-{}", std::process::id()));
+        let progress = |name: &str, text: &str| {
+            std::fs::create_dir_all(dir_of(&sweep, name)).unwrap();
+            std::fs::write(dir_of(&sweep, name).join("progress.toml"), text).unwrap();
+        };
+        progress("online", "run_id = \"a\"\nenv_steps = 10400\nepisodes = 104\nupdates = 619\nwall_s = 412.5\nfinished = false\n");
+        progress("offline", "run_id = \"b\"\nenv_steps = 0\nepisodes = 0\nupdates = 32000\nwall_s = 900.0\nfinished = false\n");
+        progress("done", "run_id = \"c\"\nenv_steps = 30000\nepisodes = 300\nupdates = 20000\nwall_s = 9000.0\nfinished = true\n");
+        progress("torn", "run_id = \"d\"\nenv_st");
+        assert_eq!(stopped_at(&sweep, "online"), Some(10_400));
+        assert_eq!(stopped_at(&sweep, "offline"), Some(32_000), "an offline run counts updates");
+        assert_eq!(stopped_at(&sweep, "done"), None, "a finished run gives nothing up");
+        assert_eq!(stopped_at(&sweep, "torn"), None);
+        assert_eq!(stopped_at(&sweep, "absent"), None);
+        std::fs::remove_dir_all(&sweep).unwrap();
+    }
 
     #[test]
     fn a_kept_cell_mirrors_its_run_and_drops_what_a_rerun_lacks() {

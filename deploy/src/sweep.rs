@@ -298,6 +298,16 @@ fn run_in(st: &State) -> Option<&Path> {
     }
 }
 
+/// What a fresh start of cell `name` gives up, said: its kept copy's
+/// stopped run, whose checkpoints are not in `runs/` (run directories are
+/// not in git: a fresh clone resumes nothing).
+fn from_zero(dir: &Path, name: &str) -> String {
+    match kept::stopped_at(dir, name) {
+        Some(at) => format!(" from zero (its stopped run, at {at} steps in curves/, is not in runs/; its curve is replaced)"),
+        None => String::new(),
+    }
+}
+
 /// A cell's launch in flight: `before` is a run directory of the cell that
 /// existed when it started afresh (an older run), never taken for its own.
 struct Running {
@@ -432,7 +442,7 @@ impl SweepCmd {
             for (i, st) in &queue {
                 let what = match st {
                     State::Stopped(run) => format!("would resume {}", run.display()),
-                    _ => "would start".to_string(),
+                    _ => format!("would start{}", from_zero(&dir, &cells[*i].name)),
                 };
                 say!("[{}/{total}] {}: {what}", i + 1, cells[*i].name);
             }
@@ -467,7 +477,7 @@ impl SweepCmd {
                 let c = &cells[i];
                 let config = dir.join("configs").join(format!("{}.toml", c.name));
                 std::fs::write(&config, c.config.to_documented_toml())?;
-                let what = if matches!(st, State::Stopped(_)) { "resumed" } else { "started" };
+                let what = if matches!(st, State::Stopped(_)) { "resumed".to_string() } else { format!("started{}", from_zero(&dir, &c.name)) };
                 if st == State::Fresh {
                     // A rerun's copy must not show the old run's curve.
                     let _ = std::fs::remove_dir_all(kept::dir_of(&dir, &c.name));
