@@ -302,7 +302,7 @@ fn run_in(st: &State) -> Option<&Path> {
 /// stopped run, whose checkpoints are not in `runs/` (run directories are
 /// not in git: a fresh clone resumes nothing).
 fn from_zero(dir: &Path, name: &str) -> String {
-    match kept::stopped_at(dir, name) {
+    match kept::stopped_at(dir, name).filter(|_| run_of(&dir.join("runs"), name).is_none()) {
         Some(at) => format!(" from zero (its stopped run, at {at} steps in curves/, is not in runs/; its curve is replaced)"),
         None => String::new(),
     }
