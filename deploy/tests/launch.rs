@@ -73,15 +73,18 @@ fn two_launches_at_once_with_free_ports_do_not_collide() {
     // the first lives is refused with the holder's pid, and leaves no
     // run directory behind; a resume of a live run directory too.
     let mut first = launch(&[c, "--set", "run.run_id=twin-fixed-id", "--set", "actor.total_env_steps=4000"]);
+    // The run id changes no result, so it stays out of the directory's name.
+    let fixed = || run_dirs(&dir, "twin-").into_iter().filter(|r| !r.file_name().unwrap().to_string_lossy().starts_with("twin-learner.hidden=24-")).collect::<Vec<_>>();
     let live = (0..200).find_map(|_| {
         std::thread::sleep(std::time::Duration::from_millis(50));
-        run_dirs(&dir, "twin-run.run_id=twin-fixed-id").into_iter().find(|r| progress(r).is_some())
+        fixed().into_iter().find(|r| progress(r).is_some())
     });
     let live = live.expect("the first launch runs");
+    assert!(live.file_name().unwrap().to_string_lossy().starts_with("twin-actor.total_env_steps=4000-20"), "{}", live.display());
     let out = Command::new(TCL).args(["launch", c, "--set", "run.run_id=twin-fixed-id", "--quiet"]).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("already has a live launcher") && err.contains(&first.0.id().to_string()), "{err}");
-    assert_eq!(run_dirs(&dir, "twin-run.run_id=twin-fixed-id").len(), 1, "the refused launch left its directory");
+    assert_eq!(fixed().len(), 1, "the refused launch left its directory");
     let out = Command::new(TCL).args(["launch", "--resume"]).arg(&live).arg("--quiet").output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("in use by a live process"), "{err}");
