@@ -23,7 +23,7 @@ pub fn raise(cfg: &Config, sets: &[String]) -> Result<Config> {
     let budget = Budget::of_config(cfg);
     let own = budget.key();
     for s in sets {
-        let key = s.split_once('=').map_or(s.as_str(), |(k, _)| k.trim());
+        let key = crate::rundir::override_key(s);
         if !KEYS.contains(&key) {
             bail!("--set {s} with --resume: a resumed run changes only its budget ({}); start a new run to change {key}", KEYS.join(", "));
         }

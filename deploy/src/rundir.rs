@@ -68,12 +68,16 @@ pub fn dir_stem(name: &str, tags: &[String]) -> String {
 /// (the same updates and actions, in other time).
 pub const RESULT_FREE: [&str; 6] = ["run.name", "run.runs_dir", "run.run_id", "metrics.base_port", "learner.threads", "actor.threads"];
 
+/// The key of an override `section.key=value`, trimmed.
+pub fn override_key(assignment: &str) -> &str {
+    assignment.split_once('=').map_or(assignment, |(k, _)| k).trim()
+}
+
 /// The tags of a run directory's name: the command line's overrides of keys
 /// the result depends on (the others are in the run's config.toml only),
 /// then the seed.
 pub fn name_tags(overrides: &[String], seed: Option<u64>) -> Vec<String> {
-    let key = |o: &String| o.split('=').next().unwrap_or_default().trim().to_string();
-    let kept = overrides.iter().filter(|o| !RESULT_FREE.contains(&key(o).as_str())).cloned();
+    let kept = overrides.iter().filter(|o| !RESULT_FREE.contains(&override_key(o))).cloned();
     kept.chain(seed.map(|s| format!("seed{s}"))).collect()
 }
 

@@ -27,7 +27,7 @@ mod results;
 use crate::dataset_id;
 use crate::kept::{self, Keep};
 use results::{overrides, recorded, row, write_results, Row};
-use crate::rundir::{file_safe, RunDir};
+use crate::rundir::{file_safe, RunDir, RESULT_FREE};
 use crate::serve;
 use anyhow::{bail, Context, Result};
 use proto::Config;
@@ -223,13 +223,10 @@ fn state(cell: &Cell, runs_dir: &Path) -> State {
     }
 }
 
-/// Keys a cell's result does not depend on ([`crate::rundir::RESULT_FREE`]);
-/// a run made by another sweep's cell differs in its name only.
-const NOT_COMPARED: [&str; 6] = crate::rundir::RESULT_FREE;
-
 /// Keys whose value differs between a cell's config when it ran and now
 /// (`section.key`), its base config having changed since; those of
-/// [`NOT_COMPARED`] are not compared. A key added to the schema since
+/// [`RESULT_FREE`] (a run made by another sweep's cell differs in its name
+/// only) are not compared. A key added to the schema since
 /// reads as its default on both sides.
 fn changed_keys(then: &Config, now: &Config) -> Vec<String> {
     let value = |c: &Config| toml::Value::try_from(c).unwrap_or(toml::Value::Table(Default::default()));
@@ -240,7 +237,7 @@ fn changed_keys(then: &Config, now: &Config) -> Vec<String> {
         let (Some(sa), Some(sb)) = (sa.as_table(), b.get(section).and_then(|v| v.as_table())) else { continue };
         for (key, va) in sa {
             let name = format!("{section}.{key}");
-            if NOT_COMPARED.contains(&name.as_str()) {
+            if RESULT_FREE.contains(&name.as_str()) {
                 continue;
             }
             if sb.get(key) != Some(va) {
@@ -301,8 +298,8 @@ fn run_in(st: &State) -> Option<&Path> {
 /// What a fresh start of cell `name` gives up, said: its kept copy's
 /// stopped run, whose checkpoints are not in `runs/` (run directories are
 /// not in git: a fresh clone resumes nothing).
-fn from_zero(dir: &Path, name: &str) -> String {
-    match kept::stopped_at(dir, name).filter(|_| run_of(&dir.join("runs"), name).is_none()) {
+fn from_zero(dir: &Path, runs_dir: &Path, name: &str) -> String {
+    match kept::stopped_at(dir, name).filter(|_| run_of(runs_dir, name).is_none()) {
         Some(at) => format!(" from zero (its stopped run, at {at} steps in curves/, is not in runs/; its curve is replaced)"),
         None => String::new(),
     }
@@ -442,7 +439,7 @@ impl SweepCmd {
             for (i, st) in &queue {
                 let what = match st {
                     State::Stopped(run) => format!("would resume {}", run.display()),
-                    _ => format!("would start{}", from_zero(&dir, &cells[*i].name)),
+                    _ => format!("would start{}", from_zero(&dir, &runs_dir, &cells[*i].name)),
                 };
                 say!("[{}/{total}] {}: {what}", i + 1, cells[*i].name);
             }
@@ -477,7 +474,7 @@ impl SweepCmd {
                 let c = &cells[i];
                 let config = dir.join("configs").join(format!("{}.toml", c.name));
                 std::fs::write(&config, c.config.to_documented_toml())?;
-                let what = if matches!(st, State::Stopped(_)) { "resumed".to_string() } else { format!("started{}", from_zero(&dir, &c.name)) };
+                let what = if matches!(st, State::Stopped(_)) { "resumed".to_string() } else { format!("started{}", from_zero(&dir, &runs_dir, &c.name)) };
                 if st == State::Fresh {
                     // A rerun's copy must not show the old run's curve.
                     let _ = std::fs::remove_dir_all(kept::dir_of(&dir, &c.name));
