@@ -7,7 +7,7 @@ use proto::plan::Process;
 use proto::Config;
 use replay::server::{self, ServerOptions};
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args)]
 #[command(args_conflicts_with_subcommands = true)]
@@ -37,6 +37,21 @@ pub enum DatasetFormat {
     Tclr,
     /// A Minari dataset directory (HDF5; `replay/src/minari.rs`).
     Minari,
+}
+
+impl DatasetFormat {
+    /// Readies `out` for a dataset of this format before any work is done
+    /// for it: makes its parent directories, and refuses a Minari directory
+    /// that already exists (a `tclr` file is replaced whole, atomically).
+    pub fn prepare(self, out: &Path) -> Result<()> {
+        if self == DatasetFormat::Minari && out.exists() {
+            anyhow::bail!("{} exists: a Minari dataset is written to a new directory (remove it or pick another --out)", out.display());
+        }
+        match out.parent().filter(|p| !p.as_os_str().is_empty()) {
+            Some(dir) => std::fs::create_dir_all(dir).with_context(|| format!("create the directory {} of {}", dir.display(), out.display())),
+            None => Ok(()),
+        }
+    }
 }
 
 /// Offline datasets, loaded with `replay.dataset`.
@@ -90,6 +105,9 @@ fn print_store(s: &replay::SequenceStore, capacity: usize) {
 
 impl DatasetCmd {
     fn run(self) -> Result<()> {
+        if let DatasetCmd::Export { out, format, .. } = &self {
+            format.prepare(out)?;
+        }
         match self {
             DatasetCmd::Export { checkpoint, out, format: DatasetFormat::Tclr, .. } => {
                 let r = replay::checkpoint::load(&checkpoint, None, None)?;
@@ -162,5 +180,32 @@ impl ReplayCmd {
             s.inserted, s.restored, s.rejected, s.batches, s.checkpoints
         );
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::DatasetFormat;
+
+    #[test]
+    fn a_dataset_out_gets_its_directories_and_an_existing_minari_directory_is_refused_up_front() {
+        let root = std::env::temp_dir().join(format!("tcl-dataset-out-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let file = root.join("new/dirs/data.tclr");
+        DatasetFormat::Tclr.prepare(&file).unwrap();
+        assert!(root.join("new/dirs").is_dir() && !file.exists(), "the parent is made, the file is not");
+        let minari = root.join("minari/tcl/x-v0");
+        DatasetFormat::Minari.prepare(&minari).unwrap();
+        assert!(root.join("minari/tcl").is_dir() && !minari.exists());
+        std::fs::create_dir_all(&minari).unwrap();
+        let e = DatasetFormat::Minari.prepare(&minari).unwrap_err().to_string();
+        assert!(e.contains("x-v0 exists"), "{e}");
+        // A file where a directory must go: the error names both.
+        std::fs::write(&file, b"").unwrap();
+        let e = DatasetFormat::Tclr.prepare(&file.join("x.tclr")).unwrap_err().to_string();
+        assert!(e.contains("data.tclr") && e.contains("x.tclr"), "{e}");
+        // A bare file name needs no directory.
+        DatasetFormat::Tclr.prepare(std::path::Path::new("bare.tclr")).unwrap();
+        std::fs::remove_dir_all(&root).unwrap();
     }
 }

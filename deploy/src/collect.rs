@@ -6,9 +6,11 @@
 
 use crate::cmd_replay::DatasetFormat;
 use crate::eval::load_policy;
+use crate::progress::{Budget, StatusBar};
 use anyhow::{Context, Result};
 use proto::wire::{flags, TransitionHeader};
 use replay::{Dims, SequenceStore};
+use std::io::IsTerminal;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -43,6 +45,7 @@ fn header(episode: u64, t: u64, bits: u32, reward: f32, version: u64, dims: Dims
 impl CollectCmd {
     pub fn run(self) -> Result<()> {
         anyhow::ensure!(self.steps > 0, "--steps must be at least 1");
+        self.format.prepare(&self.out)?;
         let mut l = load_policy(&self.run, None, None, None)?;
         let spec = l.env.spec().clone();
         let dims = Dims { obs: spec.obs_dim(), act: spec.action_dim };
@@ -51,6 +54,8 @@ impl CollectCmd {
         let mut store = SequenceStore::new((2 * self.steps) as usize, dims);
         let zero = vec![0.0f32; dims.act];
         let version = l.version;
+        let mut bar = StatusBar::new(Budget::EnvSteps, self.steps, 0, std::io::stderr().is_terminal());
+        let mut done = 0u64;
         let episodes = actor::acting::visit_rollouts(&mut l.env, &mut l.policy, self.steps, self.seed, noise, |v| {
             let st = v.outcome;
             let mut bits = if v.t == 0 { flags::FIRST } else { 0 };
@@ -63,7 +68,12 @@ impl CollectCmd {
             if st.done() {
                 store.insert(&header(v.episode, v.t + 1, flags::FINAL_OBS, 0.0, version, dims), &st.obs, &zero);
             }
+            done += 1;
+            if done % 1000 == 0 {
+                bar.update(done, &format!("{} episodes", v.episode + 1));
+            }
         })?;
+        bar.finish();
         let note = format!("collected by tcl collect from {} (snapshot v{version}, noise {noise}, {episodes} episodes)", self.run.display());
         match self.format {
             DatasetFormat::Tclr => {

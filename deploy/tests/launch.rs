@@ -266,8 +266,9 @@ fn launch_trains_stops_on_sigint_and_resumes() {
         assert!(r2.len() == 3 && r2.iter().all(|v| v.is_finite() && *v <= 1.0), "{r}");
     }
 
-    // The trained policy's rollouts as a dataset, both kinds.
-    for (out, format) in [(dir.join("collected.tclr"), "tclr"), (dir.join("minari/tcl/collected-v0"), "minari")] {
+    // The trained policy's rollouts as a dataset, both kinds, into
+    // directories that do not exist yet.
+    for (out, format) in [(dir.join("datasets/collected.tclr"), "tclr"), (dir.join("minari/tcl/collected-v0"), "minari")] {
         let o = Command::new(TCL).args(["collect", run.to_str().unwrap(), "--steps", "500", "--format", format, "--out"]).arg(&out).output().unwrap();
         assert!(o.status.success(), "collect {format}: {}", String::from_utf8_lossy(&o.stderr));
         let info = Command::new(TCL).args(["replay", "info"]).arg(&out).output().unwrap();
