@@ -9,7 +9,8 @@
 //! finished cells from a clone without their runs. When it stops or
 //! finishes, its policy (the acting snapshot, 0.1-1.5 MB) is kept too, so
 //! `tcl eval`, `tcl probe` and `tcl collect` work on `curves/<cell>/` in a
-//! clone without the run.
+//! clone without the run; a stopped cell also keeps what resuming its run
+//! needs ([`crate::kept_run`]).
 
 use crate::rundir::RunDir;
 use anyhow::{Context, Result};
@@ -33,11 +34,13 @@ pub fn dir_of(sweep: &Path, name: &str) -> PathBuf {
 }
 
 /// What [`keep`] copies: the curve alone (a running cell), or the curve
-/// and the policy (a stopped or finished one).
+/// and the policy (a stopped or finished one); [`keep_or_say`] also keeps a
+/// stopped cell's run ([`crate::kept_run`]) and drops a finished one's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Keep {
     Curve,
-    CurveAndPolicy,
+    Stopped,
+    Finished,
 }
 
 /// Copies the files of `run` into the kept copy of `name`, each replaced
@@ -48,7 +51,7 @@ pub enum Keep {
 pub fn keep(sweep: &Path, name: &str, run: &Path, what: Keep) -> Result<()> {
     let to = dir_of(sweep, name);
     std::fs::create_dir_all(&to).with_context(|| format!("create {}", to.display()))?;
-    let policy = (what == Keep::CurveAndPolicy).then(|| (RunDir { root: run.to_owned() }.checkpoints().join(POLICY), to.join(POLICY)));
+    let policy = (what != Keep::Curve).then(|| (RunDir { root: run.to_owned() }.checkpoints().join(POLICY), to.join(POLICY)));
     for (src, dst) in FILES.iter().map(|f| (run.join(f), to.join(f))).chain(policy) {
         match std::fs::read(&src) {
             Ok(bytes) => proto::durable::write_atomic(&dst, &bytes).with_context(|| format!("write {}", dst.display()))?,
@@ -63,11 +66,17 @@ pub fn keep(sweep: &Path, name: &str, run: &Path, what: Keep) -> Result<()> {
     Ok(())
 }
 
-/// `keep`, an error said but not fatal: a sweep's runs go on without their copy.
+/// `keep`, an error said but not fatal: a sweep's runs go on without their
+/// copy. A stopped cell's run is kept with it, a finished cell's kept run goes.
 pub fn keep_or_say(sweep: &Path, name: &str, run: &Path, what: Keep) {
     if let Err(e) = keep(sweep, name, run, what) {
         use std::io::Write;
         let _ = writeln!(std::io::stderr(), "tcl sweep: keeping the curve of {name}: {e:#}");
+    }
+    match what {
+        Keep::Curve => {}
+        Keep::Stopped => crate::kept_run::keep_or_say(sweep, name, run),
+        Keep::Finished => crate::kept_run::remove(sweep, name),
     }
 }
 
@@ -138,7 +147,7 @@ mod tests {
         assert_eq!(names(&kept), ["config.toml", "eval.csv", "final_eval.toml", "progress.toml"], "only the small files; no checkpoints, no metrics.csv");
         assert_eq!(std::fs::read_to_string(kept.join("eval.csv")).unwrap(), "b");
         // Stopped or finished: the policy too, and still no checkpoint.
-        keep(&root, "c", &run, Keep::CurveAndPolicy).unwrap();
+        keep(&root, "c", &run, Keep::Finished).unwrap();
         assert_eq!(names(&kept), [POLICY, "config.toml", "eval.csv", "final_eval.toml", "progress.toml"]);
         assert_eq!(std::fs::read_to_string(kept.join(POLICY)).unwrap(), "p");
         // A rerun, not yet evaluated at its end: the old final eval must go;
@@ -151,7 +160,7 @@ mod tests {
         assert!(!kept.join("final_eval.toml").exists());
         assert!(kept.join(POLICY).exists());
         assert_eq!(std::fs::read_to_string(kept.join("eval.csv")).unwrap(), "b2");
-        keep(&root, "c", &run, Keep::CurveAndPolicy).unwrap();
+        keep(&root, "c", &run, Keep::Finished).unwrap();
         assert!(!kept.join(POLICY).exists());
         assert_eq!(all(&root), vec![("c".to_string(), kept)]);
         std::fs::remove_dir_all(&root).unwrap();

@@ -53,6 +53,7 @@ mod tensorboard;
 mod tunnel;
 mod join;
 mod kept;
+mod kept_run;
 
 use clap::{Parser, Subcommand};
 

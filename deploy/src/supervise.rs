@@ -34,13 +34,17 @@ const FORCED_GRACE: Duration = Duration::from_secs(2);
 /// `<logs>/<role>.out`; its stdout lines also go to `lines` from a reader
 /// thread, whose handle is returned with it.
 pub fn spawn(role: Process, args: &[String], logs: &Path, lines: &mpsc::Sender<(Process, String)>) -> Result<(Child, std::thread::JoinHandle<()>)> {
-    let log = std::fs::OpenOptions::new().create(true).append(true).open(logs.join(format!("{}.log", role.name())))?;
+    let open = |ext: &str| {
+        let p = logs.join(format!("{}.{ext}", role.name()));
+        std::fs::OpenOptions::new().create(true).append(true).open(&p).with_context(|| format!("open the log {}", p.display()))
+    };
+    let log = open("log")?;
     let mut cmd = serve::child_tcl()?;
     cmd.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(log);
     let mut child = cmd.spawn().with_context(|| format!("start {}", role.name()))?;
     let out = child.stdout.take().unwrap();
     let tx = lines.clone();
-    let mut log_out = std::fs::OpenOptions::new().create(true).append(true).open(logs.join(format!("{}.out", role.name())))?;
+    let mut log_out = open("out")?;
     let reader = std::thread::spawn(move || {
         for line in BufReader::new(out).lines().map_while(Result::ok) {
             let _ = writeln!(log_out, "{line}");

@@ -26,6 +26,7 @@ mod results;
 
 use crate::dataset_id;
 use crate::kept::{self, Keep};
+use crate::kept_run;
 use results::{overrides, recorded, row, write_results, Row};
 use crate::rundir::{file_safe, RunDir, RESULT_FREE};
 use crate::serve;
@@ -353,7 +354,20 @@ impl SweepCmd {
         let mut fingerprint = |p: &str| fingerprints.entry(p.to_string()).or_insert_with(|| dataset_id::of(p).map_err(|e| format!("{e:#}"))).clone();
         for (i, c) in cells.iter().enumerate() {
             let recorded = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed));
-            let st = state(c, &runs_dir);
+            let st = match state(c, &runs_dir) {
+                // No run here (a fresh clone): the stopped run kept with its
+                // curve comes back to resume.
+                State::Fresh if chosen[i] => match (kept_run::of(&dir, &c.name), self.dry_run) {
+                    (Some(kept), true) => State::Stopped(kept),
+                    (Some(_), false) => {
+                        let run = kept_run::restore(&dir, &c.name, &runs_dir).with_context(|| format!("cell {}: restore its kept run", c.name))?.expect("a kept run");
+                        say!("[{}/{total}] {}: its stopped run is back from its kept copy ({})", i + 1, c.name, run.display());
+                        State::Stopped(run)
+                    }
+                    (None, _) => State::Fresh,
+                },
+                st => st,
+            };
             let then = run_config(&dir, c, run_in(&st));
             let record = recorded.filter(|r| record_holds(&r.overrides, &overrides(&spec, c), then.as_ref(), &c.config));
             let ran = record.is_some() || st != State::Fresh;
@@ -397,7 +411,7 @@ impl SweepCmd {
                     say!("[{}/{total}] {}: finished, skipped ({})", i + 1, c.name, run.display());
                     rows.push(row(i, c, &run)?);
                     if !self.dry_run {
-                        kept::keep_or_say(&dir, &c.name, &run, Keep::CurveAndPolicy);
+                        kept::keep_or_say(&dir, &c.name, &run, Keep::Finished);
                     }
                 }
                 // Its run is gone (a fresh clone keeps only the results).
@@ -493,8 +507,8 @@ impl SweepCmd {
                 for r in running.iter_mut() {
                     let _ = r.child.wait();
                 }
-                // Stopped: each keeps the policy its shutdown saved.
-                keep_running(&running, Keep::CurveAndPolicy);
+                // Stopped: each keeps the policy its shutdown saved, and its run.
+                keep_running(&running, Keep::Stopped);
                 say!("tcl sweep: stopped; run it again to resume");
                 return Ok(());
             }
@@ -506,7 +520,7 @@ impl SweepCmd {
                     let c = &cells[i];
                     match st {
                         State::Finished(run) if status.success() => {
-                            kept::keep_or_say(&dir, &c.name, &run, Keep::CurveAndPolicy);
+                            kept::keep_or_say(&dir, &c.name, &run, Keep::Finished);
                             let r = row(i, c, &run)?;
                             say!("[{}/{total}] {}: done in {:.0} s, {} steps, final return {:.1} ± {:.1}", i + 1, c.name, t0.elapsed().as_secs_f64(), r.figures.env_steps, r.figures.mean, r.figures.std);
                             rows.push(r);
@@ -515,7 +529,7 @@ impl SweepCmd {
                         st => {
                             failed += 1;
                             if let State::Stopped(run) = st {
-                                kept::keep_or_say(&dir, &c.name, &run, Keep::CurveAndPolicy);
+                                kept::keep_or_say(&dir, &c.name, &run, Keep::Stopped);
                             }
                             let log = dir.join("logs").join(format!("{}.log", c.name));
                             if status.success() {

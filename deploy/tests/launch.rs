@@ -689,14 +689,26 @@ fn two_sweeps_at_once_do_not_collide_and_a_stopped_sweep_finishes_what_it_left()
         assert_eq!(std::fs::read(dir.join("a/results.csv")).unwrap(), csv_before);
         assert_eq!(run_dirs(&runs_a, "pendulum-p-td3-tcl-seed2"), vec![second.clone()], "nothing started");
     }
+    // The stopped cell kept its run beside its curve (what git holds); its
+    // run directory gone, as on a fresh clone, the sweep puts it back.
+    let kept_run = dir.join("a/curves/pendulum-p-td3-tcl-seed2/run").join(second.file_name().unwrap());
+    assert!(kept_run.join("checkpoints/replay.ckpt").is_file() && kept_run.join("checkpoints/learner.toml").is_file(), "no kept run in {}", kept_run.display());
+    assert!(!kept_run.join("logs").exists(), "logs are not kept");
+    let (steps_at_stop, _) = progress(&second).unwrap();
+    let eval_at_stop = std::fs::read_to_string(second.join("eval.csv")).unwrap();
+    std::fs::remove_dir_all(&second).unwrap();
     // Run again: the finished cell is skipped, the stopped one resumed in
     // its own run directory, and both end recorded with their curves.
     let out = sweep(&spec_a, "a").output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.contains("[1/2] pendulum-p-td3-tcl-seed1: finished, skipped") && stdout.contains("[2/2] pendulum-p-td3-tcl-seed2: resumed"), "{stdout}");
+    assert!(stdout.contains("pendulum-p-td3-tcl-seed2: its stopped run is back from its kept copy"), "{stdout}");
     assert_eq!(run_dirs(&runs_a, "pendulum-p-td3-tcl-seed2"), vec![second.clone()], "resumed, not started again");
     assert!(progress(&second).is_some_and(|(s, _)| s >= 2500), "the resumed cell reached its budget");
+    // Its curve goes on from where it stopped, and, finished, it keeps no run.
+    assert!(std::fs::read_to_string(second.join("eval.csv")).unwrap().starts_with(&eval_at_stop), "the resumed curve does not begin with the stopped one");
+    assert!(steps_at_stop > 0 && !dir.join("a/curves/pendulum-p-td3-tcl-seed2/run").exists(), "a finished cell's kept run stays");
     let rows = std::fs::read_to_string(dir.join("a/results.csv")).unwrap();
     assert_eq!(rows.lines().count(), 3, "{rows}");
     for cell in ["pendulum-p-td3-tcl-seed1", "pendulum-p-td3-tcl-seed2"] {
