@@ -69,7 +69,7 @@ impl CollectCmd {
                 store.insert(&header(v.episode, v.t + 1, flags::FINAL_OBS, 0.0, version, dims), &st.obs, &zero);
             }
             done += 1;
-            if done % 1000 == 0 {
+            if done.is_multiple_of(1000) {
                 bar.update(done, &format!("{} episodes", v.episode + 1));
             }
         })?;
