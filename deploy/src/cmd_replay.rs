@@ -45,7 +45,7 @@ impl DatasetFormat {
     /// that already exists (a `tclr` file is replaced whole, atomically).
     pub fn prepare(self, out: &Path) -> Result<()> {
         if self == DatasetFormat::Minari && out.exists() {
-            anyhow::bail!("{} exists: a Minari dataset is written to a new directory (remove it or pick another --out)", out.display());
+            anyhow::bail!("{} already exists: a Minari dataset is written to a new directory (remove it or pick another --out)", out.display());
         }
         match out.parent().filter(|p| !p.as_os_str().is_empty()) {
             Some(dir) => std::fs::create_dir_all(dir).with_context(|| format!("create the directory {} of {}", dir.display(), out.display())),
@@ -199,7 +199,7 @@ mod tests {
         assert!(root.join("minari/tcl").is_dir() && !minari.exists());
         std::fs::create_dir_all(&minari).unwrap();
         let e = DatasetFormat::Minari.prepare(&minari).unwrap_err().to_string();
-        assert!(e.contains("x-v0 exists"), "{e}");
+        assert!(e.contains("x-v0 already exists"), "{e}");
         // A file where a directory must go: the error names both.
         std::fs::write(&file, b"").unwrap();
         let e = DatasetFormat::Tclr.prepare(&file.join("x.tclr")).unwrap_err().to_string();
