@@ -17,12 +17,18 @@ pub const DIR: &str = "run";
 /// The most a kept run may take: a stopped cell's copy goes into git.
 pub const MAX_BYTES: u64 = 64 << 20;
 
-/// The kept run of cell `name` in sweep directory `sweep`, if one is there.
+/// Where [`keep`] moves the copy it replaces until the new one is in place.
+const OLD: &str = ".run.old";
+
+/// The kept run of cell `name` in sweep directory `sweep`, if one is there
+/// (the one being replaced, if a replacement stopped half way).
 pub fn of(sweep: &Path, name: &str) -> Option<PathBuf> {
-    let dir = crate::kept::dir_of(sweep, name).join(DIR);
-    let mut runs: Vec<PathBuf> = std::fs::read_dir(&dir).ok()?.flatten().map(|e| e.path()).filter(|p| p.join("progress.toml").is_file()).collect();
-    runs.sort();
-    runs.pop()
+    let cell = crate::kept::dir_of(sweep, name);
+    [cell.join(DIR), cell.join(OLD)].iter().find_map(|dir| {
+        let mut runs: Vec<PathBuf> = std::fs::read_dir(dir).ok()?.flatten().map(|e| e.path()).filter(|p| p.join("progress.toml").is_file()).collect();
+        runs.sort();
+        runs.pop()
+    })
 }
 
 /// Whether a file of a run directory's `checkpoints/` is needed to resume
@@ -92,27 +98,36 @@ pub enum Kept {
 
 /// Copies what resuming stopped run `run` needs into the kept copy of cell
 /// `name`, replacing an earlier kept run of the cell once the new copy is
-/// whole.
+/// whole. A run too large to keep drops the earlier copy (an older point of
+/// the run than its curve now shows, which a clone must not resume).
 pub fn keep(sweep: &Path, name: &str, run: &Path) -> Result<Kept> {
     let files = files(run)?;
     let bytes: u64 = files.iter().map(|(p, _)| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0)).sum();
     if bytes > MAX_BYTES {
+        remove(sweep, name);
         return Ok(Kept::TooLarge(bytes));
     }
     let cell = crate::kept::dir_of(sweep, name);
     let run_name = run.file_name().with_context(|| format!("{} has no directory name", run.display()))?;
     let partial = cell.join(format!(".{DIR}.partial"));
     let _ = std::fs::remove_dir_all(&partial);
-    for (src, rel) in &files {
+    let copied = files.iter().try_for_each(|(src, rel)| {
         let dst = partial.join(run_name).join(rel);
         std::fs::create_dir_all(dst.parent().expect("a file under the copy")).with_context(|| format!("create {}", dst.display()))?;
-        std::fs::copy(src, &dst).with_context(|| format!("copy {} to {}", src.display(), dst.display()))?;
+        std::fs::copy(src, &dst).map(|_| ()).with_context(|| format!("copy {} to {}", src.display(), dst.display()))
+    });
+    if let Err(e) = copied {
+        let _ = std::fs::remove_dir_all(&partial);
+        return Err(e);
     }
-    let dir = cell.join(DIR);
+    // The old copy steps aside ([`of`] still finds it) until the new one is in.
+    let (dir, old) = (cell.join(DIR), cell.join(OLD));
+    let _ = std::fs::remove_dir_all(&old);
     if dir.exists() {
-        std::fs::remove_dir_all(&dir).with_context(|| format!("remove {}", dir.display()))?;
+        std::fs::rename(&dir, &old).with_context(|| format!("rename {} to {}", dir.display(), old.display()))?;
     }
     std::fs::rename(&partial, &dir).with_context(|| format!("rename {} to {}", partial.display(), dir.display()))?;
+    let _ = std::fs::remove_dir_all(&old);
     Ok(Kept::Copied(bytes))
 }
 
@@ -122,7 +137,7 @@ pub fn keep_or_say(sweep: &Path, name: &str, run: &Path) {
     let line = match keep(sweep, name, run) {
         Ok(Kept::Copied(_)) => return,
         Ok(Kept::TooLarge(b)) => format!(
-            "tcl sweep: {name}: its run takes {:.0} MiB, over the {} MiB a kept copy may; it resumes only from {}",
+            "tcl sweep: {name}: its run takes {:.0} MiB, over the {} MiB a kept copy may (none is kept); it resumes only from {}",
             b as f64 / (1 << 20) as f64,
             MAX_BYTES >> 20,
             run.display()
@@ -134,7 +149,10 @@ pub fn keep_or_say(sweep: &Path, name: &str, run: &Path) {
 
 /// Removes the kept run of cell `name` (it finished: its copy is no longer needed).
 pub fn remove(sweep: &Path, name: &str) {
-    let _ = std::fs::remove_dir_all(crate::kept::dir_of(sweep, name).join(DIR));
+    let cell = crate::kept::dir_of(sweep, name);
+    for d in [DIR, OLD] {
+        let _ = std::fs::remove_dir_all(cell.join(d));
+    }
 }
 
 /// Puts the kept run of cell `name` back into `runs_dir` under its own
@@ -253,13 +271,21 @@ mod tests {
         assert!(e.contains("exists"), "{e}");
         assert_eq!(restore(&root, "absent", &fresh).unwrap(), None);
 
-        // Too large: not kept, and the earlier copy is left as it was.
+        // A replacement stopped between its two renames: the old copy is still found.
+        let cell = crate::kept::dir_of(&root, "c");
+        std::fs::rename(cell.join(DIR), cell.join(OLD)).unwrap();
+        assert_eq!(of(&root, "c"), Some(cell.join(OLD).join("c-20261225-000000")));
+        keep(&root, "c", &run).unwrap();
+        assert_eq!(of(&root, "c"), Some(kept.clone()));
+        assert!(!cell.join(OLD).exists());
+        // Finished: the copy goes.
+        remove(&root, "c");
+        assert_eq!(of(&root, "c"), None);
+        // Too large: not kept, and an earlier copy (an older point of the run) goes.
+        keep(&root, "c", &run).unwrap();
         let f = std::fs::File::create(run.join("checkpoints/replay.ckpt")).unwrap();
         f.set_len(MAX_BYTES + 1).unwrap();
         assert!(matches!(keep(&root, "c", &run).unwrap(), Kept::TooLarge(b) if b > MAX_BYTES));
-        assert_eq!(std::fs::read_to_string(kept.join("checkpoints/replay.ckpt")).unwrap(), "r2");
-        // Finished: the copy goes.
-        remove(&root, "c");
         assert_eq!(of(&root, "c"), None);
         std::fs::remove_dir_all(&root).unwrap();
     }

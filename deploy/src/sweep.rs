@@ -356,16 +356,9 @@ impl SweepCmd {
             let recorded = earlier.get(&(c.task.clone(), c.algo.clone(), c.variant.clone(), c.seed));
             let st = match state(c, &runs_dir) {
                 // No run here (a fresh clone): the stopped run kept with its
-                // curve comes back to resume.
-                State::Fresh if chosen[i] => match (kept_run::of(&dir, &c.name), self.dry_run) {
-                    (Some(kept), true) => State::Stopped(kept),
-                    (Some(_), false) => {
-                        let run = kept_run::restore(&dir, &c.name, &runs_dir).with_context(|| format!("cell {}: restore its kept run", c.name))?.expect("a kept run");
-                        say!("[{}/{total}] {}: its stopped run is back from its kept copy ({})", i + 1, c.name, run.display());
-                        State::Stopped(run)
-                    }
-                    (None, _) => State::Fresh,
-                },
+                // curve resumes (put back into runs/ once the sweep holds
+                // its directory).
+                State::Fresh if chosen[i] => kept_run::of(&dir, &c.name).map_or(State::Fresh, State::Stopped),
                 st => st,
             };
             let then = run_config(&dir, c, run_in(&st));
@@ -426,7 +419,6 @@ impl SweepCmd {
         // before it have run.
         let missing: Vec<String> = queue
             .iter()
-            .filter(|(_, st)| *st == State::Fresh)
             .filter_map(|(i, _)| crate::launch::check_inputs(&cells[*i].config).err().map(|e| format!("cell {}: {e:#}", cells[*i].name)))
             .collect();
         if !missing.is_empty() {
@@ -486,6 +478,21 @@ impl SweepCmd {
             while running.len() < jobs && !stop.load(Ordering::Relaxed) {
                 let Some((i, st)) = queue.pop() else { break };
                 let c = &cells[i];
+                let st = match st {
+                    State::Stopped(kept) if kept.starts_with(kept::dir_of(&dir, &c.name)) => match kept_run::restore(&dir, &c.name, &runs_dir) {
+                        Ok(Some(run)) => {
+                            say!("[{}/{total}] {}: its stopped run is back from its kept copy ({})", i + 1, c.name, run.display());
+                            State::Stopped(run)
+                        }
+                        r => {
+                            let why = r.err().map_or("it is gone".to_string(), |e| format!("{e:#}"));
+                            say!("[{}/{total}] {}: its kept run ({}) cannot be put back: {why}; left as it is, not run", i + 1, c.name, kept.display());
+                            failed += 1;
+                            continue;
+                        }
+                    },
+                    st => st,
+                };
                 let config = dir.join("configs").join(format!("{}.toml", c.name));
                 std::fs::write(&config, c.config.to_documented_toml())?;
                 let what = if matches!(st, State::Stopped(_)) { "resumed".to_string() } else { format!("started{}", from_zero(&dir, &runs_dir, &c.name)) };

@@ -708,7 +708,14 @@ fn two_sweeps_at_once_do_not_collide_and_a_stopped_sweep_finishes_what_it_left()
     assert!(progress(&second).is_some_and(|(s, _)| s >= 2500), "the resumed cell reached its budget");
     // Its curve goes on from where it stopped, and, finished, it keeps no run.
     assert!(std::fs::read_to_string(second.join("eval.csv")).unwrap().starts_with(&eval_at_stop), "the resumed curve does not begin with the stopped one");
-    assert!(steps_at_stop > 0 && !dir.join("a/curves/pendulum-p-td3-tcl-seed2/run").exists(), "a finished cell's kept run stays");
+    assert!(steps_at_stop > 0, "stopped before it stepped");
+    assert!(!dir.join("a/curves/pendulum-p-td3-tcl-seed2/run").exists(), "a finished cell's kept run stays");
+    // From the kept checkpoints, not from zero: the replay and the learner say so
+    // (the restored run has fresh logs).
+    let log = |p: &str| std::fs::read_to_string(second.join("logs").join(p)).unwrap_or_default();
+    assert!(log("replay.log").contains("replay: restored") && !log("replay.log").contains("restored 0 transitions"), "{}", log("replay.log"));
+    let learner = log("learner.log") + &log("learner.out");
+    assert!(learner.contains("restored at"), "{learner}");
     let rows = std::fs::read_to_string(dir.join("a/results.csv")).unwrap();
     assert_eq!(rows.lines().count(), 3, "{rows}");
     for cell in ["pendulum-p-td3-tcl-seed1", "pendulum-p-td3-tcl-seed2"] {
