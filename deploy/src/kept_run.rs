@@ -32,10 +32,11 @@ pub fn of(sweep: &Path, name: &str) -> Option<PathBuf> {
 }
 
 /// Whether a file of a run directory's `checkpoints/` is needed to resume
-/// it: not a lock, a temporary or a previous generation (`*.prev*`), and
-/// of the learner's tensor files only the one `learner.toml` names.
+/// it: not a previous generation (`*.prev*`), and of the learner's tensor
+/// files only the one its manifest names (locks and temporaries, dot
+/// files, are left out of every folder).
 fn needed(file: &str, tensors: Option<&str>) -> bool {
-    if file.starts_with('.') || file.contains(".prev") || file.contains(".tmp") {
+    if file.contains(".prev") {
         return false;
     }
     if file.starts_with("learner-g") && file.ends_with(".safetensors") {
@@ -46,42 +47,28 @@ fn needed(file: &str, tensors: Option<&str>) -> bool {
 
 /// The tensor file the learner's checkpoint names.
 fn current_tensors(checkpoints: &Path) -> Option<String> {
-    let text = std::fs::read_to_string(checkpoints.join("learner.toml")).ok()?;
+    let text = std::fs::read_to_string(checkpoints.join(learner::checkpoint::MANIFEST_FILE)).ok()?;
     let v: toml::Table = toml::from_str(&text).ok()?;
     v.get("tensors")?.as_str().map(str::to_string)
 }
 
-/// The files of `run` a resume needs, as (source, path relative to the run).
+/// The files of `run` a resume needs, as (source, path relative to the
+/// run): the run's own files, its checkpoints ([`needed`]) and its
+/// TensorBoard events; no dot file (locks, temporaries) and no logs.
 fn files(run: &Path) -> Result<Vec<(PathBuf, PathBuf)>> {
+    let tensors = current_tensors(&run.join("checkpoints"));
     let mut out = Vec::new();
-    let plain = |d: &Path| -> Result<Vec<(PathBuf, String)>> {
-        let mut v = Vec::new();
-        for e in std::fs::read_dir(d).with_context(|| format!("read {}", d.display()))? {
+    for sub in ["", "checkpoints", "tb"] {
+        let d = run.join(sub);
+        if !d.is_dir() {
+            continue;
+        }
+        for e in std::fs::read_dir(&d).with_context(|| format!("read {}", d.display()))? {
             let e = e.with_context(|| format!("read {}", d.display()))?;
-            if e.file_type()?.is_file() {
-                v.push((e.path(), e.file_name().to_string_lossy().into_owned()));
+            let f = e.file_name().to_string_lossy().into_owned();
+            if e.file_type()?.is_file() && !f.starts_with('.') && (sub != "checkpoints" || needed(&f, tensors.as_deref())) {
+                out.push((e.path(), Path::new(sub).join(f)));
             }
-        }
-        Ok(v)
-    };
-    for (p, f) in plain(run)? {
-        if !f.starts_with('.') {
-            out.push((p, PathBuf::from(f)));
-        }
-    }
-    let ck = run.join("checkpoints");
-    if ck.is_dir() {
-        let tensors = current_tensors(&ck);
-        for (p, f) in plain(&ck)? {
-            if needed(&f, tensors.as_deref()) {
-                out.push((p, Path::new("checkpoints").join(f)));
-            }
-        }
-    }
-    let tb = run.join("tb");
-    if tb.is_dir() {
-        for (p, f) in plain(&tb)? {
-            out.push((p, Path::new("tb").join(f)));
         }
     }
     Ok(out)

@@ -621,10 +621,7 @@ impl LaunchCmd {
         let (cfg, run, resumed) = match (&self.config, &self.resume) {
             (_, Some(dir)) => {
                 let run = RunDir::open(dir)?;
-                // A run brought back without its logs (a sweep's kept copy) gets them anew.
-                for sub in [run.logs(), run.checkpoints()] {
-                    std::fs::create_dir_all(&sub).with_context(|| format!("create {}", sub.display()))?;
-                }
+                run.make_dirs()?;
                 // A raised budget is written into config.toml by `launch`,
                 // once it holds the run.
                 let cfg = crate::budget::raise(&run.load_config()?, &self.overrides)?;

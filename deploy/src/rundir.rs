@@ -121,11 +121,18 @@ impl RunDir {
             }
         };
         let d = RunDir { root };
-        for sub in [d.logs(), d.checkpoints()] {
-            std::fs::create_dir_all(&sub).with_context(|| format!("create {}", sub.display()))?;
-        }
+        d.make_dirs()?;
         std::fs::write(d.config(), cfg.to_documented_toml()).with_context(|| format!("write {}", d.config().display()))?;
         Ok(d)
+    }
+
+    /// Makes the run's `logs/` and `checkpoints/` if they are missing (a
+    /// fresh run, or one brought back without its logs: a sweep's kept copy).
+    pub fn make_dirs(&self) -> Result<()> {
+        for sub in [self.logs(), self.checkpoints()] {
+            std::fs::create_dir_all(&sub).with_context(|| format!("create {}", sub.display()))?;
+        }
+        Ok(())
     }
 
     /// An existing run directory (for `--resume`, `eval`, `plot`).

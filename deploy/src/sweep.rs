@@ -306,6 +306,22 @@ fn from_zero(dir: &Path, runs_dir: &Path, name: &str) -> String {
     }
 }
 
+/// A cell planned to resume its kept run ([`kept_run`]) with that run put
+/// back into `runs_dir` (said after `tag`), and any other state as it is;
+/// why not, if it cannot be.
+fn put_back(dir: &Path, runs_dir: &Path, name: &str, tag: &str, st: State) -> Result<State, String> {
+    match st {
+        State::Stopped(kept) if kept.starts_with(kept::dir_of(dir, name)) => match kept_run::restore(dir, name, runs_dir) {
+            Ok(Some(run)) => {
+                say!("{tag}: its stopped run is back from its kept copy ({})", run.display());
+                Ok(State::Stopped(run))
+            }
+            r => Err(format!("its kept run ({}) cannot be put back: {}", kept.display(), r.err().map_or("it is gone".to_string(), |e| format!("{e:#}")))),
+        },
+        st => Ok(st),
+    }
+}
+
 /// A cell's launch in flight: `before` is a run directory of the cell that
 /// existed when it started afresh (an older run), never taken for its own.
 struct Running {
@@ -478,20 +494,13 @@ impl SweepCmd {
             while running.len() < jobs && !stop.load(Ordering::Relaxed) {
                 let Some((i, st)) = queue.pop() else { break };
                 let c = &cells[i];
-                let st = match st {
-                    State::Stopped(kept) if kept.starts_with(kept::dir_of(&dir, &c.name)) => match kept_run::restore(&dir, &c.name, &runs_dir) {
-                        Ok(Some(run)) => {
-                            say!("[{}/{total}] {}: its stopped run is back from its kept copy ({})", i + 1, c.name, run.display());
-                            State::Stopped(run)
-                        }
-                        r => {
-                            let why = r.err().map_or("it is gone".to_string(), |e| format!("{e:#}"));
-                            say!("[{}/{total}] {}: its kept run ({}) cannot be put back: {why}; left as it is, not run", i + 1, c.name, kept.display());
-                            failed += 1;
-                            continue;
-                        }
-                    },
-                    st => st,
+                let st = match put_back(&dir, &runs_dir, &c.name, &format!("[{}/{total}] {}", i + 1, c.name), st) {
+                    Ok(st) => st,
+                    Err(why) => {
+                        say!("[{}/{total}] {}: {why}; left as it is, not run", i + 1, c.name);
+                        failed += 1;
+                        continue;
+                    }
                 };
                 let config = dir.join("configs").join(format!("{}.toml", c.name));
                 std::fs::write(&config, c.config.to_documented_toml())?;
