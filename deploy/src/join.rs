@@ -10,7 +10,7 @@
 
 use crate::plan;
 use crate::serve;
-use crate::supervise::{actor_args, after_exit, backoff, failure, restart_actor_args, seed_stream, spawn, stop_child, AfterExit, Supervised};
+use crate::supervise::{actor_args, after_exit, backoff, failure, restart_actor_args, seed_stream, spawn, stop_child, stop_children, AfterExit, Supervised};
 use anyhow::{anyhow, bail, Result};
 use proto::plan::Process;
 use proto::report::Report;
@@ -138,9 +138,7 @@ impl JoinCmd {
             }
             std::thread::sleep(Duration::from_millis(50));
         }
-        for a in actors.iter_mut() {
-            stop_child(a, ACTOR_GRACE);
-        }
+        stop_children(actors.iter_mut(), ACTOR_GRACE);
         // The final counts: the actors' last lines, then one more board.
         let deadline = Instant::now() + Duration::from_secs(5);
         while readers.iter().any(|r: &std::thread::JoinHandle<()>| !r.is_finished()) && Instant::now() < deadline {

@@ -9,7 +9,7 @@ use crate::progress::{Budget, StatusBar};
 use crate::rundir::{Progress, RunDir};
 use crate::tensorboard::EventWriter;
 use crate::serve;
-use crate::supervise::{actor_args, after_exit, backoff, evaluator_args, failure, restart_actor_args, restart_evaluator_args, seed_stream, spawn, stop_child, AfterExit, Supervised};
+use crate::supervise::{actor_args, after_exit, ask_to_stop, backoff, evaluator_args, failure, restart_actor_args, restart_evaluator_args, seed_stream, spawn, stop_child, wait_stopped, AfterExit, Supervised};
 use anyhow::{bail, Context, Result};
 use proto::transport::{Sizing, Transport};
 use proto::metrics::{LaunchMetrics, RoleLabel};
@@ -492,13 +492,27 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     }
     bar.finish();
     let interrupted = stop.load(Ordering::Relaxed) || fatal.is_some();
-    // Stop in order: the joined hosts' actors, then the local ones (they
-    // flush to the replay), learner, replay, and the tunnel last.
+    // Stop: ask the replay, the local actors and the evaluator at once, then
+    // stop the joined hosts' actors. A stopping replay stores and
+    // acknowledges what the actors flush, its rate limiter aside, and
+    // lingers until every sender has left. (Asked after the actors, a
+    // replay still paced their flush to the learner, and an actor whose
+    // grace ran out was killed with frames unacknowledged and its last
+    // episodes uncounted.) Then the learner, and the tunnel last.
+    let acting: fn(Process) -> bool = |r| matches!(r, Process::Actor(_) | Process::Evaluator);
+    for p in procs.iter().filter(|p| p.role == Process::Replay || acting(p.role)) {
+        ask_to_stop(p);
+    }
     if let Some(h) = hosts.as_mut() {
         h.stop(Duration::from_secs(30))?;
     }
-    for role_is in [|r: Process| matches!(r, Process::Actor(_) | Process::Evaluator), |r: Process| r == Process::Learner, |r: Process| r == Process::Replay, |r: Process| r == Process::Tunnel] {
-        for p in procs.iter_mut().filter(|p| role_is(p.role)) {
+    for asked in [acting, |r: Process| r == Process::Replay] {
+        for p in procs.iter_mut().filter(|p| asked(p.role)) {
+            wait_stopped(p, Duration::from_secs(20));
+        }
+    }
+    for role in [Process::Learner, Process::Tunnel] {
+        for p in procs.iter_mut().filter(|p| p.role == role) {
             stop_child(p, Duration::from_secs(20));
         }
     }

@@ -64,8 +64,33 @@ fn signal(child: &Child, sig: i32) {
 /// Sends SIGTERM and waits up to `grace` (2 s once a second Ctrl-C forced
 /// the stop), then SIGKILL.
 pub fn stop_child(s: &mut Supervised, grace: Duration) {
+    ask_to_stop(s);
+    wait_stopped(s, grace);
+}
+
+/// Stops children together: SIGTERM to each, then waits for each as
+/// [`stop_child`] does; none goes on working while another stops.
+pub fn stop_children<'a>(children: impl IntoIterator<Item = &'a mut Supervised>, grace: Duration) {
+    let mut children: Vec<&mut Supervised> = children.into_iter().collect();
+    for c in &children {
+        ask_to_stop(c);
+    }
+    for c in &mut children {
+        wait_stopped(c, grace);
+    }
+}
+
+/// Sends SIGTERM, without waiting for the child to end.
+pub fn ask_to_stop(s: &Supervised) {
+    if let Some(c) = &s.child {
+        signal(c, libc::SIGTERM);
+    }
+}
+
+/// Waits up to `grace` (2 s once a second Ctrl-C forced the stop) for a
+/// child asked to stop to end, then SIGKILL.
+pub fn wait_stopped(s: &mut Supervised, grace: Duration) {
     if let Some(mut c) = s.child.take() {
-        signal(&c, libc::SIGTERM);
         let start = Instant::now();
         loop {
             if let Ok(Some(_)) = c.try_wait() {

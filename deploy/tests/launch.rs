@@ -443,6 +443,40 @@ fn a_replay_killed_twice_mid_run_loses_and_doubles_no_transition() {
 }
 
 #[test]
+fn a_run_stopped_while_the_replay_paces_its_actors_counts_and_stores_every_step() {
+    // A learner slower than the actors and a rate limit one insert wide:
+    // the actors run a replay buffer's depth ahead of what is stored. At
+    // the stop the replay takes that backlog limiter aside; paced to the
+    // learner, the actors' flush outlived their grace, and the run stored
+    // steps it never counted (200 counted, 1,520 stored, before).
+    let dir = temp_dir("paced");
+    let cfg = small_config(&dir, "paced", 100_000);
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("spi_tolerance = 2000", "spi_tolerance = 2048").replace("batch_size = 8\nl1 = 4\nl2 = 4\nhidden = 32", "batch_size = 64\nl1 = 16\nl2 = 16\nhidden = 256").replace("updates_per_step = 0.25", "updates_per_step = 1.0");
+    assert!(text.contains("hidden = 256") && text.contains("spi_tolerance = 2048"), "{text}");
+    std::fs::write(&cfg, text).unwrap();
+    let mut l = launch(&[cfg.to_str().unwrap()]);
+    let run = wait_some("the run directory", Duration::from_secs(60), || run_dir(&dir, "paced"));
+    let key = run.to_string_lossy().into_owned();
+    wait_for("the learner training", Duration::from_secs(120), || {
+        std::fs::read_to_string(run.join("metrics.csv")).is_ok_and(|t| t.lines().last().and_then(|l| l.split(',').nth(4)?.parse::<u64>().ok()).is_some_and(|u| u >= 20))
+    });
+    kill(l.0.id() as i32, libc::SIGINT);
+    assert!(l.0.wait().unwrap().success());
+    assert!(pids_with(&key, "--run-id").is_empty(), "children left behind");
+    for a in 0..2 {
+        let log = std::fs::read_to_string(run.join(format!("logs/actor-{a}.log"))).unwrap();
+        assert!(log.contains(" env steps, ") && !log.contains("error"), "actor {a} did not finish its flush: {log}");
+    }
+    let progress = std::fs::read_to_string(run.join("progress.toml")).unwrap();
+    let steps: u64 = progress.lines().find_map(|l| l.strip_prefix("env_steps = ")).unwrap().parse().unwrap();
+    let r = replay::checkpoint::load(&run.join("checkpoints/replay.ckpt"), None, None).unwrap();
+    let finals = (0..r.store.len()).filter(|&s| r.store.step_at(s).1 & proto::wire::flags::FINAL_OBS != 0).count() as u64;
+    assert!(steps > 400, "{steps} env steps");
+    assert_eq!(r.store.len() as u64, steps + finals, "{steps} env steps counted, {finals} final observations");
+    assert_eq!(r.store.breaks(), 0);
+}
+
+#[test]
 fn a_launcher_killed_9_leaves_every_sent_transition_stored_once() {
     // Its children all get SIGTERM at once (PDEATHSIG): the replay keeps
     // taking the stopping actors' frames until they have left.

@@ -497,6 +497,25 @@ impl Config {
         crate::wire::text_hash(&toml::to_string(self).unwrap_or_default())
     }
 
+    /// Transitions sampled per transition inserted, the ratio the replay's
+    /// rate limiter keeps: `replay.samples_per_insert`, or one batch of N
+    /// windows per `1 / learner.updates_per_step` inserts; 0 (no ratio)
+    /// offline and on-policy.
+    pub fn samples_per_insert(&self) -> f64 {
+        if self.all_actors() == 0 || self.learner.algo.on_policy() {
+            0.0
+        } else if self.replay.samples_per_insert > 0.0 {
+            self.replay.samples_per_insert
+        } else {
+            self.learner.updates_per_step * self.sampled_per_batch() as f64
+        }
+    }
+
+    /// Transitions in one batch: N windows of burn-in + L1 + L2 steps.
+    pub fn sampled_per_batch(&self) -> usize {
+        self.learner.batch_size * (self.replay.burn_in + self.learner.l1 + self.learner.l2)
+    }
+
     /// Actor ids of every host together: local, hardware, then remote.
     pub fn all_actors(&self) -> usize {
         self.env.actors + self.env.exec_actors.len() + self.remote.actors()
@@ -610,6 +629,17 @@ impl Config {
                 key: "metrics.base_port".into(),
                 value: self.metrics.base_port.to_string(),
                 allowed: "0 (free ports) or [1024, 65000]".into(),
+            });
+        }
+        // The replay's rate limiter keeps sampled - spi x inserted within
+        // +-tolerance: a window narrower than one insert plus one batch can
+        // block both sides.
+        let (spi, batch) = (self.samples_per_insert(), self.sampled_per_batch() as f64);
+        if spi > 0.0 && 2.0 * self.replay.spi_tolerance < spi + batch {
+            return Err(ConfigError::Invalid {
+                key: "replay.spi_tolerance".into(),
+                value: self.replay.spi_tolerance.to_string(),
+                allowed: format!(">= (samples per insert {spi} + {batch} transitions per batch) / 2 = {} (else inserts and samples can both block)", (spi + batch) / 2.0),
             });
         }
         if self.replay.min_size > self.replay.capacity {
@@ -816,6 +846,24 @@ mod tests {
         assert!(e.contains("replay.min_size") && e.contains("16"), "{e}");
         let e = parse("[replay]\ncapacity = 100\nmin_size = 200\n").unwrap_err().to_string();
         assert!(e.contains("replay.capacity"), "{e}");
+    }
+
+    #[test]
+    fn a_rate_limit_window_narrower_than_an_insert_and_a_batch_is_refused() {
+        // Batches of 4 windows of 8 steps, one update per env step: 32
+        // transitions sampled per insert and per batch, so the window must
+        // be at least 32 wide.
+        let base = "[learner]\nbatch_size = 4\nl1 = 4\nl2 = 4\nupdates_per_step = 1.0\n[replay]\nmin_size = 16\n";
+        let c = parse(&format!("{base}spi_tolerance = 32\n")).unwrap();
+        assert_eq!((c.samples_per_insert(), c.sampled_per_batch()), (32.0, 32));
+        let e = parse(&format!("{base}spi_tolerance = 31\n")).unwrap_err().to_string();
+        assert!(e.contains("replay.spi_tolerance") && e.contains("31") && e.contains(">= (samples per insert 32 + 32 transitions per batch) / 2 = 32"), "{e}");
+        // replay.samples_per_insert, when set, is the ratio; burn-in steps are sampled too.
+        let e = parse(&format!("{base}spi_tolerance = 40\nsamples_per_insert = 100.0\nburn_in = 2\n")).unwrap_err().to_string();
+        assert!(e.contains("(samples per insert 100 + 40 transitions per batch) / 2 = 70"), "{e}");
+        // On-policy, there is no ratio to keep.
+        let ppo = parse("[actor]\nstart_steps = 0\n[learner]\nalgo = \"ppo\"\nsnapshot_source = \"online\"\n[replay]\nspi_tolerance = 0\n").unwrap();
+        assert_eq!(ppo.samples_per_insert(), 0.0);
     }
 
     #[test]

@@ -28,9 +28,9 @@ pub struct ServerOptions {
     /// The batches served: N windows of burn-in + L1 + L2 steps of the task's sizes.
     pub layout: BatchLayout,
     pub replay: ReplayConfig,
-    /// learner.updates_per_step: sets the samples-per-insert ratio when
-    /// `replay.samples_per_insert` is 0 (one batch of N x T per update).
-    pub updates_per_step: f64,
+    /// Transitions sampled per transition inserted, the ratio the rate
+    /// limiter keeps ([`proto::config::Config::samples_per_insert`]; 0 = none).
+    pub samples_per_insert: f64,
     /// Checkpoint file: restored from when present, written periodically and at stop.
     pub checkpoint: Option<PathBuf>,
     /// Dataset preloaded when there is no checkpoint yet (offline RL).
@@ -76,7 +76,7 @@ impl ServerOptions {
             sizing: plan.sizing(),
             layout: plan.batch_layout(),
             replay: c.replay.clone(),
-            updates_per_step: c.learner.updates_per_step,
+            samples_per_insert: c.samples_per_insert(),
             checkpoint,
             dataset: (!c.replay.dataset.is_empty()).then(|| PathBuf::from(&c.replay.dataset)),
             offline: plan.offline(),
@@ -146,14 +146,7 @@ impl Replay {
         let layout = opts.layout;
         let dims = opts.dims();
         let per_batch = (layout.n * layout.t) as f64;
-        let spi = if opts.offline || opts.on_policy {
-            0.0
-        } else if r.samples_per_insert > 0.0 {
-            r.samples_per_insert
-        } else {
-            opts.updates_per_step * per_batch
-        };
-        let mut limiter = RateLimiter::new(spi, r.min_size, r.spi_tolerance, per_batch as u64)?;
+        let mut limiter = RateLimiter::new(opts.samples_per_insert, r.min_size, r.spi_tolerance, per_batch as u64)?;
         let mut rng = Rng::seed_stream(opts.seed, 0x7e91a7);
         let mut restored = 0;
         let per = SequenceStore::bytes_per_transition(dims, layout.state_dim);
