@@ -96,6 +96,21 @@ pub struct ActingOptions {
     /// another for a restarted or resumed one, so that its episodes and
     /// exploration noise are its own (evaluation keeps the run's seed).
     pub stream: u64,
+    /// This actor's env steps in earlier processes of the run (a resumed
+    /// run, a restarted actor): its evaluations keep the run's schedule,
+    /// every `eval_every` steps from its first, instead of starting over.
+    pub steps_before: u64,
+}
+
+/// Steps of a process until its first evaluation, when evaluations fall
+/// every `every` steps of the actor and `before` of them were done by
+/// earlier processes.
+pub fn first_eval(every: u64, before: u64) -> u64 {
+    if every == 0 {
+        0
+    } else {
+        every - before % every
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -285,7 +300,7 @@ pub fn run(
     }
     let mut version = 0u64;
     let mut steps = 0u64;
-    let mut next_eval = opts.eval_every;
+    let mut next_eval = first_eval(opts.eval_every, opts.steps_before);
     let mut episodes_this_version = 0u64;
     let (mut obs_b, mut prev_b, mut act_b) = (vec![0.0; e_count * od], vec![0.0; e_count * ad], vec![0.0; e_count * ad]);
     let mut noise_b = vec![0.0f32; e_count * ad];

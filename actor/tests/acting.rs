@@ -80,7 +80,7 @@ fn transitions_are_tagged_flagged_and_complete() {
     let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
     publisher.maintain().unwrap(); // a late subscriber gets the history
     let mut envs: Vec<Box<dyn actor::Env>> = (0..2).map(|_| actor::make_env("pendulum-p", &Default::default()).unwrap()).collect();
-    let opts = ActingOptions { actor: 1, seed: 3, start_steps: 100, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0 };
+    let opts = ActingOptions { actor: 1, seed: 3, start_steps: 100, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0, steps_before: 0 };
     let mut events = Vec::new();
     let stop = AtomicBool::new(false);
     let acted = acting::run(&opts, &mut envs, None, None, &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
@@ -139,7 +139,7 @@ fn snapshot_of_another_network_is_refused() {
     let mut params = t.params_subscriber(3, policy.layout_hash()).unwrap();
     publisher.maintain().unwrap(); // a late subscriber gets the history
     let mut envs: Vec<Box<dyn actor::Env>> = vec![actor::make_env("pendulum-p", &Default::default()).unwrap()];
-    let opts = ActingOptions { actor: 0, seed: 3, start_steps: 0, expl_noise: 0.1, max_steps: 10, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0 };
+    let opts = ActingOptions { actor: 0, seed: 3, start_steps: 0, expl_noise: 0.1, max_steps: 10, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0, steps_before: 0 };
     let err = acting::run(&opts, &mut envs, None, None, &mut policy, &tx, &mut params, &AtomicBool::new(false), |_| {}).unwrap_err();
     assert!(matches!(err, acting::ActingError::Params(ParamsError::LayoutMismatch { .. })), "{err}");
 }
@@ -240,7 +240,7 @@ fn a_hardware_actor_safe_stops_its_robot_while_no_replay_takes_its_transitions()
     let mut envs: Vec<Box<dyn actor::Env>> = vec![Box::new(exec)];
     let mut watchdog = actor::exec::Watchdog::new(Duration::from_secs(3600));
     let safety = acting::Safety { watchdog: &mut watchdog, handles: &handles };
-    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0 };
+    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 1000, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0, steps_before: 0 };
     let stop = AtomicBool::new(false);
     let steps = std::thread::scope(|sc| {
         sc.spawn(|| {
@@ -298,7 +298,7 @@ fn a_step_the_driver_cut_is_never_stored_and_its_episode_ends_at_the_last_real_s
     let mut envs: Vec<Box<dyn actor::Env>> = vec![Box::new(exec)];
     let mut watchdog = actor::exec::Watchdog::new(Duration::from_secs(3600));
     let safety = acting::Safety { watchdog: &mut watchdog, handles: &handles };
-    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 50, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0 };
+    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 50, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0, steps_before: 0 };
     let stop = AtomicBool::new(false);
     let mut events = Vec::new();
     let acted = acting::run(&opts, &mut envs, None, Some(safety), &mut policy, &tx, &mut params, &stop, |e| events.push(e.clone())).unwrap();
@@ -342,7 +342,7 @@ fn a_hardware_actor_whose_snapshots_stop_safe_stops_within_the_watchdog_bound() 
     let bound = Duration::from_millis(300);
     let mut watchdog = actor::exec::Watchdog::new(bound);
     let safety = acting::Safety { watchdog: &mut watchdog, handles: &handles };
-    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 0, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0 };
+    let opts = ActingOptions { actor: 0, seed: 1, start_steps: 0, expl_noise: 0.0, max_steps: 0, eval_every: 0, eval_episodes: 1, episodes_per_snapshot: 0, state_dim: 0, stream: 0, steps_before: 0 };
     let stop = AtomicBool::new(false);
     // When the snapshot was adopted (the watchdog fed): from the report.
     let fed = std::sync::Mutex::new(None::<std::time::Instant>);
@@ -382,4 +382,14 @@ fn a_hardware_actor_whose_snapshots_stop_safe_stops_within_the_watchdog_bound() 
     // pause (the open episode's next step, on resuming, is cut and closes it).
     let real = frames.iter().filter(|h| h.flags & flags::FINAL_OBS == 0).count() as u64;
     assert_eq!(real, st.steps);
+}
+
+/// A process that goes on from where earlier ones of its actor stopped
+/// evaluates on the run's schedule, not from its own first step.
+#[test]
+fn evaluations_keep_the_runs_schedule_across_processes() {
+    assert_eq!(acting::first_eval(5_000, 0), 5_000);
+    assert_eq!(acting::first_eval(5_000, 10_150), 4_850);
+    assert_eq!(acting::first_eval(5_000, 10_000), 5_000, "the evaluation at 10,000 was the earlier process's");
+    assert_eq!(acting::first_eval(0, 10_150), 0, "no evaluations");
 }

@@ -50,6 +50,11 @@ pub struct ActorCmd {
     /// not repeat an earlier process's episodes and noise).
     #[arg(long, default_value_t = 0)]
     stream: u64,
+    /// This actor's env steps in earlier processes of the run (the launcher
+    /// passes them to a resumed or restarted actor): its evaluations every
+    /// actor.eval_every run steps go on from there.
+    #[arg(long, default_value_t = 0)]
+    steps_before: u64,
     /// Step a hardware robot through a driver process instead of env.task
     /// (`exec:<command line>`, see PLUGIN.md); its layout must match env.task's.
     #[arg(long)]
@@ -154,6 +159,7 @@ impl ActorCmd {
             episodes_per_snapshot: if cfg.learner.algo.on_policy() { (cfg.learner.batch_size as u64).div_ceil(actors) } else { 0 },
             state_dim: plan.state_dim(),
             stream: self.stream,
+            steps_before: self.steps_before,
         };
         let mut registry = proto::metrics::run_registry(&self.run_id);
         let metrics = ActorMetrics::register(&mut registry);

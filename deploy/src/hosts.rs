@@ -3,6 +3,7 @@
 //! lines of their actors. The launcher also runs the listening tunnel.
 
 use anyhow::Result;
+use proto::plan::ActorShare;
 use proto::transport::remote::{self, ActorProgress, BoardReader, BoardWriter, Phase, ReportReceiver, RunControl};
 use proto::transport::{Sizing, Transport};
 use proto::Config;
@@ -26,7 +27,7 @@ pub struct Hosts {
 
 impl Hosts {
     /// The launcher's end for `cfg`'s hosts, or `None` without any.
-    pub fn open(cfg: &Config, run_id: &str, sizing: Sizing, per_actor_steps: u64, per_actor_start: u64) -> Result<Option<Hosts>> {
+    pub fn open(cfg: &Config, run_id: &str, sizing: Sizing, share: ActorShare) -> Result<Option<Hosts>> {
         let hosts = cfg.remote.host_list();
         if hosts.is_empty() {
             return Ok(None);
@@ -45,9 +46,8 @@ impl Hosts {
             tcl_version: remote::tcl_version(),
             config_hash: cfg.fingerprint(),
             phase: Phase::Running,
-            per_actor_steps,
-            // Joined hosts run native actors: they share the random phase.
-            per_actor_start,
+            // Joined hosts run native actors: their share, random phase included.
+            share,
         };
         let h = Hosts { control: t.control_writer()?, reports: t.report_receiver()?, boards, run, last_control: Instant::now() - CONTROL_EVERY, progress, _transport: t };
         h.control.publish_control(&h.run)?;

@@ -99,12 +99,12 @@ impl JoinCmd {
             }
             std::thread::sleep(Duration::from_millis(50));
         };
-        eprintln!("tcl join: run {} found; {} steps per actor", self.run_id, run.per_actor_steps);
+        eprintln!("tcl join: run {} found; {} steps per actor", self.run_id, run.share.steps);
 
         let mut actors: Vec<Supervised> = ids
             .clone()
             .map(|i| {
-                let mut a = actor_args(&common("actor"), i as u32, run.per_actor_steps, run.per_actor_start, seed_stream(true));
+                let mut a = actor_args(&common("actor"), i as u32, run.share, seed_stream(true));
                 // Actor 0 evaluates, on whichever host it runs.
                 if i == 0 {
                     a.push("--eval".into());
@@ -249,7 +249,7 @@ fn supervise_actor(
             progress.base.insert(i, done);
             a.restarts += 1;
             a.next_start = Instant::now() + backoff(a.restarts);
-            restart_actor_args(&mut a.args, done, run.per_actor_steps, run.per_actor_start);
+            restart_actor_args(&mut a.args, done, run.share);
             eprintln!("tcl join: {} exited ({st}); restart {} in {:?}", a.role.name(), a.restarts, backoff(a.restarts));
         }
     }

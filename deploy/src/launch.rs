@@ -13,7 +13,7 @@ use crate::supervise::{actor_args, after_exit, ask_to_stop, backoff, evaluator_a
 use anyhow::{bail, Context, Result};
 use proto::transport::{Sizing, Transport};
 use proto::metrics::{LaunchMetrics, RoleLabel};
-use proto::plan::Process;
+use proto::plan::{ActorShare, Process};
 use proto::report::{ReplayReport, Report, ReportError, UpdateReport};
 use proto::Config;
 use std::collections::{HashMap, VecDeque};
@@ -303,11 +303,11 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     let remaining = if cfg.actor.total_env_steps == 0 { 0 } else { cfg.actor.total_env_steps.saturating_sub(base.env_steps).max(1) };
     let all_actors = cfg.all_actors().max(1) as u64;
     let per_actor = remaining.div_ceil(all_actors);
-    let per_actor_start = start_steps_per_native_actor(&cfg, base.env_steps);
-    // The random phase of an actor id (hardware actors have none).
-    let start_of = |i: u32| if (i as usize) < cfg.env.actors { per_actor_start } else { 0 };
+    // Each native actor's share; hardware actors have no random phase.
+    let native = ActorShare { steps: per_actor, start: start_steps_per_native_actor(&cfg, base.env_steps), before: base.env_steps / all_actors };
+    let share_of = |i: u32| if (i as usize) < cfg.env.actors { native } else { ActorShare { start: 0, ..native } };
     // Joined hosts (remote.hosts): their actors, the control board, the tunnel.
-    let mut hosts = crate::hosts::Hosts::open(&cfg, &run_id, Sizing::from_config(&cfg), per_actor, per_actor_start)?;
+    let mut hosts = crate::hosts::Hosts::open(&cfg, &run_id, Sizing::from_config(&cfg), native)?;
     // metrics.base_port = 0: a free port per process, passed to it and
     // recorded for Prometheus' file-based discovery.
     let free_ports = cfg.metrics.enabled && cfg.metrics.base_port == 0;
@@ -327,7 +327,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
         Supervised::new(Process::Learner, [common("learner"), vec!["--checkpoint-dir".into(), ckpt.clone()], port_of(Process::Learner)?].concat()),
     ];
     for i in 0..cfg.env.actors as u32 {
-        let mut a = [actor_args(&common("actor"), i, per_actor, per_actor_start, seed_stream(resumed.is_none())), port_of(Process::Actor(i))?].concat();
+        let mut a = [actor_args(&common("actor"), i, native, seed_stream(resumed.is_none())), port_of(Process::Actor(i))?].concat();
         if i == 0 {
             a.push("--eval".into());
         }
@@ -342,7 +342,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     // Hardware actors (PLUGIN.md) take the ids after the native ones.
     for (k, cmd) in cfg.env.exec_actors.iter().enumerate() {
         let i = (cfg.env.actors + k) as u32;
-        let a = [actor_args(&common("actor"), i, per_actor, start_of(i), seed_stream(resumed.is_none())), vec!["--env".into(), format!("{}{cmd}", actor::exec::TASK_PREFIX)], port_of(Process::Actor(i))?].concat();
+        let a = [actor_args(&common("actor"), i, share_of(i), seed_stream(resumed.is_none())), vec!["--env".into(), format!("{}{cmd}", actor::exec::TASK_PREFIX)], port_of(Process::Actor(i))?].concat();
         procs.push(Supervised::new(Process::Actor(i), a));
     }
     if hosts.is_some() {
@@ -422,7 +422,7 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
                             let done = status.actor_steps.remove(&i).unwrap_or(0);
                             let base_i = status.actor_base.entry(i).or_insert(0);
                             *base_i += done;
-                            restart_actor_args(&mut p.args, *base_i, per_actor, start_of(i));
+                            restart_actor_args(&mut p.args, *base_i, share_of(i));
                         }
                     }
                 }
@@ -506,10 +506,13 @@ pub fn launch(cfg: Config, run: RunDir, resumed: Option<Progress>, quiet: bool) 
     if let Some(h) = hosts.as_mut() {
         h.stop(Duration::from_secs(30))?;
     }
-    for asked in [acting, |r: Process| r == Process::Replay] {
-        for p in procs.iter_mut().filter(|p| asked(p.role)) {
-            wait_stopped(p, Duration::from_secs(20));
-        }
+    for p in procs.iter_mut().filter(|p| acting(p.role)) {
+        wait_stopped(p, Duration::from_secs(20));
+    }
+    // The replay lingers while a sender is attached (the tunnel, for joined
+    // hosts' actors), then writes its checkpoint: time for both.
+    for p in procs.iter_mut().filter(|p| p.role == Process::Replay) {
+        wait_stopped(p, replay::server::LINGER + Duration::from_secs(45));
     }
     for role in [Process::Learner, Process::Tunnel] {
         for p in procs.iter_mut().filter(|p| p.role == role) {

@@ -206,7 +206,7 @@ mod tests {
         let mut evaluator = supervise::evaluator_args(&common("actor"), 12_000);
         supervise::restart_evaluator_args(&mut evaluator, 15_000);
         assert!(evaluator.ends_with(&["--evaluated-to".to_string(), "15000".to_string()]), "{evaluator:?}");
-        let actor = supervise::actor_args(&common("actor"), 1, 500, 100, 7);
+        let actor = supervise::actor_args(&common("actor"), 1, proto::plan::ActorShare { steps: 500, start: 100, before: 2_000 }, 7);
         for args in [evaluator, actor, common("replay"), common("learner")] {
             let line = std::iter::once("tcl".to_string()).chain(args.iter().cloned());
             if let Err(e) = Cli::try_parse_from(line) {

@@ -4,7 +4,7 @@
 
 use crate::serve;
 use anyhow::{Context, Result};
-use proto::plan::Process;
+use proto::plan::{ActorShare, Process};
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
 use std::process::{Child, Stdio};
@@ -173,9 +173,10 @@ fn set_arg(args: &mut [String], key: &str, value: &str) {
 /// A restarted actor process counts from 0 again: given the `done` steps of
 /// its earlier processes, it does only what is left of its budget and its
 /// random phase, on a new seed stream.
-pub fn restart_actor_args(args: &mut [String], done: u64, max_steps: u64, start_steps: u64) {
-    set_arg(args, "--max-steps", &max_steps.saturating_sub(done).max(1).to_string());
-    set_arg(args, "--start-steps", &start_steps.saturating_sub(done).to_string());
+pub fn restart_actor_args(args: &mut [String], done: u64, share: ActorShare) {
+    set_arg(args, "--max-steps", &share.steps.saturating_sub(done).max(1).to_string());
+    set_arg(args, "--start-steps", &share.start.saturating_sub(done).to_string());
+    set_arg(args, "--steps-before", &(share.before + done).to_string());
     set_arg(args, "--stream", &seed_stream(false).to_string());
 }
 
@@ -193,11 +194,12 @@ pub fn restart_evaluator_args(args: &mut [String], evaluated_to: u64) {
     set_arg(args, "--evaluated-to", &evaluated_to.to_string());
 }
 
-/// The arguments of actor `actor`'s process: its budget, random phase and
-/// seed stream (`common` names the config and the run).
-pub fn actor_args(common: &[String], actor: u32, max_steps: u64, start_steps: u64, stream: u64) -> Vec<String> {
+/// The arguments of actor `actor`'s process: its share and seed stream
+/// (`common` names the config and the run).
+pub fn actor_args(common: &[String], actor: u32, share: ActorShare, stream: u64) -> Vec<String> {
     let mut a = common.to_vec();
-    a.extend(["--actor".into(), actor.to_string(), "--max-steps".into(), max_steps.to_string(), "--start-steps".into(), start_steps.to_string(), "--stream".into(), stream.to_string()]);
+    a.extend(["--actor".into(), actor.to_string(), "--max-steps".into(), share.steps.to_string(), "--start-steps".into(), share.start.to_string()]);
+    a.extend(["--steps-before".into(), share.before.to_string(), "--stream".into(), stream.to_string()]);
     a
 }
 
@@ -233,5 +235,15 @@ mod tests {
         assert!(why.contains("actor-3.log"), "{why}");
         assert!(failure(Process::Learner, &dir).contains("no error line in its log"));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_restarted_actor_gets_what_is_left_and_all_it_did_before() {
+        let share = ActorShare { steps: 5_000, start: 1_000, before: 12_000 };
+        let mut a = actor_args(&["actor".into()], 0, share, 0);
+        restart_actor_args(&mut a, 1_500, share);
+        let value = |k: &str| a[a.iter().position(|x| x == k).unwrap() + 1].clone();
+        assert_eq!((value("--max-steps"), value("--start-steps"), value("--steps-before")), ("3500".into(), "0".into(), "13500".into()));
+        assert_ne!(value("--stream"), "0", "a restarted actor takes a new seed stream");
     }
 }

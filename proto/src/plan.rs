@@ -55,6 +55,16 @@ impl Process {
     }
 }
 
+/// What each actor process of a launch is given: its env steps, its
+/// random phase (uniform random actions), and its env steps in the run's
+/// earlier launches (its evaluations keep the run's schedule).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ActorShare {
+    pub steps: u64,
+    pub start: u64,
+    pub before: u64,
+}
+
 /// A config and the spec of its task, with what follows from both.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {

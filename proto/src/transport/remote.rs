@@ -12,6 +12,7 @@
 //!   launcher's status and metrics. Best effort: a lost line only thins the
 //!   status's return average.
 
+use crate::plan::ActorShare;
 use super::{err_string, AckService, BoardPublisher, BoardSubscriber, Transport, TransportError};
 use iceoryx2::prelude::*;
 
@@ -45,26 +46,30 @@ pub struct RunControl {
     /// Hash of the run's resolved config: both sides must run the same one.
     pub config_hash: u64,
     pub phase: Phase,
-    /// Env steps each actor process does (its share of the run's budget).
-    pub per_actor_steps: u64,
-    /// Random-phase steps of each native actor.
-    pub per_actor_start: u64,
+    /// Each native actor's share of this launch (the run's budget, its
+    /// random phase, its steps in earlier launches).
+    pub share: ActorShare,
 }
 
-const CONTROL_WORDS: usize = 6;
+/// Words of the control payload this version writes.
+const CONTROL_WORDS: usize = 7;
+/// Words every control payload has: without the seventh (`share.before`,
+/// from a launcher before it), that is 0.
+const CONTROL_MIN_WORDS: usize = 6;
 
 impl RunControl {
     fn words(&self) -> [u64; CONTROL_WORDS] {
-        [self.link_version, self.tcl_version, self.config_hash, (self.phase == Phase::Stopping) as u64, self.per_actor_steps, self.per_actor_start]
+        [self.link_version, self.tcl_version, self.config_hash, (self.phase == Phase::Stopping) as u64, self.share.steps, self.share.start, self.share.before]
     }
 
     fn from_words(w: &[u64]) -> Option<RunControl> {
         // A newer launcher may append words; an older payload is too short.
-        if w.len() < CONTROL_WORDS {
+        if w.len() < CONTROL_MIN_WORDS {
             return None;
         }
         let phase = if w[3] == 0 { Phase::Running } else { Phase::Stopping };
-        Some(RunControl { link_version: w[0], tcl_version: w[1], config_hash: w[2], phase, per_actor_steps: w[4], per_actor_start: w[5] })
+        let share = ActorShare { steps: w[4], start: w[5], before: w.get(6).copied().unwrap_or(0) };
+        Some(RunControl { link_version: w[0], tcl_version: w[1], config_hash: w[2], phase, share })
     }
 
     /// Why a host with `mine` cannot join a run announcing `self`, if it cannot.
@@ -313,8 +318,10 @@ mod tests {
 
     #[test]
     fn control_words_round_trip_and_a_mismatch_is_named() {
-        let c = RunControl { link_version: LINK_VERSION, tcl_version: tcl_version(), config_hash: 7, phase: Phase::Stopping, per_actor_steps: 500, per_actor_start: 100 };
+        let c = RunControl { link_version: LINK_VERSION, tcl_version: tcl_version(), config_hash: 7, phase: Phase::Stopping, share: ActorShare { steps: 500, start: 100, before: 2_000 } };
         assert_eq!(RunControl::from_words(&c.words()), Some(c));
+        let older = RunControl::from_words(&c.words()[..6]).expect("six words are a control");
+        assert_eq!(older.share, ActorShare { before: 0, ..c.share }, "an older launcher's control: no steps before");
         assert_eq!(RunControl::from_words(&c.words()[..5]), None, "a short payload is no control");
         assert_eq!(c.mismatch(LINK_VERSION, tcl_version(), 7), None);
         assert!(c.mismatch(LINK_VERSION, tcl_version(), 8).unwrap().contains("config differs"));
