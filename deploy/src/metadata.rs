@@ -25,6 +25,15 @@ pub struct LaunchMetadata {
     pub mujoco_version: &'static str,
 }
 
+/// The command line with the program named by its file name alone: where
+/// the binary lies on one machine says nothing about the run (and a kept
+/// run's metadata travels to other machines).
+fn command_line(args: impl Iterator<Item = String>) -> Vec<String> {
+    args.enumerate()
+        .map(|(k, a)| if k == 0 { std::path::Path::new(&a).file_name().map_or(a.clone(), |f| f.to_string_lossy().into_owned()) } else { a })
+        .collect()
+}
+
 /// The host's name.
 pub fn hostname() -> String {
     let mut buf = [0u8; 256];
@@ -55,7 +64,7 @@ impl LaunchMetadata {
             tcl_version: env!("CARGO_PKG_VERSION"),
             git_commit: env!("TCL_GIT_COMMIT"),
             git_dirty: env!("TCL_GIT_DIRTY") == "true",
-            command_line: std::env::args().collect(),
+            command_line: command_line(std::env::args()),
             host: hostname(),
             cpu_model,
             cpu_flags,
@@ -80,6 +89,12 @@ impl LaunchMetadata {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_command_line_names_the_program_without_its_directory() {
+        let args = ["/some/where/target/release/tcl", "launch", "/data/c.toml"].map(String::from);
+        assert_eq!(command_line(args.into_iter()), ["tcl", "launch", "/data/c.toml"]);
+    }
 
     #[test]
     fn cpu_flags_are_read_from_cpuinfo() {
