@@ -457,9 +457,7 @@ fn a_run_stopped_while_the_replay_paces_its_actors_counts_and_stores_every_step(
     let mut l = launch(&[cfg.to_str().unwrap()]);
     let run = wait_some("the run directory", Duration::from_secs(60), || run_dir(&dir, "paced"));
     let key = run.to_string_lossy().into_owned();
-    wait_for("the learner training", Duration::from_secs(120), || {
-        std::fs::read_to_string(run.join("metrics.csv")).is_ok_and(|t| t.lines().last().and_then(|l| l.split(',').nth(4)?.parse::<u64>().ok()).is_some_and(|u| u >= 20))
-    });
+    wait_for("the learner training", Duration::from_secs(120), || updates(&run).is_some_and(|u| u >= 20));
     kill(l.0.id() as i32, libc::SIGINT);
     assert!(l.0.wait().unwrap().success());
     assert!(pids_with(&key, "--run-id").is_empty(), "children left behind");

@@ -511,9 +511,14 @@ impl Config {
         }
     }
 
-    /// Transitions in one batch: N windows of burn-in + L1 + L2 steps.
+    /// Steps per sampled window: burn-in + L1 + L2.
+    pub fn window(&self) -> usize {
+        self.replay.burn_in + self.learner.l1 + self.learner.l2
+    }
+
+    /// Transitions in one batch: N windows.
     pub fn sampled_per_batch(&self) -> usize {
-        self.learner.batch_size * (self.replay.burn_in + self.learner.l1 + self.learner.l2)
+        self.learner.batch_size * self.window()
     }
 
     /// Actor ids of every host together: local, hardware, then remote.
@@ -561,7 +566,7 @@ impl Config {
         self.remote.validate()?;
         self.remote.check_hosts()?;
         self.metrics.validate()?;
-        let window = self.learner.l1 + self.learner.l2 + self.replay.burn_in;
+        let window = self.window();
         if self.replay.min_size < window {
             return Err(ConfigError::Invalid {
                 key: "replay.min_size".into(),

@@ -58,7 +58,7 @@ impl Process {
 /// What each actor process of a launch is given: its env steps, its
 /// random phase (uniform random actions), and its env steps in the run's
 /// earlier launches (its evaluations keep the run's schedule).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ActorShare {
     pub steps: u64,
     pub start: u64,
@@ -103,8 +103,7 @@ impl Plan {
 
     /// Steps per sampled window: burn-in + L1 + L2.
     pub fn window(&self) -> usize {
-        let c = &self.config;
-        c.replay.burn_in + c.learner.l1 + c.learner.l2
+        self.config.window()
     }
 
     /// The batch payload between replay and learner.

@@ -41,14 +41,23 @@ pub fn run_dir(dir: &Path, name: &str) -> Option<PathBuf> {
     std::fs::read_dir(dir).ok()?.filter_map(|e| e.ok()).map(|e| e.path()).find(|p| p.is_dir() && p.file_name().unwrap().to_string_lossy().starts_with(name))
 }
 
-/// Last row of metrics.csv as (env_steps, version).
+/// Last complete row of metrics.csv as (env_steps, version).
 pub fn progress(run: &Path) -> Option<(u64, u64)> {
+    let c = last_metrics_row(run)?;
+    Some((c.get(1)?.parse().ok()?, c.get(6)?.parse().ok()?))
+}
+
+/// The learner's updates in the last complete row of metrics.csv.
+pub fn updates(run: &Path) -> Option<u64> {
+    last_metrics_row(run)?.get(4)?.parse().ok()
+}
+
+fn last_metrics_row(run: &Path) -> Option<Vec<String>> {
     let text = std::fs::read_to_string(run.join("metrics.csv")).ok()?;
     // Only complete rows count.
     let (complete, _) = text.rsplit_once('\n')?;
     let last = complete.lines().rfind(|l| !l.starts_with("time_s"))?;
-    let c: Vec<&str> = last.split(',').collect();
-    Some((c.get(1)?.parse().ok()?, c.get(6)?.parse().ok()?))
+    Some(last.split(',').map(String::from).collect())
 }
 
 /// Pids of processes whose command line mentions `needle`.
