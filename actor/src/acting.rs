@@ -444,8 +444,10 @@ pub fn run(
         if opts.eval_every > 0 && steps >= next_eval && version > 0 {
             next_eval += opts.eval_every;
             if let Some(Evaluator { env, policy }) = eval.as_mut() {
-                let ev = evaluate(env, &mut **policy, opts.eval_episodes, opts.seed ^ 0xe7a1 ^ steps)?;
-                report(&Report::Eval { steps, version, mean: ev.mean, std: ev.std, success: ev.success, episodes: ev.returns.len() });
+                let seed = opts.seed ^ 0xe7a1 ^ steps;
+                if let Some(ev) = evaluate_unless_stopped(env, &mut **policy, opts.eval_episodes, seed, stop)? {
+                    report(&Report::Eval { steps, version, mean: ev.mean, std: ev.std, success: ev.success, episodes: ev.returns.len() });
+                }
             }
         }
     }
@@ -490,6 +492,14 @@ pub struct EvalResult {
 /// Runs `episodes` deterministic episodes on `env` with a one-slot policy
 /// (episode seeds `seed`, `seed + 1`, ...).
 pub fn evaluate(env: &mut Box<dyn Env>, policy: &mut dyn Policy, episodes: usize, seed: u64) -> Result<EvalResult, EnvError> {
+    let never = AtomicBool::new(false);
+    Ok(evaluate_unless_stopped(env, policy, episodes, seed, &never)?.expect("never stopped"))
+}
+
+/// [`evaluate`], abandoned (`None`) at the first step after `stop` is set:
+/// an actor asked to stop flushes its frames at once rather than after its
+/// evaluation's remaining episodes (a pixel task's take tens of seconds).
+pub fn evaluate_unless_stopped(env: &mut Box<dyn Env>, policy: &mut dyn Policy, episodes: usize, seed: u64, stop: &AtomicBool) -> Result<Option<EvalResult>, EnvError> {
     let spec = env.spec().clone();
     let ad = spec.action_dim;
     let mut returns = Vec::with_capacity(episodes);
@@ -502,6 +512,10 @@ pub fn evaluate(env: &mut Box<dyn Env>, policy: &mut dyn Policy, episodes: usize
         let mut a = vec![0.0; ad];
         let (mut ret, mut len) = (0.0, 0u64);
         loop {
+            if stop.load(Ordering::Relaxed) {
+                policy.reset(0);
+                return Ok(None);
+            }
             policy.act(&obs, &prev, &mut a);
             let st = env.step(&a)?;
             ret += st.reward as f64;
@@ -526,7 +540,7 @@ pub fn evaluate(env: &mut Box<dyn Env>, policy: &mut dyn Policy, episodes: usize
     let n = returns.len().max(1) as f64;
     let mean = returns.iter().sum::<f64>() / n;
     let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-    Ok(EvalResult { returns, mean, std, success: successes as f64 / n, lengths, time_limit })
+    Ok(Some(EvalResult { returns, mean, std, success: successes as f64 / n, lengths, time_limit }))
 }
 
 /// What [`visit_rollouts`] shows of one step: the observation o_t, the

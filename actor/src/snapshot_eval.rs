@@ -5,7 +5,7 @@
 //! policy copy) and reports `Report::Eval` with `steps` = the updates the
 //! snapshot was taken at; it ends after evaluating the budget's last.
 
-use crate::acting::{evaluate, ActingError, Evaluator};
+use crate::acting::{evaluate_unless_stopped, ActingError, Evaluator};
 use proto::report::Report;
 use proto::transport::ParamsSubscriber;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -59,7 +59,9 @@ pub fn run(eval: Evaluator<'_>, params: &mut ParamsSubscriber, schedule: Schedul
             continue;
         }
         next = next_threshold(h.updates, every);
-        let ev = evaluate(env, policy, episodes, seed ^ 0xe7a1 ^ h.updates)?;
+        let Some(ev) = evaluate_unless_stopped(env, policy, episodes, seed ^ 0xe7a1 ^ h.updates, stop)? else {
+            break;
+        };
         report(&Report::Eval { steps: h.updates, version: h.version, mean: ev.mean, std: ev.std, success: ev.success, episodes: ev.returns.len() });
         evaluations += 1;
         if final_one {

@@ -162,6 +162,50 @@ fn evaluation_is_deterministic_and_leaves_training_state_alone() {
 }
 
 #[test]
+fn an_evaluation_is_abandoned_at_the_first_step_after_a_stop() {
+    // Sets the stop flag once it has acted `after` times.
+    struct StopAfter<'a> {
+        inner: Linear,
+        acts: usize,
+        after: usize,
+        stop: &'a AtomicBool,
+    }
+    impl Policy for StopAfter<'_> {
+        fn param_len(&self) -> usize {
+            self.inner.param_len()
+        }
+        fn layout_hash(&self) -> u64 {
+            self.inner.layout_hash()
+        }
+        fn load_flat(&mut self, p: &[f32]) {
+            self.inner.load_flat(p)
+        }
+        fn reset(&mut self, e: usize) {
+            self.inner.reset(e)
+        }
+        fn act(&mut self, obs: &[f32], prev: &[f32], out: &mut [f32]) {
+            self.acts += 1;
+            if self.acts == self.after {
+                self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+            self.inner.act(obs, prev, out)
+        }
+    }
+    let mut env = actor::make_env("pendulum-p", &Default::default()).unwrap();
+    let stop = AtomicBool::new(false);
+    let mut p = StopAfter { inner: Linear { w: vec![0.5, 0.1, 0.0], state: vec![0], obs_dim: 2 }, acts: 0, after: 250, stop: &stop };
+    // 3 episodes of 200 steps; the flag rises during the second.
+    assert_eq!(acting::evaluate_unless_stopped(&mut env, &mut p, 3, 42, &stop).unwrap(), None);
+    assert_eq!(p.acts, 250, "no step after the stop");
+    assert_eq!(p.inner.state[0], 0, "state reset after an abandoned evaluation");
+    // Not stopped: the same result as `evaluate`.
+    let never = AtomicBool::new(false);
+    let mut q = StopAfter { inner: Linear { w: vec![0.5, 0.1, 0.0], state: vec![0], obs_dim: 2 }, acts: 0, after: 0, stop: &never };
+    let full = acting::evaluate_unless_stopped(&mut env, &mut q, 3, 42, &never).unwrap().expect("not stopped");
+    assert_eq!(full, acting::evaluate(&mut env, &mut q.inner, 3, 42).unwrap());
+}
+
+#[test]
 fn probe_rollouts_pair_each_observation_with_its_own_privileged_state() {
     // The Linear policy's "memory" is its step counter since the reset.
     struct Counting(Linear);
