@@ -148,7 +148,7 @@ impl ReplayBench {
         let mut rng = Rng::seed_from(1);
         let start = Instant::now();
         for _ in 0..self.batches {
-            sample::sample_batch(&store, &mut rng, &layout, &mut out);
+            sample::sample_batch(&store, &mut rng, &layout, &mut out, sample::Starts::Anywhere);
         }
         let smp = start.elapsed().as_secs_f64();
         println!("# tcl bench replay: obs {} + action {}, capacity {}", self.obs, self.act, self.capacity);

@@ -229,7 +229,7 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
             }
         }
         for _ in 0..16 {
-            replay::sample::sample_batch(&store, &mut pick, &layout, &mut payload).unwrap();
+            replay::sample::sample_batch(&store, &mut pick, &layout, &mut payload, replay::sample::Starts::Anywhere).unwrap();
             // A diagnostic: ZERO_STATES=all|h|c zeroes that part of every
             // window's stored state.
             if let (Ok(which), true) = (std::env::var("ZERO_STATES"), state_len > 0) {

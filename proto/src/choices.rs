@@ -171,6 +171,8 @@ choice! {
         Zero = "zero",
         /// The state the acting policy had at the window's first step, sent by the actors with every transition and stored by the replay (R2D2), then `replay.burn_in` steps without gradient.
         Stored = "stored",
+        /// Zero at an episode's first step: every window starts there (as acting's memory does) and holds the whole episode (l1 + l2 > the task's episode limit, no burn-in).
+        Episode = "episode",
     }
 }
 

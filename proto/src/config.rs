@@ -361,7 +361,7 @@ section! {
         updates_per_step: f64 = 1.0, Rule::Range(0.0, 1e4);
         /// Publish a parameter snapshot every this many updates.
         snapshot_every: usize = 50usize, Rule::Range(1.0, 1e9);
-        /// The LSTM state a training window starts from: zero, or the acting policy's state stored with the transition (td3-tcl's h, the LSTM baselines' actor LSTM; the critics' own LSTM starts from zero; with memory_deltas also the last observation). Both are refreshed by replay.burn_in steps.
+        /// The LSTM state a training window starts from: zero, or the acting policy's state stored with the transition (td3-tcl's h, the LSTM baselines' actor LSTM; the critics' own LSTM starts from zero; with memory_deltas also the last observation), both refreshed by replay.burn_in steps; or episode: windows start only at an episode's first step (zero there, as in acting) and hold the whole episode (l1 + l2 > the task's episode limit, burn_in 0).
         initial_state: InitialState = InitialState::Zero, Rule::OneOf(InitialState::NAMES);
         /// Memory algorithms (td3-tcl and the LSTM baselines): their LSTMs also read the observation's change since the last step, d_t = (o_t - o_{t-1}) / s (zero at an episode's first step), s the per-dimension RMS of the changes in the learner's first batch; for hidden rates (velocities) that move the observation by a small fraction of its range per step.
         memory_deltas: bool = false, Rule::Any;
@@ -439,7 +439,7 @@ impl Learner {
     pub fn stored_state_dim(&self, obs_dim: usize) -> usize {
         match self.initial_state {
             InitialState::Stored => 2 * self.lstm_hidden + if self.memory_deltas { obs_dim } else { 0 },
-            InitialState::Zero => 0,
+            InitialState::Zero | InitialState::Episode => 0,
         }
     }
 }
@@ -595,17 +595,24 @@ impl Config {
         if self.learner.algo.on_policy() {
             self.validate_on_policy()?;
         }
-        if self.learner.initial_state == InitialState::Stored {
-            let algo = self.learner.algo;
-            let refuse = |why: String| Err(ConfigError::Invalid { key: "learner.initial_state".into(), value: "stored".into(), allowed: why });
+        if self.learner.initial_state != InitialState::Zero {
+            let (algo, state) = (self.learner.algo, self.learner.initial_state);
+            let refuse = |why: String| Err(ConfigError::Invalid { key: "learner.initial_state".into(), value: state.to_string(), allowed: why });
             if algo.arch() == Arch::Fc {
-                return refuse(format!("zero for learner.algo = {algo} (a frame stack has no recurrent state to store)"));
+                return refuse(format!("zero for learner.algo = {algo} (a frame stack has no recurrent state)"));
             }
             if algo.on_policy() {
                 return refuse(format!("zero for the on-policy learner.algo = {algo} (its windows start at an episode's first step)"));
             }
-            if self.all_actors() == 0 {
-                return refuse("zero for an offline run (a dataset carries no acting state)".into());
+            if state == InitialState::Stored && self.all_actors() == 0 {
+                return refuse("zero or episode for an offline run (a dataset carries no acting state)".into());
+            }
+            if state == InitialState::Episode && self.replay.burn_in != 0 {
+                return Err(ConfigError::Invalid {
+                    key: "replay.burn_in".into(),
+                    value: self.replay.burn_in.to_string(),
+                    allowed: "0 with learner.initial_state = episode (windows start from an episode's true state; a burn-in would leave its first steps untrained)".into(),
+                });
             }
         }
         if self.learner.lstm_forget_bias != 0.0 && self.learner.algo.arch() == Arch::Fc {
@@ -869,6 +876,26 @@ mod tests {
         // On-policy, there is no ratio to keep.
         let ppo = parse("[actor]\nstart_steps = 0\n[learner]\nalgo = \"ppo\"\nsnapshot_source = \"online\"\n[replay]\nspi_tolerance = 0\n").unwrap();
         assert_eq!(ppo.samples_per_insert(), 0.0);
+    }
+
+    #[test]
+    fn an_initial_state_other_than_zero_needs_a_memory_and_episode_windows_no_burn_in() {
+        for state in ["stored", "episode"] {
+            parse(&format!("[learner]\nalgo = \"td3-lstm\"\ninitial_state = \"{state}\"\n")).unwrap();
+            let e = parse(&format!("[learner]\nalgo = \"td3\"\ninitial_state = \"{state}\"\n")).unwrap_err().to_string();
+            assert!(e.contains("learner.initial_state") && e.contains(state) && e.contains("frame stack"), "{e}");
+            let ppo = format!("[actor]\nstart_steps = 0\n[learner]\nalgo = \"ppo-lstm\"\nsnapshot_source = \"online\"\ninitial_state = \"{state}\"\n[replay]\nspi_tolerance = 0\n");
+            assert!(parse(&ppo).unwrap_err().to_string().contains("on-policy"));
+        }
+        // Offline: a dataset has episodes but no acting states.
+        let offline = "[env]\nactors = 0\n[learner]\nalgo = \"td3-bc-tcl\"\nmax_updates = 10\n[replay]\ndataset = \"d.tclr\"\n";
+        parse(offline).unwrap();
+        let stored = offline.replace("max_updates = 10", "max_updates = 10\ninitial_state = \"stored\"");
+        assert!(parse(&stored).unwrap_err().to_string().contains("no acting state"));
+        parse(&offline.replace("max_updates = 10", "max_updates = 10\ninitial_state = \"episode\"")).unwrap();
+        // A burn-in would eat an episode's first steps.
+        let e = parse("[learner]\ninitial_state = \"episode\"\n[replay]\nburn_in = 4\n").unwrap_err().to_string();
+        assert!(e.contains("replay.burn_in") && e.contains("0 with learner.initial_state = episode"), "{e}");
     }
 
     #[test]

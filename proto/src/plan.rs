@@ -77,8 +77,8 @@ pub struct Plan {
 pub enum PlanError {
     #[error("env.task is `{task}` but the spec given is of `{spec}`")]
     Task { task: String, spec: String },
-    #[error("learner.l1 + learner.l2 = {window} is shorter than an episode of {task} ({steps} steps and its final observation): the on-policy learner.algo = {algo} trains on whole episodes; set l1 + l2 >= {need}")]
-    Window { algo: String, task: String, window: usize, steps: u32, need: usize },
+    #[error("learner.l1 + learner.l2 = {window} is shorter than an episode of {task} ({steps} steps and its final observation): {why} trains on whole episodes; set l1 + l2 >= {need}")]
+    Window { why: String, task: String, window: usize, steps: u32, need: usize },
 }
 
 impl Plan {
@@ -89,9 +89,10 @@ impl Plan {
         }
         let plan = Plan { config, spec };
         let need = plan.spec.max_episode_steps as usize + 1;
-        if plan.config.learner.algo.on_policy() && plan.window() < need {
+        let (algo, whole) = (plan.config.learner.algo, plan.whole_episodes());
+        if whole && plan.window() < need {
             return Err(PlanError::Window {
-                algo: plan.config.learner.algo.to_string(),
+                why: if algo.on_policy() { format!("the on-policy learner.algo = {algo}") } else { "learner.initial_state = episode".into() },
                 task: plan.spec.name.clone(),
                 window: plan.window(),
                 steps: plan.spec.max_episode_steps,
@@ -99,6 +100,12 @@ impl Plan {
             });
         }
         Ok(plan)
+    }
+
+    /// Whether every window is a whole episode from its first step: the
+    /// on-policy algorithms' and `learner.initial_state = "episode"`'s.
+    pub fn whole_episodes(&self) -> bool {
+        self.config.learner.algo.on_policy() || self.config.learner.initial_state == crate::config::InitialState::Episode
     }
 
     /// Steps per sampled window: burn-in + L1 + L2.
@@ -176,6 +183,20 @@ mod tests {
         assert!(e.to_string().contains("l1 + l2 >= 201"), "{e}");
         c.learner.l2 = 51;
         Plan::new(c, spec("pendulum-p", 2, 1)).unwrap();
+    }
+
+    #[test]
+    fn episode_windows_must_hold_a_whole_episode() {
+        let mut c = Config::default();
+        c.learner.initial_state = crate::config::InitialState::Episode;
+        c.learner.l1 = 184;
+        c.learner.l2 = 16;
+        let e = Plan::new(c.clone(), spec("pendulum-p", 2, 1)).unwrap_err();
+        assert!(matches!(e, PlanError::Window { window: 200, need: 201, .. }), "{e}");
+        assert!(e.to_string().contains("learner.initial_state = episode trains on whole episodes"), "{e}");
+        c.learner.l1 = 185;
+        let p = Plan::new(c, spec("pendulum-p", 2, 1)).unwrap();
+        assert!(p.whole_episodes() && p.state_dim() == 0);
     }
 
     #[test]

@@ -8,21 +8,47 @@ use proto::wire::{flags, BatchLayout};
 
 const NONE: u32 = u32::MAX;
 
+/// Where windows may start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Starts {
+    /// At any stored training step (uniformly).
+    #[default]
+    Anywhere,
+    /// Only at an episode's first step (`learner.initial_state =
+    /// "episode"`): each stored episode whose first step is still stored,
+    /// uniformly.
+    EpisodeFirst,
+}
+
+impl Starts {
+    /// The starts a run's plan asks for.
+    pub fn of(plan: &proto::plan::Plan) -> Starts {
+        if plan.config.learner.initial_state == proto::config::InitialState::Episode {
+            Starts::EpisodeFirst
+        } else {
+            Starts::Anywhere
+        }
+    }
+}
+
 /// Picks a start slot uniformly among valid starts (rejection sampling over
-/// the stored slots; final-observation frames are rejected). `None` when the
-/// store holds no training step.
-pub fn sample_start(store: &SequenceStore, rng: &mut Rng) -> Option<usize> {
+/// the stored slots; final-observation frames are rejected, and with
+/// [`Starts::EpisodeFirst`] every step but an episode's first). `None` when
+/// the store holds no such step.
+pub fn sample_start(store: &SequenceStore, rng: &mut Rng, starts: Starts) -> Option<usize> {
     let len = store.len();
     if len == 0 {
         return None;
     }
     // Non-starts are final-observation frames (at most half of the slots)
     // and each live stream's newest step (one per stream), so this ends fast
-    // once the store holds more steps than streams; the bound guards an
+    // once the store holds more steps than streams (and, from episode starts
+    // only, in about an episode's length of draws); the bound guards an
     // empty set (the server then lets inserts through until one exists).
     for _ in 0..64 * len.max(16) {
         let slot = store.slot_of_age(rng.below(len as u64) as usize);
-        if store.is_start(slot) {
+        let first = store.flags[slot] & flags::FIRST != 0;
+        if store.is_start(slot) && (first || starts == Starts::Anywhere) {
             return Some(slot);
         }
     }
@@ -76,14 +102,14 @@ pub fn write_window(store: &SequenceStore, start: usize, row: usize, layout: &Ba
     }
 }
 
-/// Fills a whole batch: `layout.n` windows at uniform starts. Returns the
-/// start slots, or `None` when the store holds no training step.
-pub fn sample_batch(store: &SequenceStore, rng: &mut Rng, layout: &BatchLayout, out: &mut [f32]) -> Option<Vec<usize>> {
+/// Fills a whole batch: `layout.n` windows at uniform starts `from`.
+/// Returns the start slots, or `None` when the store holds no such start.
+pub fn sample_batch(store: &SequenceStore, rng: &mut Rng, layout: &BatchLayout, out: &mut [f32], from: Starts) -> Option<Vec<usize>> {
     assert_eq!(out.len(), layout.len(), "batch buffer does not match its layout");
     assert_eq!((layout.obs_dim, layout.act_dim, layout.state_dim), (store.dims().obs, store.dims().act, store.state_dim()));
     let mut starts = Vec::with_capacity(layout.n);
     for row in 0..layout.n {
-        let s = sample_start(store, rng)?;
+        let s = sample_start(store, rng, from)?;
         write_window(store, s, row, layout, out);
         starts.push(s);
     }
@@ -128,7 +154,7 @@ mod tests {
             }
             let l = layout(32, 1 + rng.below(10) as usize);
             let mut out = vec![f32::NAN; l.len()];
-            sample_batch(&s, &mut rng, &l, &mut out).unwrap();
+            sample_batch(&s, &mut rng, &l, &mut out, Starts::Anywhere).unwrap();
             for row in 0..l.n {
                 let who = get(&out, &l, "obs", row, 0, 0);
                 let ep = get(&out, &l, "obs", row, 0, 1);
@@ -227,7 +253,7 @@ mod tests {
         let mut counts = vec![0u64; s.capacity()];
         let mut rng = Rng::seed_from(11);
         for _ in 0..draws {
-            counts[sample_start(&s, &mut rng).unwrap()] += 1;
+            counts[sample_start(&s, &mut rng, Starts::Anywhere).unwrap()] += 1;
         }
         let expect = draws as f64 / k as f64;
         let chi2: f64 = valid.iter().map(|&v| (counts[v] as f64 - expect).powi(2) / expect).sum();
@@ -237,5 +263,46 @@ mod tests {
         // df = k - 1 (~179); the 0.999 quantile is about k - 1 + 3.1 * sqrt(2 (k - 1)).
         let df = (k - 1) as f64;
         assert!(chi2 < df + 3.1 * (2.0 * df).sqrt(), "chi2 {chi2} for df {df}");
+    }
+    /// Property: from episode starts only, every window begins at an
+    /// episode's first step, every stored episode whose first step is
+    /// stored is drawn, and a store whose episodes' first steps were all
+    /// evicted has no start.
+    #[test]
+    fn episode_windows_start_at_each_stored_episode_start_and_nowhere_else() {
+        let mut s = SequenceStore::new(100, Dims { obs: 3, act: 1 });
+        // Two streams, episodes of 7 and 10 steps (plus final observations),
+        // 160 inserts: the oldest are evicted.
+        let mut st = [(0u64, 0u64, 6u64), (0, 0, 9)];
+        for i in 0..160 {
+            let a = (i % 2) as usize;
+            let (ep, step, len) = st[a];
+            insert_step(&mut s, a as u32, 7, ep, step, len);
+            st[a] = if step == len { (ep + 1, 0, len) } else { (ep, step + 1, len) };
+        }
+        let firsts: Vec<usize> =
+            (0..s.len()).map(|i| s.slot_of_age(i)).filter(|&x| s.is_start(x) && s.flags[x] & flags::FIRST != 0).collect();
+        assert!(firsts.len() >= 8, "{} episode starts stored", firsts.len());
+        let mut rng = Rng::seed_from(5);
+        let mut drawn = std::collections::BTreeSet::new();
+        for _ in 0..200 * firsts.len() {
+            let slot = sample_start(&s, &mut rng, Starts::EpisodeFirst).unwrap();
+            assert!(firsts.contains(&slot), "slot {slot} is no stored episode start");
+            drawn.insert(slot);
+        }
+        assert_eq!(drawn.len(), firsts.len(), "every stored episode start is drawn");
+        let l = layout(16, 12);
+        let mut out = vec![f32::NAN; l.len()];
+        sample_batch(&s, &mut rng, &l, &mut out, Starts::EpisodeFirst).unwrap();
+        for row in 0..l.n {
+            assert_eq!((get(&out, &l, "obs", row, 0, 2), get(&out, &l, "first", row, 0, 0)), (0.0, 1.0), "row {row}");
+        }
+        // Only the tail of an episode stored: no start.
+        let mut tail = SequenceStore::new(4, Dims { obs: 3, act: 1 });
+        for step in 0..9 {
+            insert_step(&mut tail, 0, 7, 0, step, 20);
+        }
+        assert!(sample_start(&tail, &mut rng, Starts::Anywhere).is_some());
+        assert_eq!(sample_start(&tail, &mut rng, Starts::EpisodeFirst), None);
     }
 }

@@ -42,6 +42,8 @@ pub struct ServerOptions {
     /// ([`crate::on_policy`]), dropping those acted by snapshots older than
     /// the learner's credits allow; the rate limiter is off.
     pub on_policy: bool,
+    /// Where windows start ([`sample::Starts::of`] the plan).
+    pub starts: sample::Starts,
     pub seed: u64,
     /// Stored in checkpoints (task, run).
     pub note: String,
@@ -81,6 +83,7 @@ impl ServerOptions {
             dataset: (!c.replay.dataset.is_empty()).then(|| PathBuf::from(&c.replay.dataset)),
             offline: plan.offline(),
             on_policy: c.learner.algo.on_policy(),
+            starts: sample::Starts::of(plan),
             seed: c.run.seed,
             note: format!("task={} run={run_id}", c.env.task),
         }
@@ -135,6 +138,7 @@ pub struct Replay {
     pub rng: Rng,
     pub layout: BatchLayout,
     pub burn_in: usize,
+    pub starts: sample::Starts,
     /// On-policy: the episodes not yet served.
     pub episodes: Option<EpisodeQueue>,
 }
@@ -187,7 +191,7 @@ impl Replay {
             (None, None) => SequenceStore::with_state(r.capacity, dims, layout.state_dim),
         };
         let episodes = opts.on_policy.then(EpisodeQueue::new);
-        Ok((Replay { store, limiter, rng, layout, burn_in: r.burn_in, episodes }, restored))
+        Ok((Replay { store, limiter, rng, layout, burn_in: r.burn_in, starts: opts.starts, episodes }, restored))
     }
 
     /// Transitions one batch samples.
@@ -336,11 +340,11 @@ pub fn run(opts: &ServerOptions, metrics: &ReplayMetrics, stop: &AtomicBool, mut
                 if let Some(s) = sample_blocked.take() {
                     metrics.sample_blocked_seconds.inc_by(s.elapsed().as_secs_f64());
                 }
-                let (store, rng, layout) = (&replay.store, &mut replay.rng, replay.layout);
+                let (store, rng, layout, from) = (&replay.store, &mut replay.rng, replay.layout, replay.starts);
                 let inserted = store.inserted();
                 let mut filled = false;
                 let sent = tx.send_with(inserted, replay.burn_in as u32, |out| {
-                    filled = sample::sample_batch(store, rng, &layout, out).is_some();
+                    filled = sample::sample_batch(store, rng, &layout, out, from).is_some();
                     filled
                 })?;
                 // No window can start yet (not: no learner took the batch).
