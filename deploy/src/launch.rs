@@ -98,6 +98,15 @@ impl Status {
         let e = self.actor_steps.entry(actor).or_insert(0);
         *e = (*e).max(steps);
     }
+    /// The run's env steps when `actor` evaluated after `steps` of its own:
+    /// its own count then, the others' as last reported. The counts of
+    /// [`Self::env_steps`] come with ended episodes that the replay has
+    /// stored, so they trail acting by the episodes under way and by the
+    /// frames still in transit (a replay buffer's depth).
+    fn env_steps_at(&self, base: u64, actor: u32, steps: u64) -> u64 {
+        let seen = self.actor_steps.get(&actor).copied().unwrap_or(0);
+        self.env_steps(base) + steps.saturating_sub(seen)
+    }
 }
 
 /// One evaluation report: env steps, version, mean, std, success, episodes.
@@ -133,7 +142,10 @@ impl Status {
             (Process::Actor(_) | Process::Evaluator, Report::Eval { steps, version, mean, std, success, episodes }) => {
                 // Online, at the run's env steps; an offline evaluator's
                 // `steps` are the learner updates of the snapshot.
-                let x = if role == Process::Evaluator { steps } else { self.env_steps(self.base_steps) };
+                let x = match role {
+                    Process::Actor(i) => self.env_steps_at(self.base_steps, i, steps),
+                    _ => steps,
+                };
                 let row = EvalRow(x, version as f64, mean, std, success, episodes as f64);
                 self.last_eval = Some((row.0, row.2, row.3, row.4));
                 on_eval(row)?;
@@ -683,6 +695,30 @@ mod tests {
         assert_eq!(start_steps_per_native_actor(&cfg, 5000), 0);
         cfg.env.actors = 0;
         assert_eq!(start_steps_per_native_actor(&cfg, 0), 0, "hardware actors only: no random phase");
+    }
+
+    #[test]
+    fn an_evaluation_is_placed_at_the_steps_its_actor_had_acted() {
+        let mut s = Status { base_steps: 1000, ..Status::default() };
+        let mut rows = Vec::new();
+        let episode = |steps| Report::Episode { env: 0, ret: -100.0, length: 200, steps, version: 3 };
+        let eval = |steps, mean| Report::Eval { steps, version: 4, mean, std: 1.0, success: 0.0, episodes: 5 };
+        for (role, report) in [
+            (Process::Actor(0), episode(200)),
+            (Process::Actor(1), episode(400)),
+            // Actor 0 is 150 steps into its next episode when it evaluates.
+            (Process::Actor(0), eval(350, -50.0)),
+            // An evaluation at a count already reported adds nothing.
+            (Process::Actor(1), eval(400, -40.0)),
+        ] {
+            s.absorb(role, &report.to_string(), &mut |r| {
+                rows.push((r.0, r.2));
+                Ok(())
+            })
+            .unwrap();
+        }
+        assert_eq!(rows, [(1000 + 350 + 400, -50.0), (1000 + 200 + 400, -40.0)]);
+        assert_eq!(s.env_steps(s.base_steps), 1600, "the budget still counts stored episodes only");
     }
 
     #[test]
