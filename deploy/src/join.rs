@@ -159,6 +159,17 @@ impl JoinCmd {
     }
 }
 
+/// An evaluation's report line counted as the board counts: its steps
+/// (those of the actor's current process) plus `earlier`, the steps of
+/// the actor's earlier processes on this host.
+fn counted_from(r: Report, earlier: u64) -> String {
+    match r {
+        Report::Eval { steps, version, mean, std, success, episodes } => Report::Eval { steps: earlier + steps, version, mean, std, success, episodes },
+        other => other,
+    }
+    .to_string()
+}
+
 /// What this host's board says of its actors.
 struct HostProgress {
     /// Each actor's newest progress, by actor id.
@@ -172,13 +183,14 @@ impl HostProgress {
     /// them on to the launcher; returns how many could not be sent.
     fn forward(&mut self, rx: &mpsc::Receiver<(Process, String)>, reports: &remote::ReportSender) -> u64 {
         let mut dropped = 0;
-        for (role, line) in rx.try_iter() {
+        for (role, mut line) in rx.try_iter() {
             let Process::Actor(i) = role else { continue };
             if let (Ok(r), Some(p)) = (line.parse::<Report>(), self.actors.get_mut(&i)) {
                 let b = self.base.get(&i).copied().unwrap_or(0);
                 match r {
                     Report::Episode { steps, .. } | Report::Done { steps } => p.steps = p.steps.max(b + steps),
                     Report::Adopted { version, .. } => p.version = version,
+                    Report::Eval { .. } => line = counted_from(r, b),
                     _ => {}
                 }
             }
@@ -259,4 +271,18 @@ fn supervise_actor(
         readers.push(reader);
     }
     Ok(None)
+}
+
+#[cfg(test)]
+mod tests {
+    use proto::report::Report;
+
+    #[test]
+    fn an_evaluation_counts_the_steps_of_the_actors_earlier_processes() {
+        let eval = |steps| Report::Eval { steps, version: 7, mean: -20.5, std: 3.0, success: 0.0, episodes: 5 };
+        assert_eq!(super::counted_from(eval(300), 1200).parse::<Report>().unwrap(), eval(1500));
+        assert_eq!(super::counted_from(eval(300), 0), eval(300).to_string());
+        let done = Report::Done { steps: 300 };
+        assert_eq!(super::counted_from(done.clone(), 1200), done.to_string(), "the board counts the others itself");
+    }
 }

@@ -210,6 +210,7 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
     let mut pick = Rng::seed_stream(seed, 78);
     let layout = BatchLayout { n: cfg.learner.batch_size, t: learner.window() as usize, obs_dim: 2, act_dim: 1, state_dim: state_len };
     let mut payload = vec![0.0; layout.len()];
+    let starts = replay::sample::Starts::of(&proto::plan::Plan::new(cfg.clone(), spec.clone()).unwrap());
     net.load_flat(&learner.acting_snapshot(SnapshotSource::Ema)).unwrap();
     let fresh = std::env::var("FRESH").is_ok();
     // A diagnostic: TRACE=k prints an update's losses every k rounds.
@@ -229,7 +230,7 @@ fn train(initial: InitialState, burn_in: usize, rounds: usize, seed: u64) -> f64
             }
         }
         for _ in 0..16 {
-            replay::sample::sample_batch(&store, &mut pick, &layout, &mut payload, replay::sample::Starts::Anywhere).unwrap();
+            replay::sample::sample_batch(&store, &mut pick, &layout, &mut payload, starts).unwrap();
             // A diagnostic: ZERO_STATES=all|h|c zeroes that part of every
             // window's stored state.
             if let (Ok(which), true) = (std::env::var("ZERO_STATES"), state_len > 0) {

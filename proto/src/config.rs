@@ -885,7 +885,8 @@ mod tests {
             let e = parse(&format!("[learner]\nalgo = \"td3\"\ninitial_state = \"{state}\"\n")).unwrap_err().to_string();
             assert!(e.contains("learner.initial_state") && e.contains(state) && e.contains("frame stack"), "{e}");
             let ppo = format!("[actor]\nstart_steps = 0\n[learner]\nalgo = \"ppo-lstm\"\nsnapshot_source = \"online\"\ninitial_state = \"{state}\"\n[replay]\nspi_tolerance = 0\n");
-            assert!(parse(&ppo).unwrap_err().to_string().contains("on-policy"));
+            let e = parse(&ppo).unwrap_err().to_string();
+            assert!(e.contains("learner.initial_state") && e.contains("on-policy"), "{e}");
         }
         // Offline: a dataset has episodes but no acting states.
         let offline = "[env]\nactors = 0\n[learner]\nalgo = \"td3-bc-tcl\"\nmax_updates = 10\n[replay]\ndataset = \"d.tclr\"\n";

@@ -16,7 +16,8 @@ pub enum Starts {
     Anywhere,
     /// Only at an episode's first step (`learner.initial_state =
     /// "episode"`): each stored episode whose first step is still stored,
-    /// uniformly.
+    /// uniformly (so, unlike [`Starts::Anywhere`], the steps of short
+    /// episodes are drawn more often than those of long ones).
     EpisodeFirst,
 }
 
@@ -37,7 +38,7 @@ impl Starts {
 /// the store holds no such step.
 pub fn sample_start(store: &SequenceStore, rng: &mut Rng, starts: Starts) -> Option<usize> {
     let len = store.len();
-    if len == 0 {
+    if len == 0 || (starts == Starts::EpisodeFirst && store.first_steps() == 0) {
         return None;
     }
     // Non-starts are final-observation frames (at most half of the slots)
@@ -283,6 +284,8 @@ mod tests {
         let firsts: Vec<usize> =
             (0..s.len()).map(|i| s.slot_of_age(i)).filter(|&x| s.is_start(x) && s.flags[x] & flags::FIRST != 0).collect();
         assert!(firsts.len() >= 8, "{} episode starts stored", firsts.len());
+        // The newest episodes' first steps are trainable: the store's count is theirs.
+        assert_eq!(s.first_steps(), firsts.len());
         let mut rng = Rng::seed_from(5);
         let mut drawn = std::collections::BTreeSet::new();
         for _ in 0..200 * firsts.len() {
@@ -303,6 +306,6 @@ mod tests {
             insert_step(&mut tail, 0, 7, 0, step, 20);
         }
         assert!(sample_start(&tail, &mut rng, Starts::Anywhere).is_some());
-        assert_eq!(sample_start(&tail, &mut rng, Starts::EpisodeFirst), None);
+        assert_eq!((tail.first_steps(), sample_start(&tail, &mut rng, Starts::EpisodeFirst)), (0, None));
     }
 }

@@ -70,6 +70,8 @@ pub struct SequenceStore {
     pub(crate) breaks: u64,
     /// Transitions inserted before the checkpoint this store was restored from, beyond those re-inserted.
     pub(crate) written_before_restore: u64,
+    /// Stored slots flagged as an episode's first step.
+    pub(crate) first_steps: usize,
 }
 
 impl SequenceStore {
@@ -101,6 +103,7 @@ impl SequenceStore {
             stream_of: HashMap::new(),
             breaks: 0,
             written_before_restore: 0,
+            first_steps: 0,
         }
     }
 
@@ -187,6 +190,7 @@ impl SequenceStore {
         debug_assert!(state.is_empty() || state.len() == self.state_dim);
         let slot = (self.written % self.capacity as u64) as usize;
         self.evict(slot);
+        self.count_first(h.flags);
         let d = self.dims;
         let sd = self.state_dim;
         let st = &mut self.state[slot * sd..(slot + 1) * sd];
@@ -211,11 +215,23 @@ impl SequenceStore {
         self.written += 1;
     }
 
+    /// Counts a slot written with `flags` among the episodes' first steps.
+    fn count_first(&mut self, flags: u32) {
+        self.first_steps += (flags & flags::FIRST != 0) as usize;
+    }
+
+    /// Stored slots that are an episode's first step (where windows of
+    /// whole episodes start).
+    pub fn first_steps(&self) -> usize {
+        self.first_steps
+    }
+
     /// Frees `slot` for reuse: its successor loses its back link.
     fn evict(&mut self, slot: usize) {
         if self.written < self.capacity as u64 {
             return;
         }
+        self.first_steps -= (self.flags[slot] & flags::FIRST != 0) as usize;
         let n = self.next[slot];
         if n != NONE {
             self.prev[n as usize] = NONE;
@@ -303,6 +319,7 @@ impl SequenceStore {
         self.reward[slot] = reward;
         self.log_prob[slot] = log_prob;
         self.flags[slot] = flags;
+        self.count_first(flags);
         self.policy_version[slot] = policy_version;
         self.generation[slot] = self.written;
         self.written += 1;
