@@ -173,30 +173,21 @@ mod tests {
     }
 
     #[test]
-    fn an_on_policy_window_must_hold_a_whole_episode() {
-        let mut c = Config::default();
-        c.learner.algo = crate::choices::Algo::Ppo;
-        c.learner.l1 = 150;
-        c.learner.l2 = 50;
-        let e = Plan::new(c.clone(), spec("pendulum-p", 2, 1)).unwrap_err();
-        assert!(matches!(e, PlanError::Window { window: 200, steps: 200, need: 201, .. }), "{e}");
-        assert!(e.to_string().contains("l1 + l2 >= 201"), "{e}");
-        c.learner.l2 = 51;
-        Plan::new(c, spec("pendulum-p", 2, 1)).unwrap();
-    }
-
-    #[test]
-    fn episode_windows_must_hold_a_whole_episode() {
-        let mut c = Config::default();
-        c.learner.initial_state = crate::config::InitialState::Episode;
-        c.learner.l1 = 184;
-        c.learner.l2 = 16;
-        let e = Plan::new(c.clone(), spec("pendulum-p", 2, 1)).unwrap_err();
-        assert!(matches!(e, PlanError::Window { window: 200, need: 201, .. }), "{e}");
-        assert!(e.to_string().contains("learner.initial_state = episode trains on whole episodes"), "{e}");
-        c.learner.l1 = 185;
-        let p = Plan::new(c, spec("pendulum-p", 2, 1)).unwrap();
-        assert!(p.whole_episodes() && p.state_dim() == 0);
+    fn on_policy_and_episode_windows_must_hold_a_whole_episode() {
+        let mut ppo = Config::default();
+        ppo.learner.algo = crate::choices::Algo::Ppo;
+        let mut episode = Config::default();
+        episode.learner.initial_state = crate::config::InitialState::Episode;
+        for (mut c, why) in [(ppo, "the on-policy learner.algo = ppo"), (episode, "learner.initial_state = episode")] {
+            (c.learner.l1, c.learner.l2) = (184, 16);
+            let e = Plan::new(c.clone(), spec("pendulum-p", 2, 1)).unwrap_err();
+            assert!(matches!(e, PlanError::Window { window: 200, steps: 200, need: 201, .. }), "{e}");
+            assert!(e.to_string().contains(&format!("{why} trains on whole episodes; set l1 + l2 >= 201")), "{e}");
+            c.learner.l1 = 185;
+            let p = Plan::new(c, spec("pendulum-p", 2, 1)).unwrap();
+            assert!(p.whole_episodes() && p.state_dim() == 0);
+        }
+        assert!(!Plan::new(Config::default(), spec("pendulum-p", 2, 1)).unwrap().whole_episodes());
     }
 
     #[test]
