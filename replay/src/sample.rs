@@ -48,8 +48,8 @@ pub fn sample_start(store: &SequenceStore, rng: &mut Rng, starts: Starts) -> Opt
     // empty set (the server then lets inserts through until one exists).
     for _ in 0..64 * len.max(16) {
         let slot = store.slot_of_age(rng.below(len as u64) as usize);
-        let first = store.flags[slot] & flags::FIRST != 0;
-        if store.is_start(slot) && (first || starts == Starts::Anywhere) {
+        let first = || store.flags[slot] & flags::FIRST != 0;
+        if store.is_start(slot) && (starts == Starts::Anywhere || first()) {
             return Some(slot);
         }
     }
